@@ -1,0 +1,1 @@
+"""Hydra configuration files of gpslab (``pkg://gpslab.configs``)."""

@@ -1,0 +1,121 @@
+"""Trajectory cost objects shared by environments (reward = -cost) and optimisers.
+
+A cost is ``J(x, u) = sum_{t=0}^{N-1} l(x_t, u_t, t) + l_N(x_N)``. Subclasses implement the
+batched values :meth:`Cost.running` and :meth:`Cost.terminal`; derivatives default to central
+finite differences (batched over points and perturbations) and are overridden with analytic
+ones where cheap. Shapes: ``x`` (B, n), ``u`` (B, m), ``t`` (B,) integer time indices.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+__all__ = ["Cost", "RunningDerivatives", "TerminalDerivatives", "fd_gradient_hessian"]
+
+
+class RunningDerivatives(NamedTuple):
+    """Value and derivatives of the running cost at B points.
+
+    l (B,), l_x (B, n), l_u (B, m), l_xx (B, n, n), l_uu (B, m, m), l_ux (B, m, n).
+    """
+
+    l: np.ndarray
+    l_x: np.ndarray
+    l_u: np.ndarray
+    l_xx: np.ndarray
+    l_uu: np.ndarray
+    l_ux: np.ndarray
+
+
+class TerminalDerivatives(NamedTuple):
+    """Value and derivatives of the terminal cost at B points: l (B,), l_x (B, n), l_xx (B, n, n)."""
+
+    l: np.ndarray
+    l_x: np.ndarray
+    l_xx: np.ndarray
+
+
+def fd_gradient_hessian(f, z: np.ndarray, *, eps: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Value, gradient and Hessian of a batched scalar function by central differences.
+
+    ``f`` maps (K, d) -> (K,); it is called twice, on batches of ``B*2d`` and ``B*4d^2`` points
+    (no Python loop over points). Returns value (B,), gradient (B, d), Hessian (B, d, d).
+    """
+    z = np.atleast_2d(np.asarray(z, dtype=float))
+    B, d = z.shape
+    E = np.eye(d) * eps
+    val = np.asarray(f(z), dtype=float)
+    zg = np.concatenate([z[:, None] + E, z[:, None] - E], axis=1).reshape(-1, d)
+    fg = np.asarray(f(zg), dtype=float).reshape(B, 2, d)
+    grad = (fg[:, 0] - fg[:, 1]) / (2 * eps)
+    # f(z + ei + ej) - f(z + ei - ej) - f(z - ei + ej) + f(z - ei - ej), over all (i, j)
+    pi, pj = E[:, None, :], E[None, :, :]
+    offs = np.stack([pi + pj, pi - pj, -pi + pj, -pi - pj], axis=0)  # (4, d, d, d)
+    zh = (z[:, None, None, None, :] + offs[None]).reshape(-1, d)
+    fh = np.asarray(f(zh), dtype=float).reshape(B, 4, d, d)
+    hess = (fh[:, 0] - fh[:, 1] - fh[:, 2] + fh[:, 3]) / (4 * eps * eps)
+    hess = 0.5 * (hess + np.swapaxes(hess, 1, 2))
+    return val, grad, hess
+
+
+class Cost:
+    """Base class of trajectory costs (see module docstring).
+
+    Attributes
+    ----------
+    state_dim, action_dim : int
+    horizon : int or None
+        N, when the cost depends on it (time-varying weights).
+    """
+
+    state_dim: int
+    action_dim: int
+    horizon: int | None = None
+    fd_eps: float = 1e-4
+
+    # -- values -------------------------------------------------------------------------------
+    def running(self, x: np.ndarray, u: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Running cost l(x_t, u_t, t): (B, n), (B, m), (B,) -> (B,)."""
+        raise NotImplementedError
+
+    def terminal(self, x: np.ndarray) -> np.ndarray:
+        """Terminal cost l_N(x_N): (B, n) -> (B,). Zero unless overridden."""
+        return np.zeros(np.atleast_2d(x).shape[0])
+
+    def total(self, x: np.ndarray, u: np.ndarray) -> np.ndarray | float:
+        """Total cost of trajectories: x (..., T+1, n), u (..., T, m) -> (...) (float if unbatched)."""
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float)
+        lead = x.shape[:-2]
+        T = u.shape[-2]
+        xs = x[..., :T, :].reshape(-1, x.shape[-1])
+        us = u.reshape(-1, u.shape[-1])
+        ts = np.broadcast_to(np.arange(T), lead + (T,)).reshape(-1)
+        run = self.running(xs, us, ts).reshape(lead + (T,)).sum(axis=-1)
+        fin = self.terminal(x[..., T, :].reshape(-1, x.shape[-1])).reshape(lead)
+        out = run + fin
+        return float(out) if out.ndim == 0 else out
+
+    # -- derivatives (finite differences unless overridden) -------------------------------------
+    def running_derivatives(self, x: np.ndarray, u: np.ndarray, t: np.ndarray) -> RunningDerivatives:
+        """Derivatives of :meth:`running` at B points (see :class:`RunningDerivatives`)."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        u = np.atleast_2d(np.asarray(u, dtype=float))
+        t = np.broadcast_to(np.asarray(t), (x.shape[0],))
+        n, m = x.shape[1], u.shape[1]
+        z = np.concatenate([x, u], axis=1)
+
+        def f(zz):
+            # perturbed points come point-major, so each point's time index is repeated
+            k = zz.shape[0] // x.shape[0]
+            return self.running(zz[:, :n], zz[:, n:], np.repeat(t, k))
+
+        l, g, H = fd_gradient_hessian(f, z, eps=self.fd_eps)
+        return RunningDerivatives(l, g[:, :n], g[:, n:], H[:, :n, :n], H[:, n:, n:], H[:, n:, :n])
+
+    def terminal_derivatives(self, x: np.ndarray) -> TerminalDerivatives:
+        """Derivatives of :meth:`terminal` at B points (see :class:`TerminalDerivatives`)."""
+        l, g, H = fd_gradient_hessian(self.terminal, np.atleast_2d(x), eps=self.fd_eps)
+        return TerminalDerivatives(l, g, H)

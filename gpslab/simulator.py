@@ -1,0 +1,179 @@
+"""The simulator protocol that environments implement and optimisers consume.
+
+An environment that iLQR, DDP, the planners or MDGPS can drive exposes its simulator through
+the attributes and methods of :class:`Simulator` (on ``env.unwrapped``). Derivatives of the
+dynamics then come from the simulator itself, by central finite differences batched over all
+time steps and perturbations at once (thesis 3.1), unless the environment also provides
+analytic ones (``dynamics_jacobians`` / ``dynamics_hessians``).
+
+Shapes follow the project convention: states ``x`` (B, n), controls ``u`` (B, m), batches lead.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from gpslab.costs import Cost
+
+__all__ = [
+    "Simulator",
+    "as_simulator",
+    "fd_jacobians",
+    "fd_hessians",
+    "linearize",
+]
+
+
+@runtime_checkable
+class Simulator(Protocol):
+    """Model-free access to an environment's simulator.
+
+    Attributes
+    ----------
+    state_dim, action_dim : int
+        n and m, the sizes of the full simulator state and of the control.
+    dt : float
+        Seconds of simulated time per :meth:`step_state` call (the control period).
+    action_low, action_high : ndarray (m,)
+        Control limits in the units ``step_state`` takes (not normalised).
+    cost : gpslab.costs.Cost
+        The task's cost; the env's reward is ``-cost`` (one definition for both).
+
+    Optional methods, used when present: ``dynamics_jacobians(x, u) -> (A (B,n,n), B (B,n,m))``,
+    ``dynamics_hessians(x, u) -> (f_xx (B,n,n,n), f_uu (B,n,m,m), f_ux (B,n,m,n))`` and
+    ``state_from_observation(obs (..., obs_dim)) -> x (..., n)``.
+    """
+
+    state_dim: int
+    action_dim: int
+    dt: float
+    action_low: np.ndarray
+    action_high: np.ndarray
+    cost: Cost
+
+    def get_state(self) -> np.ndarray:
+        """Return a copy of the full simulator state, shape (n,)."""
+
+    def set_state(self, state: np.ndarray) -> None:
+        """Set the full simulator state from shape (n,)."""
+
+    def step_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Batched one-step transition x' = f(x, u): (B, n), (B, m) -> (B, n).
+
+        Must not change the env's own state. Controls outside the limits are clipped as the
+        env would clip them.
+        """
+
+    def state_difference(self, x1: np.ndarray, x0: np.ndarray) -> np.ndarray:
+        """``x1 - x0`` in the state's tangent space (angles wrapped to [-pi, pi)), shape (..., n)."""
+
+
+def as_simulator(env: Any) -> Simulator:
+    """Return the object implementing :class:`Simulator` behind ``env``.
+
+    Accepts a simulator, a Gymnasium env (wrappers are looked through via ``unwrapped``) or an
+    env id string (made with ``gymnasium.make``). Raises ``TypeError`` naming what is missing;
+    an environment gpslab did not define can be driven through
+    :class:`gpslab.algos.adapters.SimulatorAdapter`.
+    """
+    if isinstance(env, str):
+        import gymnasium
+
+        import gpslab  # noqa: F401  (registers the gpslab/ ids)
+
+        env = gymnasium.make(env)
+    sim = env.unwrapped if hasattr(env, "unwrapped") else env
+    missing = [a for a in ("state_dim", "action_dim", "dt", "action_low", "action_high", "cost",
+                           "get_state", "set_state", "step_state", "state_difference")
+               if not hasattr(sim, a)]
+    if missing:
+        raise TypeError(
+            f"{type(sim).__name__} does not expose the gpslab simulator interface (missing: "
+            f"{', '.join(missing)}); wrap it in gpslab.algos.adapters.SimulatorAdapter"
+        )
+    return sim
+
+
+def _diff(sim_or_diff, a, b):
+    if sim_or_diff is None:
+        return a - b
+    if callable(sim_or_diff):
+        return sim_or_diff(a, b)
+    return sim_or_diff.state_difference(a, b)
+
+
+def fd_jacobians(step, x: np.ndarray, u: np.ndarray, *, eps: float | np.ndarray = 1e-5,
+                 diff=None) -> tuple[np.ndarray, np.ndarray]:
+    """Central finite-difference Jacobians of a batched transition (thesis 3.1).
+
+    Parameters
+    ----------
+    step : callable (B, n), (B, m) -> (B, n)
+        Batched transition, e.g. ``sim.step_state``. Called once, on a batch of
+        ``T * 2 * (n + m)`` perturbed points: no per-step Python loop.
+    x : (T, n), u : (T, m)
+        Linearisation points.
+    eps : float or (n + m,) array
+        Perturbation size per coordinate (state first, then control).
+    diff : callable (a, b) -> a - b, optional
+        State difference (e.g. ``sim.state_difference``) so wrapped angles difference correctly.
+
+    Returns
+    -------
+    A : (T, n, n), B : (T, n, m) with ``f(x + dx, u + du) ~ f(x, u) + A dx + B du``.
+    """
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    u = np.atleast_2d(np.asarray(u, dtype=float))
+    T, n = x.shape
+    m = u.shape[1]
+    d = n + m
+    h = np.broadcast_to(np.asarray(eps, dtype=float), (d,))
+    z = np.concatenate([x, u], axis=1)
+    E = np.diag(h)
+    Z = np.concatenate([z[:, None, :] + E[None], z[:, None, :] - E[None]], axis=1)  # (T, 2d, d)
+    Z = Z.reshape(T * 2 * d, d)
+    out = np.asarray(step(Z[:, :n], Z[:, n:]), dtype=float).reshape(T, 2, d, n)
+    J = _diff(diff, out[:, 0], out[:, 1]) / (2.0 * h[None, :, None])  # (T, d, n): d f / d z_j
+    J = np.swapaxes(J, 1, 2)  # (T, n, d)
+    return J[:, :, :n].copy(), J[:, :, n:].copy()
+
+
+def fd_hessians(step, x: np.ndarray, u: np.ndarray, *, eps: float | np.ndarray = 1e-4,
+                diff=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Second derivatives of a batched transition by central differences of :func:`fd_jacobians`.
+
+    Returns ``f_xx`` (T, n, n, n), ``f_uu`` (T, n, m, m), ``f_ux`` (T, n, m, n), where
+    ``f_xx[t, i]`` is the Hessian of component i of f with respect to x. Used by DDP (thesis
+    2.3, eq. 3.11-3.13); costs ``T * 4 * (n + m)**2`` transitions in one batch.
+    """
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    u = np.atleast_2d(np.asarray(u, dtype=float))
+    T, n = x.shape
+    m = u.shape[1]
+    d = n + m
+    h = np.broadcast_to(np.asarray(eps, dtype=float), (d,))
+    z = np.concatenate([x, u], axis=1)
+    E = np.diag(h)
+    Z = np.concatenate([z[:, None, :] + E[None], z[:, None, :] - E[None]], axis=1).reshape(-1, d)
+    # Jacobian of f at each perturbed point (first-order step an order smaller than eps).
+    A, B = fd_jacobians(step, Z[:, :n], Z[:, n:], eps=h * 1e-1, diff=diff)
+    J = np.concatenate([A, B], axis=2).reshape(T, 2, d, n, d)  # [t, sign, j, i, k] = df_i/dz_k
+    H = (J[:, 0] - J[:, 1]) / (2.0 * h[None, :, None, None])  # [t, j, i, k] = d2 f_i / dz_j dz_k
+    H = np.transpose(H, (0, 2, 1, 3))  # (T, n, d, d)
+    H = 0.5 * (H + np.swapaxes(H, -1, -2))
+    return H[:, :, :n, :n].copy(), H[:, :, n:, n:].copy(), H[:, :, n:, :n].copy()
+
+
+def linearize(sim: Simulator, x: np.ndarray, u: np.ndarray, *, eps: float | np.ndarray = 1e-5
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Jacobians ``A`` (T, n, n), ``B`` (T, n, m) of ``sim`` at (x (T, n), u (T, m)).
+
+    Analytic when the simulator provides ``dynamics_jacobians``, central finite differences
+    from ``step_state`` otherwise.
+    """
+    if hasattr(sim, "dynamics_jacobians"):
+        return sim.dynamics_jacobians(np.atleast_2d(x), np.atleast_2d(u))
+    return fd_jacobians(sim.step_state, x, u, eps=eps, diff=sim.state_difference)

@@ -1,0 +1,1 @@
+"""Command-line entry points of gpslab (thin: parse config, build, run, save)."""
