@@ -171,9 +171,12 @@ def linearize(sim: Simulator, x: np.ndarray, u: np.ndarray, *, eps: float | np.n
               ) -> tuple[np.ndarray, np.ndarray]:
     """Jacobians ``A`` (T, n, n), ``B`` (T, n, m) of ``sim`` at (x (T, n), u (T, m)).
 
-    Analytic when the simulator provides ``dynamics_jacobians``, central finite differences
-    from ``step_state`` otherwise.
+    Analytic when the simulator provides ``dynamics_jacobians`` (and it does not raise
+    ``NotImplementedError``), central finite differences from ``step_state`` otherwise.
     """
     if hasattr(sim, "dynamics_jacobians"):
-        return sim.dynamics_jacobians(np.atleast_2d(x), np.atleast_2d(u))
+        try:
+            return sim.dynamics_jacobians(np.atleast_2d(x), np.atleast_2d(u))
+        except NotImplementedError:  # e.g. an integrator without analytic derivatives
+            pass
     return fd_jacobians(sim.step_state, x, u, eps=eps, diff=sim.state_difference)

@@ -1,0 +1,65 @@
+"""State/control trajectories exchanged by planners, iLQR, TVLQR and (later) MDGPS."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from gpslab.validation import as_array
+
+__all__ = ["Trajectory"]
+
+
+@dataclass
+class Trajectory:
+    """A discrete trajectory at a fixed step.
+
+    Attributes
+    ----------
+    x : (T+1, n)  states x_0 .. x_T
+    u : (T, m)    controls u_0 .. u_{T-1} (u_t is held from x_t to x_{t+1})
+    dt : float    seconds per step
+    info : dict   free-form JSON-serialisable details (planner name, cost, seed, ...)
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    dt: float
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.x = as_array("x", self.x, ndim=2)
+        self.u = as_array("u", self.u, ndim=2)
+        if self.x.shape[0] != self.u.shape[0] + 1:
+            raise ValueError(f"x must have one more row than u, got x {self.x.shape}, u {self.u.shape}")
+        self.dt = float(self.dt)
+
+    @property
+    def horizon(self) -> int:
+        """Number of control steps T."""
+        return self.u.shape[0]
+
+    def replay(self, sim) -> np.ndarray:
+        """States (T+1, n) from replaying ``u`` open loop from ``x[0]`` through ``sim.step_state``."""
+        xs = np.empty_like(self.x)
+        xs[0] = self.x[0]
+        for t in range(self.horizon):  # sequential by nature
+            xs[t + 1] = sim.step_state(xs[t][None], self.u[t][None])[0]
+        return xs
+
+    def save(self, path):
+        """Write as a pickle-free gpslab file (see :mod:`gpslab.serialization`); return the path."""
+        from gpslab.serialization import save_arrays
+
+        return save_arrays(path, {"x": self.x, "u": self.u}, kind="Trajectory",
+                           metadata={"dt": self.dt, "info": self.info})
+
+    @classmethod
+    def load(cls, path) -> Trajectory:
+        """Read a file written by :meth:`save`."""
+        from gpslab.serialization import load_arrays
+
+        arrays, meta = load_arrays(path, kind="Trajectory")
+        return cls(arrays["x"], arrays["u"], meta["dt"], meta.get("info", {}))
