@@ -1,0 +1,2 @@
+# iLQR starts from zero torque.
+kind: zeros

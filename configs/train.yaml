@@ -1,0 +1,35 @@
+# Primary config of `gps-train`. Pick an experiment with `experiment=<name>` (files in
+# experiment/); any value can be overridden on the command line, e.g. `algo.horizon=179`.
+# Multirun (`-m`) sweeps run in parallel through the joblib launcher and write summary.csv.
+defaults:
+  - env: pendulum_track_state
+  - algo: ilqr
+  - init: zeros
+  - _self_
+  - experiment: track_state_final
+  - override hydra/launcher: joblib
+
+name: ${hydra:runtime.choices.experiment}
+seed: 0              # seeds env reset, planners and the algorithm: same seed, same run
+progress_bar: false
+verbose: 1
+output:
+  save_policy: true
+  plots: true
+  video: false       # mp4 of the closed-loop rollout (needs render_mode rgb_array support)
+  video_steps: null  # default: the whole episode
+analysis: null       # experiment-specific post-processing (e.g. energy_passive)
+
+hydra:
+  run:
+    dir: outputs/${name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/${name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:job.num}
+  launcher:
+    n_jobs: -1       # one job per core
+  callbacks:
+    summary:
+      _target_: gpslab.scripts.callbacks.SweepSummary
+  job:
+    chdir: false

@@ -1,0 +1,239 @@
+"""``gps-train``: run one experiment (or a Hydra multirun sweep) and write its outputs.
+
+Usage::
+
+    gps-train                                   # experiment 2: final-cost swing-up, N = 137
+    gps-train experiment=track_state            # any file of configs/experiment/
+    gps-train experiment=track_state algo.horizon=300 env.kwargs.max_torque=8
+    gps-train -m experiment=track_state_final algo.horizon=78,137,179   # parallel sweep
+    gps-train --cfg job                         # print the composed config and exit
+
+Each run writes to its Hydra run folder (``outputs/<experiment>/<time>/``): the saved policy
+(``policy.safetensors``, pickle-free), ``progress.csv`` and TensorBoard logs, ``summary.json``
+(final cost, final state error, iterations, env steps, wall time), phase/control/cost plots
+for pendulum tasks and, with ``output.video=true``, an mp4 of the closed-loop rollout.
+A multirun also writes ``summary.csv`` (one row per job) in the sweep folder.
+
+The script is thin: compose config -> make env -> build initialisation -> construct the
+algorithm -> ``learn`` -> save and plot. Every value is checked before any work starts.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger("gps-train")
+
+#: algorithm name in ``algo.name`` -> "module:Class"
+ALGORITHMS = {
+    "ilqr": "gpslab.algos.ilqr:ILQR",
+}
+
+#: keys of ``init`` per kind (besides ``kind``)
+PLANNER_KINDS = ("rrt", "sst")
+
+
+class ConfigError(ValueError):
+    """A configuration value or key is wrong; raised before any work starts."""
+
+
+def _resolve(spec: str):
+    module, _, name = spec.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _check_kwargs(where: str, target, kwargs: dict[str, Any], reserved=()) -> None:
+    """Fail with the list of valid keys when ``kwargs`` has one that ``target`` does not take."""
+    params = inspect.signature(target).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()) and where == "env.kwargs":
+        return  # env constructors forward **kwargs to their base; they validate themselves
+    valid = [n for n, p in params.items()
+             if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD) and n not in reserved]
+    bad = sorted(set(kwargs) - set(valid))
+    if bad:
+        raise ConfigError(f"unknown key(s) {bad} in {where}; valid keys: {sorted(valid)}")
+
+
+def make_env(cfg: DictConfig, **overrides):
+    """``gymnasium.make(cfg.env.id, **cfg.env.kwargs, **overrides)``; bad values raise ValueError."""
+    import gymnasium
+
+    import gpslab  # noqa: F401  (registers the env ids)
+
+    kwargs = OmegaConf.to_container(cfg.env.get("kwargs", {}), resolve=True) or {}
+    kwargs.update(overrides)
+    if cfg.env.id not in gymnasium.registry:
+        raise ConfigError(f"env.id {cfg.env.id!r} is not a registered Gymnasium id")
+    try:
+        return gymnasium.make(cfg.env.id, **kwargs)
+    except TypeError as exc:  # an unknown kwarg
+        raise ConfigError(f"env.kwargs rejected by {cfg.env.id}: {exc}") from exc
+
+
+def build_init(cfg: DictConfig, env) -> dict[str, Any]:
+    """Translate the ``init`` config group into the algorithm's ``init``/``init_value`` kwargs.
+
+    ``zeros`` and ``constant`` are control sequences; ``rrt``/``sst`` run a kinodynamic planner
+    (:func:`gpslab.algos.planners.plan`) seeded by ``cfg.seed`` and return its trajectory.
+    """
+    init = OmegaConf.to_container(cfg.init, resolve=True)
+    kind = init.pop("kind", None)
+    if kind == "zeros":
+        return {"init": "zeros"}
+    if kind == "constant":
+        return {"init": "constant", "init_value": float(init.pop("value", 2.0))}
+    if kind in PLANNER_KINDS:
+        from gpslab.algos.planners import plan
+
+        _check_kwargs("init", plan, init, reserved=("env", "planner", "seed"))
+        t0 = time.perf_counter()
+        traj = plan(env, planner=kind, seed=int(cfg.seed), **init)
+        log.info("%s planner: %d steps in %.2f s", kind.upper(), traj.horizon,
+                 time.perf_counter() - t0)
+        return {"init": traj}
+    raise ConfigError(f"init.kind must be one of ['zeros', 'constant', 'rrt', 'sst'], got {kind!r}")
+
+
+def _final_error(env, x_final: np.ndarray) -> dict[str, float]:
+    sim = env.unwrapped
+    goal = getattr(sim, "goal", None)
+    if goal is None or np.shape(goal) != np.shape(x_final):
+        return {}
+    err = np.abs(sim.state_difference(np.asarray(x_final), np.asarray(goal)))
+    out = {"final_state_error": float(np.linalg.norm(err))}
+    if err.shape == (2,):
+        out.update(final_angle_error=float(err[0]), final_velocity_error=float(err[1]))
+    return out
+
+
+def closed_loop_rollout(env, policy, seed: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """Run ``policy.predict`` in ``env`` from its reset state; return states, controls, return."""
+    obs, info = env.reset(seed=seed)
+    xs, us, ret = [env.unwrapped.get_state()], [], 0.0
+    state, start = None, np.ones((1,), dtype=bool)
+    while True:
+        action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+        start = np.zeros((1,), dtype=bool)
+        obs, r, terminated, truncated, info = env.step(action)
+        xs.append(env.unwrapped.get_state())
+        us.append(np.asarray(action, dtype=float).reshape(-1))
+        ret += float(r)
+        if terminated or truncated:
+            return np.array(xs), np.array(us), ret
+
+
+def _energy_passive(env, x_final: np.ndarray, run_dir: Path, plots: bool) -> dict[str, Any]:
+    """After the energy task: let the pendulum swing with zero torque for one period of the
+    goal-energy orbit (bounded by the time to reach upright) and report how close it gets."""
+    sim = env.unwrapped
+    p = sim.physics
+    # the separatrix orbit has an infinite period; one small-oscillation period 2 pi sqrt(l/g)
+    # plus the time the orbit needs from the bottom is a generous bound: use 2 * 2 pi sqrt(l/g)
+    steps = int(np.ceil(2 * 2 * np.pi * np.sqrt(p.l / max(p.g, 1e-9)) / sim.dt))
+    xs = [np.asarray(x_final, dtype=float)]
+    for _ in range(steps):
+        xs.append(sim.step_state(xs[-1], [0.0]))
+    xs = np.array(xs)
+    d = np.abs(sim.state_difference(xs, np.broadcast_to(sim.goal, xs.shape)))
+    dist = d[:, 0] + 0.1 * d[:, 1]
+    i = int(np.argmin(dist))
+    res = {"passive_steps": steps, "passive_min_angle_error": float(d[i, 0]),
+           "passive_velocity_at_min": float(d[i, 1]), "passive_time_to_min_s": float(i * sim.dt),
+           "final_energy_error": float(p.energy(x_final[None])[0] - sim.cost.target_energy)}
+    if plots:
+        from gpslab.plots import phase_plot
+
+        phase_plot(xs, start=xs[0], goal=sim.goal, path=run_dir / "passive_phase.png",
+                   title="passive swing after reaching the goal energy", label="passive (u = 0)")
+    return res
+
+
+ANALYSES = {"energy_passive": _energy_passive}
+
+
+def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
+    """Run the experiment described by ``cfg``, writing outputs to ``run_dir``; return the summary."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
+    name = algo_cfg.pop("name", None)
+    if name not in ALGORITHMS:
+        raise ConfigError(f"algo.name must be one of {sorted(ALGORITHMS)}, got {name!r}")
+    if cfg.get("analysis") is not None and cfg.analysis not in ANALYSES:
+        raise ConfigError(f"analysis must be null or one of {sorted(ANALYSES)}, got {cfg.analysis!r}")
+    algo_cls = _resolve(ALGORITHMS[name])
+    _check_kwargs("algo", algo_cls, algo_cfg, reserved=("env", "init", "init_value", "seed",
+                                                          "verbose", "log_dir"))
+    seed = int(cfg.seed)
+    env = make_env(cfg)
+    init_kwargs = build_init(cfg, env)
+    algo = algo_cls(env, seed=seed, verbose=int(cfg.verbose), log_dir=str(run_dir),
+                    **init_kwargs, **algo_cfg)
+
+    t0 = time.perf_counter()
+    algo.learn(progress_bar=bool(cfg.progress_bar))
+    wall = time.perf_counter() - t0
+
+    summary: dict[str, Any] = {
+        "experiment": cfg.get("name"), "env_id": cfg.env.id, "algo": name, "seed": seed,
+        "horizon": int(algo.u_bar.shape[0]), "final_cost": float(algo.cost),
+        "initial_cost": float(algo.history[0]["cost"]) if algo.history else None,
+        "iterations": len(algo.history) - 1 if algo.history else 0,
+        "converged": bool(algo.converged), "env_steps": int(algo.num_timesteps),
+        "wall_time_s": round(wall, 4),
+    }
+    summary.update(_final_error(env, algo.x_bar[-1]))
+    xs_cl, us_cl, ret = closed_loop_rollout(env, algo, seed)
+    summary["closed_loop_cost"] = -ret
+    summary.update({f"closed_loop_{k}": v for k, v in _final_error(env, xs_cl[-1]).items()})
+
+    if cfg.output.save_policy:
+        summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))
+    sim = env.unwrapped
+    if cfg.output.plots and sim.state_dim == 2:
+        from gpslab.plots import control_plot, cost_plot, phase_plot
+
+        title = f"{cfg.get('name')}  N = {summary['horizon']}  J = {summary['final_cost']:.4g}"
+        phase_plot(algo.x_bar, algo.x_init, goal=getattr(sim, "goal", None),
+                   path=run_dir / "phase.png", title=title)
+        control_plot(algo.u_bar, algo.u_init, dt=sim.dt, limits=(sim.action_low, sim.action_high),
+                     path=run_dir / "controls.png", title=title)
+        cost_plot([h["cost"] for h in algo.history], path=run_dir / "cost.png", title=title)
+    if cfg.get("analysis"):
+        summary.update(ANALYSES[cfg.analysis](env, algo.x_bar[-1], run_dir, bool(cfg.output.plots)))
+    if cfg.output.video:
+        import gymnasium
+
+        from gpslab.envs.rendering import record_video
+
+        venv = gymnasium.make(cfg.env.id, render_mode="rgb_array",
+                              **OmegaConf.to_container(cfg.env.kwargs, resolve=True))
+        summary["video_path"] = str(record_video(venv, algo, run_dir / "rollout.mp4", seed=seed,
+                                                 steps=cfg.output.get("video_steps")))
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    log.info("final cost %.6g after %d iterations (%.2f s); outputs in %s",
+             summary["final_cost"], summary["iterations"], wall, run_dir)
+    return summary
+
+
+@hydra.main(version_base="1.3", config_path="pkg://gpslab.configs", config_name="train")
+def main(cfg: DictConfig) -> float:
+    """Console entry point (``gps-train``); returns the final cost (for Hydra sweepers)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    summary = run(cfg, HydraConfig.get().runtime.output_dir)
+    return summary["final_cost"]
+
+
+if __name__ == "__main__":
+    main()
