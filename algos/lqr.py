@@ -351,9 +351,8 @@ def is_detectable(Q, A, *, continuous: bool = False, tol: float = 1e-8) -> bool:
     return _pbh_bad_modes(A.T, Q, continuous, tol).size == 0
 
 
-def _check_infinite(A, B, Q, R, continuous: bool):
-    A, B, n, m = _system(A, B)
-    Q, R = _weights(Q, R, n, m)
+def _check_pbh(A, B, Q, continuous: bool) -> None:
+    """Raise ``ValueError`` unless (A, B) is stabilisable and (Q, A) detectable."""
     region = "Re(lambda) >= 0" if continuous else "|lambda| >= 1"
     bad = _pbh_bad_modes(A, B, continuous, 1e-8)
     if bad.size:
@@ -363,6 +362,12 @@ def _check_infinite(A, B, Q, R, continuous: bool):
     if bad.size:
         raise ValueError(f"(Q, A) is not detectable: eigenvalue(s) {np.round(bad, 6)} of A "
                          f"with {region} are not penalised by Q (PBH test)")
+
+
+def _check_infinite(A, B, Q, R, continuous: bool):
+    A, B, n, m = _system(A, B)
+    Q, R = _weights(Q, R, n, m)
+    _check_pbh(A, B, Q, continuous)
     return A, B, Q, R
 
 
@@ -393,10 +398,12 @@ def value_iteration_lqr(A, B, Q, R, *, P0=None, tol: float = 1e-12,
     -------
     SteadyStateLQR with ``K`` (m, n), ``P`` (n, n) and ``n_iter``, the iterations to convergence.
     """
-    A, B, Q, R = _check_infinite(A, B, Q, R, continuous=False)
+    A, B, n, m = _system(A, B)
+    Q, R = _weights(Q, R, n, m)
     P = Q.copy() if P0 is None else check_psd("P0", as_array("P0", P0, shape=Q.shape))
     tol = check_positive("tol", tol)
     max_iter = check_horizon("max_iter", max_iter)
+    _check_pbh(A, B, Q, continuous=False)
     for it in range(1, max_iter + 1):
         K = _dare_gain(A, B, R, P)
         Acl = A + B @ K
@@ -617,7 +624,7 @@ def _step(step: Callable, x: np.ndarray, u: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class StateTrackingPolicy:
     """``u = u* + K (x - x*)``, the state-tracking LQR policy of thesis eq. 2.28.
 
@@ -672,13 +679,13 @@ def track_state_lqr(dynamics, x_star, u_star, Q, R, *, state_difference=None,
     if np.max(np.abs(residual)) > fixed_point_tol:
         raise ValueError(f"x_star is not a fixed point for u_star: f(x*, u*) - x* = {residual} "
                          f"(max {np.max(np.abs(residual)):.3g} > fixed_point_tol="
-                         f"{fixed_point_tol:.3g}); no constant control holds it there")
+                         f"{fixed_point_tol:.3g}); u_star does not hold the system at x_star")
     A, B = fd_jacobians(step, x_star[None], u_star[None], eps=fd_eps, diff=diff)
     sol = infinite_horizon_lqr(A[0], B[0], Q, R)
-    return StateTrackingPolicy(sol.K, x_star, u_star, sol.P, A[0], B[0], diff)
+    return StateTrackingPolicy(sol.K, x_star.copy(), u_star.copy(), sol.P, A[0], B[0], diff)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class TrajectoryTrackingPolicy:
     """``u_t = u*_t + k_t + K_t (x - x*_t)``, the time-varying tracking policy (2.2.5).
 
@@ -766,8 +773,8 @@ def track_trajectory_lqr(dynamics, x_star, u_star, Q, R, Q_N=None, *, state_diff
     A, B = fd_jacobians(step, x_star[:-1], u_star, eps=fd_eps, diff=diff)
     Az, Bz, Qz, QNz = _augment(A, B, defects, Q, Q_N)
     Kz, Pz = _riccati(Az, Bz, Qz, R, QNz)
-    return TrajectoryTrackingPolicy(Kz[:, :, :n].copy(), Kz[:, :, n].copy(), x_star, u_star,
-                                    Pz, defects, diff)
+    return TrajectoryTrackingPolicy(Kz[:, :, :n].copy(), Kz[:, :, n].copy(), x_star.copy(),
+                                    u_star.copy(), Pz, defects, diff)
 
 
 def _convexify(M: np.ndarray, floor: float) -> np.ndarray:
@@ -800,7 +807,9 @@ def iterative_lq(dynamics, x0, u_init, cost: Cost, *, alpha: float = 0.5, max_it
     proximity term vanishes with its gradient at a fixed point, so fixed points are those of
     the original problem. Where the expanded cost is still not convex, the penalty on each
     step's deviations is raised further (the thesis's last remark) until its quadratic model
-    ``[[Q_t, S_t^T], [S_t, R_t]]`` has eigenvalues >= ``min_eig``.
+    ``[[Q_t, S_t^T], [S_t, R_t]]`` has eigenvalues >= ``min_eig``. Note that the proximity
+    term is in squared state/control units while J is in cost units: choose alpha with the
+    cost's scale in mind (a cost with small curvature needs a small alpha to move at all).
     There is no line search or regularisation schedule (see the iLQR module for those), and
     the last iterate is returned even if the cost went up.
 
@@ -819,6 +828,11 @@ def iterative_lq(dynamics, x0, u_init, cost: Cost, *, alpha: float = 0.5, max_it
     IterativeLQResult (trajectory, gains, per-iteration costs, converged flag).
     """
     step, diff = _resolve_dynamics(dynamics, state_difference)
+    missing = [a for a in ("total", "running_derivatives", "terminal_derivatives")
+               if not hasattr(cost, a)]
+    if missing:
+        raise TypeError(f"cost must be a gpslab.costs.Cost (missing {', '.join(missing)}), "
+                        f"got {type(cost).__name__}")
     x0 = as_array("x0", x0, ndim=1)
     n = x0.size
     u = as_array("u_init", u_init, ndim=2).copy()
