@@ -428,6 +428,21 @@ class PendulumEnv(gymnasium.Env):
         """Analytic second derivatives (semi-implicit Euler only); see :meth:`PendulumPhysics.hessians`."""
         return self.physics.hessians(np.atleast_2d(x), np.atleast_2d(u).reshape(-1, 1))
 
+    def native_step(self):
+        """Compiled one-step transition (:class:`gpslab.simulator.NativeStep`) of this physics.
+
+        Lets optimisers compile whole rollouts (iLQR's forward pass); gives the states of
+        :meth:`step_state` (same clipping and wrapping). Compiled with numba on first use and
+        cached on disk.
+        """
+        from gpslab.simulator import NativeStep
+
+        step, diff = _native_kernels()
+        p = self.physics
+        params = np.array([p.m, p.l, p.b, p.g, p.dt, p.max_speed, p.max_torque,
+                           float(p.integrator == "rk4")])
+        return NativeStep(step.ctypes, diff.ctypes, params)
+
     @staticmethod
     def state_from_observation(obs) -> np.ndarray:
         """(..., 3) observations [cos, sin, thd] -> (..., 2) states (theta, theta_dot)."""
@@ -472,10 +487,71 @@ class PendulumEnv(gymnasium.Env):
                 "terminal_cost": terminal}
         return self.observation(), -(running + terminal), False, truncated, info
 
+    def trajectory_metrics(self, x: np.ndarray, u: np.ndarray) -> dict[str, float]:
+        """Task metrics of a trajectory x (T+1, 2), u (T, 1): here the final state error.
+
+        ``final_angle_error`` (rad, wrapped) and ``final_velocity_error`` (rad/s) are absolute
+        differences to ``goal``; ``final_state_error`` is their Euclidean norm.
+        """
+        err = np.abs(self.state_difference(np.asarray(x)[-1], self.goal))
+        return {"final_state_error": float(np.hypot(*err)), "final_angle_error": float(err[0]),
+                "final_velocity_error": float(err[1])}
+
     def render(self):
         if self.render_mode != "rgb_array":
             return None
         return _draw_pendulum(self._x[0], self.goal[0], self.physics.max_torque)
+
+
+_NATIVE = None
+
+
+def _native_kernels():
+    """numba cfuncs (step, difference) of :class:`PendulumPhysics`, made once per process.
+
+    Same operations in the same order as :meth:`PendulumPhysics.step` and
+    :meth:`PendulumEnv.state_difference`; params = (m, l, b, g, dt, max_speed, max_torque, rk4).
+    """
+    global _NATIVE
+    if _NATIVE is not None:
+        return _NATIVE
+    from numba import carray, cfunc, types
+
+    ptr = types.CPointer(types.float64)
+    sig = types.void(ptr, ptr, ptr, ptr)
+
+    @cfunc(sig, cache=True)
+    def _pendulum_step(xp, up, pp, outp):
+        x, u, p, out = carray(xp, 2), carray(up, 1), carray(pp, 8), carray(outp, 2)
+        m, l, b, g, dt, max_speed, max_torque = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+        inertia = m * l**2
+        th, thd = x[0], x[1]
+        tau = min(max(u[0], -max_torque), max_torque)
+        if p[7] == 0.0:
+            thd_new = thd + dt * ((tau - b * thd - m * g * l * np.sin(th)) / inertia)
+            th_new = th + dt * thd_new
+        else:
+            k1t = thd
+            k1v = (tau - b * thd - m * g * l * np.sin(th)) / inertia
+            a2, v2 = th + 0.5 * dt * k1t, thd + 0.5 * dt * k1v
+            k2t, k2v = v2, (tau - b * v2 - m * g * l * np.sin(a2)) / inertia
+            a3, v3 = th + 0.5 * dt * k2t, thd + 0.5 * dt * k2v
+            k3t, k3v = v3, (tau - b * v3 - m * g * l * np.sin(a3)) / inertia
+            a4, v4 = th + dt * k3t, thd + dt * k3v
+            k4t, k4v = v4, (tau - b * v4 - m * g * l * np.sin(a4)) / inertia
+            th_new = th + dt / 6.0 * (k1t + 2 * k2t + 2 * k3t + k4t)
+            thd_new = thd + dt / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        out[1] = min(max(thd_new, -max_speed), max_speed)
+        out[0] = (th_new + np.pi) % (2.0 * np.pi) - np.pi
+
+    @cfunc(sig, cache=True)
+    def _pendulum_difference(ap, bp, pp, outp):
+        a, b, out = carray(ap, 2), carray(bp, 2), carray(outp, 2)
+        out[0] = (a[0] - b[0] + np.pi) % (2.0 * np.pi) - np.pi
+        out[1] = a[1] - b[1]
+
+    _NATIVE = (_pendulum_step, _pendulum_difference)
+    return _NATIVE
 
 
 def _draw_pendulum(theta: float, goal_theta: float, _max_torque: float, size: int = 256) -> np.ndarray:
@@ -530,6 +606,46 @@ class PendulumEnergyEnv(PendulumEnv):
         return EnergyCost(physics=self.physics, goal=self.goal, horizon=self.horizon,
                           **self._cost_kwargs)
 
+    def trajectory_metrics(self, x, u):
+        """Final state error (see base class) plus ``final_energy_error`` (J), E(x_N) - E(goal)."""
+        out = super().trajectory_metrics(x, u)
+        out["final_energy_error"] = float(self.physics.energy(np.asarray(x)[-1:])[0]
+                                          - self.cost.target_energy)
+        return out
+
+    def orbit_period(self, energy: float) -> float:
+        """Period (s) of the passive motion at mechanical ``energy`` (J); inf on the separatrix.
+
+        Below the upright energy the pendulum oscillates with amplitude th0
+        (``T = 4 sqrt(I / (m g l)) K(sin^2(th0/2))``); above it, it rotates
+        (``T = 2 sqrt(I / (m g l)) K(1/k^2) / k`` with ``k^2 = (E + m g l) / (2 m g l)``).
+        """
+        from scipy.special import ellipk
+
+        p = self.physics
+        mgl = p.m * p.g * p.l
+        if mgl == 0:
+            return float("inf")
+        k2 = (energy + mgl) / (2 * mgl)  # sin^2(th0 / 2) for oscillations
+        w = np.sqrt(mgl / p.inertia)
+        if k2 <= 0:
+            return 2 * np.pi / w
+        if np.isclose(k2, 1.0, rtol=0, atol=1e-12):
+            return float("inf")
+        if k2 < 1:
+            return float(4 / w * ellipk(k2))
+        return float(2 / w * ellipk(1 / k2) / np.sqrt(k2))
+
+    def goal_manifold(self, num: int = 400) -> np.ndarray:
+        """Points (K, 2) of the goal-energy level set {E(x) = E(goal)} for phase plots (NaN-split)."""
+        p = self.physics
+        th = np.linspace(-np.pi, np.pi, num)
+        v2 = 2 * (self.cost.target_energy + p.m * p.g * p.l * np.cos(th)) / p.inertia
+        v = np.sqrt(np.clip(v2, 0, None))
+        v[v2 < 0] = np.nan
+        return np.concatenate([np.column_stack([th, v]), [[np.nan, np.nan]],
+                               np.column_stack([th, -v])])
+
 
 class PendulumCustomBehaviorEnv(PendulumEnv):
     """Swing within |theta| <= theta_band at speed |theta_dot| ~ speed (thesis 3.5.5).
@@ -544,3 +660,18 @@ class PendulumCustomBehaviorEnv(PendulumEnv):
 
     def _make_cost(self):
         return CustomBehaviorCost(horizon=self.horizon, dt=self.dt, **self._cost_kwargs)
+
+    def trajectory_metrics(self, x, u):
+        """Behaviour metrics over the second half of the trajectory (the cost ramps with t/N).
+
+        ``in_band_fraction``: share of states with |theta| <= theta_band; ``speed_error``:
+        mean | |theta_dot| - speed | (rad/s). There is no goal state, so no final state error.
+        """
+        x = np.asarray(x)[len(x) // 2:]
+        c = self.cost
+        return {"in_band_fraction": float(np.mean(np.abs(wrap_angle(x[:, 0])) <= c.theta_band)),
+                "speed_error": float(np.mean(np.abs(np.abs(x[:, 1]) - c.speed)))}
+
+    def behavior_region(self) -> tuple[float, float]:
+        """(theta_band, speed): the target rectangle |theta| <= band, |theta_dot| = speed."""
+        return self.cost.theta_band, self.cost.speed

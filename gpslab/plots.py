@@ -55,15 +55,21 @@ def _finish(fig, path, own) -> Path | None:
 def phase_plot(x: np.ndarray, x_init: np.ndarray | None = None, *, start=None, goal=None,
                ax=None, path: str | os.PathLike | None = None, title: str | None = None,
                label: str = "optimised", init_label: str = "initial",
-               extra: Sequence[tuple[np.ndarray, str]] = ()) -> Path | None:
+               extra: Sequence[tuple[np.ndarray, str]] = (),
+               band: tuple[float, float] | None = None) -> Path | None:
     """Phase plot theta (rad, [-pi, pi)) vs theta-dot (rad/s) of pendulum trajectories.
 
     ``x`` (T+1, 2) is drawn solid, ``x_init`` (T'+1, 2) dashed, ``extra`` as (x, label)
-    dotted; ``start`` is marked '+', ``goal`` '*' (default: x[0] and none). Returns the path
-    written, if any.
+    dotted; ``start`` is marked '+', ``goal`` '*' (default: x[0] and none); ``band``
+    (theta_band, speed) draws the target rectangle of the custom-behaviour task. Returns the
+    path written, if any.
     """
     fig, ax, own = _figure(ax, path)
     x = np.asarray(x, dtype=float)
+    if band is not None:
+        b, s = band
+        ax.plot([-b, b, b, -b, -b], [s, s, -s, -s, s], "-", color="tab:green", lw=1.0,
+                alpha=0.8, label="target behaviour")
     if x_init is not None:
         xi = np.asarray(x_init, dtype=float)
         ax.plot(*break_at_wrap(xi[:, 0], xi[:, 1]), "--", color="tab:orange", lw=1.2,

@@ -104,16 +104,10 @@ def build_init(cfg: DictConfig, env) -> dict[str, Any]:
     raise ConfigError(f"init.kind must be one of ['zeros', 'constant', 'rrt', 'sst'], got {kind!r}")
 
 
-def _final_error(env, x_final: np.ndarray) -> dict[str, float]:
-    sim = env.unwrapped
-    goal = getattr(sim, "goal", None)
-    if goal is None or np.shape(goal) != np.shape(x_final):
-        return {}
-    err = np.abs(sim.state_difference(np.asarray(x_final), np.asarray(goal)))
-    out = {"final_state_error": float(np.linalg.norm(err))}
-    if err.shape == (2,):
-        out.update(final_angle_error=float(err[0]), final_velocity_error=float(err[1]))
-    return out
+def task_metrics(env, x: np.ndarray, u: np.ndarray) -> dict[str, float]:
+    """The env's own ``trajectory_metrics(x, u)`` (final state error, behaviour scores), if any."""
+    fn = getattr(env.unwrapped, "trajectory_metrics", None)
+    return dict(fn(np.asarray(x), np.asarray(u))) if fn is not None else {}
 
 
 def closed_loop_rollout(env, policy, seed: int) -> tuple[np.ndarray, np.ndarray, float]:
@@ -132,29 +126,31 @@ def closed_loop_rollout(env, policy, seed: int) -> tuple[np.ndarray, np.ndarray,
             return np.array(xs), np.array(us), ret
 
 
-def _energy_passive(env, x_final: np.ndarray, run_dir: Path, plots: bool) -> dict[str, Any]:
-    """After the energy task: let the pendulum swing with zero torque for one period of the
-    goal-energy orbit (bounded by the time to reach upright) and report how close it gets."""
+def _energy_passive(env, x_final: np.ndarray, run_dir: Path, plots: bool,
+                    max_seconds: float = 20.0) -> dict[str, Any]:
+    """After the energy task (3.5.4): let the pendulum swing with zero torque for one period of
+    the orbit it is on (capped at ``max_seconds``: near the goal energy the period grows without
+    bound) and report its closest approach to upright."""
     sim = env.unwrapped
-    p = sim.physics
-    # the separatrix orbit has an infinite period; one small-oscillation period 2 pi sqrt(l/g)
-    # plus the time the orbit needs from the bottom is a generous bound: use 2 * 2 pi sqrt(l/g)
-    steps = int(np.ceil(2 * 2 * np.pi * np.sqrt(p.l / max(p.g, 1e-9)) / sim.dt))
+    energy = float(sim.physics.energy(np.asarray(x_final)[None])[0])
+    period = sim.orbit_period(energy)
+    steps = int(np.ceil(min(period, max_seconds) / sim.dt))
     xs = [np.asarray(x_final, dtype=float)]
-    for _ in range(steps):
+    for _ in range(steps):  # sequential by nature; a few hundred scalar steps
         xs.append(sim.step_state(xs[-1], [0.0]))
     xs = np.array(xs)
     d = np.abs(sim.state_difference(xs, np.broadcast_to(sim.goal, xs.shape)))
-    dist = d[:, 0] + 0.1 * d[:, 1]
-    i = int(np.argmin(dist))
-    res = {"passive_steps": steps, "passive_min_angle_error": float(d[i, 0]),
-           "passive_velocity_at_min": float(d[i, 1]), "passive_time_to_min_s": float(i * sim.dt),
-           "final_energy_error": float(p.energy(x_final[None])[0] - sim.cost.target_energy)}
+    i = int(np.argmin(d[:, 0]))
+    res = {"orbit_period_s": period, "passive_steps": steps,
+           "passive_min_angle_error": float(d[i, 0]), "passive_velocity_at_min": float(d[i, 1]),
+           "passive_time_to_min_s": float(i * sim.dt),
+           "reaches_upright_within_period": bool(d[i, 0] < 0.05)}
     if plots:
         from gpslab.plots import phase_plot
 
         phase_plot(xs, start=xs[0], goal=sim.goal, path=run_dir / "passive_phase.png",
-                   title="passive swing after reaching the goal energy", label="passive (u = 0)")
+                   extra=[(sim.goal_manifold(), "goal energy")],
+                   title=f"passive swing for one period ({period:.2f} s)", label="passive (u = 0)")
     return res
 
 
@@ -192,10 +188,10 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         "converged": bool(algo.converged), "env_steps": int(algo.num_timesteps),
         "wall_time_s": round(wall, 4),
     }
-    summary.update(_final_error(env, algo.x_bar[-1]))
+    summary.update(task_metrics(env, algo.x_bar, algo.u_bar))
     xs_cl, us_cl, ret = closed_loop_rollout(env, algo, seed)
     summary["closed_loop_cost"] = -ret
-    summary.update({f"closed_loop_{k}": v for k, v in _final_error(env, xs_cl[-1]).items()})
+    summary.update({f"closed_loop_{k}": v for k, v in task_metrics(env, xs_cl, us_cl).items()})
 
     if cfg.output.save_policy:
         summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))
@@ -204,8 +200,10 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         from gpslab.plots import control_plot, cost_plot, phase_plot
 
         title = f"{cfg.get('name')}  N = {summary['horizon']}  J = {summary['final_cost']:.4g}"
-        phase_plot(algo.x_bar, algo.x_init, goal=getattr(sim, "goal", None),
-                   path=run_dir / "phase.png", title=title)
+        band = sim.behavior_region() if hasattr(sim, "behavior_region") else None
+        extra = [(sim.goal_manifold(), "goal energy")] if hasattr(sim, "goal_manifold") else []
+        phase_plot(algo.x_bar, algo.x_init, goal=None if band else getattr(sim, "goal", None),
+                   band=band, extra=extra, path=run_dir / "phase.png", title=title)
         control_plot(algo.u_bar, algo.u_init, dt=sim.dt, limits=(sim.action_low, sim.action_high),
                      path=run_dir / "controls.png", title=title)
         cost_plot([h["cost"] for h in algo.history], path=run_dir / "cost.png", title=title)

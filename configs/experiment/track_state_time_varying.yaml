@@ -8,4 +8,4 @@ env:
     cost: time_varying
     max_torque: 5.0
 algo:
-  horizon: 179
+  horizon: 137

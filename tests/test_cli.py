@@ -1,0 +1,87 @@
+"""gps-train end to end: default experiment, outputs, config validation, multirun sweep."""
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_module
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+EXPERIMENTS = sorted(p.stem for p in (CONFIGS / "experiment").glob("*.yaml"))
+
+
+def gps_train(*args, cwd=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "gpslab.scripts.train", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_composes(experiment):
+    with initialize_config_module(config_module="gpslab.configs", version_base="1.3"):
+        cfg = compose("train", overrides=[f"experiment={experiment}"])
+    assert cfg.algo.name == "ilqr"
+    assert cfg.env.kwargs.horizon == cfg.algo.horizon  # the episode follows the horizon
+    assert cfg.init.kind in ("zeros", "constant", "rrt", "sst")
+
+
+def test_default_run_writes_outputs_and_reaches_upright(tmp_path):
+    run_dir = tmp_path / "run"
+    res = gps_train(f"hydra.run.dir={run_dir}", "verbose=0")
+    assert res.returncode == 0, res.stderr[-3000:]
+    for name in ("policy.safetensors", "summary.json", "progress.csv", "phase.png",
+                 "controls.png", "cost.png"):
+        assert (run_dir / name).stat().st_size > 0, name
+    s = json.loads((run_dir / "summary.json").read_text())
+    assert s["experiment"] == "track_state_final" and s["horizon"] == 137
+    assert s["final_cost"] < s["initial_cost"]
+    assert s["final_angle_error"] < 0.05 and s["final_velocity_error"] < 0.1
+    # the saved policy reproduces the closed-loop rollout in this (fresh) process
+    import gymnasium
+
+    from gpslab.algos import ILQR
+
+    env = gymnasium.make("gpslab/Pendulum-track-state-v0", cost="final_only", horizon=137,
+                         max_torque=5.0)
+    model = ILQR.load(run_dir / "policy.safetensors")
+    obs, _ = env.reset(seed=0)
+    state, ret = None, 0.0
+    for _ in range(137):
+        action, state = model.predict(obs, state=state)
+        assert np.all(np.abs(action) <= 5.0)
+        obs, r, _, trunc, _ = env.step(action)
+        ret += r
+    assert trunc and -ret == pytest.approx(s["closed_loop_cost"], rel=1e-6)
+
+
+@pytest.mark.parametrize("override,needle", [
+    ("algo.bogus=1", "bogus"),
+    ("algo.max_iter=0", "max_iter"),
+    ("env.kwargs.dt=-0.01", "dt"),
+    ("init.kind=magic", "init.kind"),
+    ("algo.name=nope", "algo.name"),
+    ("algo.control_limits=soft", "control_limits"),
+])
+def test_bad_config_fails_before_any_work(tmp_path, override, needle):
+    run_dir = tmp_path / "run"
+    res = gps_train(f"hydra.run.dir={run_dir}", override)
+    assert res.returncode != 0
+    assert needle in res.stderr + res.stdout
+    assert not (run_dir / "policy.safetensors").exists()
+
+
+@pytest.mark.slow
+def test_horizon_sweep_runs_in_parallel_and_writes_summary(tmp_path):
+    sweep = tmp_path / "sweep"
+    res = gps_train("-m", "experiment=track_state_final", "algo.horizon=78,137",
+                    f"hydra.sweep.dir={sweep}", "verbose=0", "output.plots=false",
+                    "hydra.launcher.n_jobs=2")
+    assert res.returncode == 0, res.stderr[-3000:]
+    rows = list(csv.DictReader((sweep / "summary.csv").open()))
+    assert sorted(int(r["horizon"]) for r in rows) == [78, 137]
+    by_h = {int(r["horizon"]): r for r in rows}
+    assert float(by_h[137]["final_angle_error"]) < 0.05
+    assert all(float(r["final_cost"]) <= float(r["initial_cost"]) for r in rows)
