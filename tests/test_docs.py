@@ -1,0 +1,30 @@
+"""Examples in docstrings and the demo scripts run and say what they claim."""
+
+import doctest
+import re
+
+import pytest
+
+
+@pytest.mark.parametrize("module", ["gpslab.algos.lqr"])
+def test_module_doctests(module):
+    import importlib
+
+    mod = importlib.import_module(module)
+    result = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0
+
+
+def test_lqr_demo_reproduces_reference_gains(tmp_path, capsys):
+    from gpslab.scripts.lqr_demo import main
+
+    assert main(["--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    disc, cont = (re.findall(r"\[([^\]]+)\]", line)[0].split()
+                  for line in out.splitlines()[:2])
+    # FACTS: semi-implicit Euler DARE gain [19.363, 6.154]; CARE gain [19.671, 6.352]
+    assert [round(abs(float(v)), 3) for v in disc] == [19.363, 6.154]
+    assert [round(abs(float(v)), 3) for v in cont] == [19.671, 6.352]
+    assert (tmp_path / "lqr_upright.png").stat().st_size > 5000
+    err = float(re.search(r"\|e_theta\| = ([0-9.e+-]+)", out).group(1))
+    assert err < 1e-3
