@@ -80,27 +80,31 @@ def make_env(cfg: DictConfig, **overrides):
         raise ConfigError(f"env.kwargs rejected by {cfg.env.id}: {exc}") from exc
 
 
-def build_init(cfg: DictConfig, env) -> dict[str, Any]:
+def build_init(cfg: DictConfig, env) -> tuple[dict[str, Any], int | None]:
     """Translate the ``init`` config group into the algorithm's ``init``/``init_value`` kwargs.
 
     ``zeros`` and ``constant`` are control sequences; ``rrt``/``sst`` run a kinodynamic planner
-    (:func:`gpslab.algos.planners.plan`) seeded by ``cfg.seed`` and return its trajectory.
+    (:func:`gpslab.algos.planners.plan`) from the env's reset state, seeded by ``cfg.seed``.
+    Returns the kwargs and the horizon the plan imposes (None for control sequences): with
+    ``init.horizon: null`` the planner chooses N, as in thesis 3.5.3.
     """
     init = OmegaConf.to_container(cfg.init, resolve=True)
     kind = init.pop("kind", None)
     if kind == "zeros":
-        return {"init": "zeros"}
+        return {"init": "zeros"}, None
     if kind == "constant":
-        return {"init": "constant", "init_value": float(init.pop("value", 2.0))}
+        return {"init": "constant", "init_value": float(init.pop("value", 2.0))}, None
     if kind in PLANNER_KINDS:
         from gpslab.algos.planners import plan
 
         _check_kwargs("init", plan, init, reserved=("env", "planner", "seed"))
+        env.reset(seed=int(cfg.seed))
         t0 = time.perf_counter()
         traj = plan(env, planner=kind, seed=int(cfg.seed), **init)
+        traj.info["planning_time_s"] = round(time.perf_counter() - t0, 4)
         log.info("%s planner: %d steps in %.2f s", kind.upper(), traj.horizon,
-                 time.perf_counter() - t0)
-        return {"init": traj}
+                 traj.info["planning_time_s"])
+        return {"init": traj}, traj.horizon
     raise ConfigError(f"init.kind must be one of ['zeros', 'constant', 'rrt', 'sst'], got {kind!r}")
 
 
@@ -172,7 +176,11 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                                                           "verbose", "log_dir"))
     seed = int(cfg.seed)
     env = make_env(cfg)
-    init_kwargs = build_init(cfg, env)
+    init_kwargs, plan_horizon = build_init(cfg, env)
+    if plan_horizon is not None and plan_horizon != algo_cfg.get("horizon"):
+        # the planner chose N: the episode (and time-varying cost weights) follow it
+        algo_cfg["horizon"] = plan_horizon
+        env = make_env(cfg, horizon=plan_horizon)
     algo = algo_cls(env, seed=seed, verbose=int(cfg.verbose), log_dir=str(run_dir),
                     **init_kwargs, **algo_cfg)
 
@@ -193,6 +201,11 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     summary["closed_loop_cost"] = -ret
     summary.update({f"closed_loop_{k}": v for k, v in task_metrics(env, xs_cl, us_cl).items()})
 
+    plan = init_kwargs["init"]
+    if hasattr(plan, "info") and hasattr(plan, "save"):  # a planner's Trajectory
+        summary["plan_cost"] = float(env.unwrapped.cost.total(plan.x, plan.u))
+        summary["planning_time_s"] = plan.info.get("planning_time_s")
+        summary["plan_path"] = str(plan.save(run_dir / "plan.safetensors"))
     if cfg.output.save_policy:
         summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))
     sim = env.unwrapped
