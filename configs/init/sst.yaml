@@ -10,3 +10,5 @@ goal_bias: 0.05
 min_duration: 1          # steps a sampled control is held
 max_duration: 20
 horizon: null
+selection_radius: null     # SST best-near radius; null: 2 * goal_tolerance
+pruning_radius: null       # SST witness radius; null: goal_tolerance / 2
