@@ -1,0 +1,664 @@
+"""SUPERball six-bar tensegrity: parameters, topology and the MuJoCo model built from them.
+
+The model is built in code with :class:`mujoco.MjSpec` from one frozen dataclass,
+:class:`SuperballParams`, and can be exported as MJCF (:meth:`SuperballModel.export_xml`) to open
+in MuJoCo's viewer (``python -m mujoco.viewer --mjcf=superball.xml``).
+
+Geometry (the standard six-bar / expanded octahedron): three pairs of parallel rods, one pair
+along each world axis, the rods of a pair ``pair_spacing`` apart (default half a rod length).
+Rod ``i`` has ends (nodes) ``2i`` and ``2i + 1``; rods 0, 1 lie along x (offset in z), 2, 3 along
+y (offset in x) and 4, 5 along z (offset in y). Each node is joined by cables to its four nearest
+nodes on non-parallel rods (ideal length ``sqrt(3/8) L``, 1.031 m for L = 1.684 m); its parallel
+partner's end is nearer (``pair_spacing``) but is not a cable. The 24 cables partition into the 8
+*closed* triangular faces; the other 12 faces of the icosahedron are *open* (two cables and the
+gap between parallel rod ends).
+
+Cables pull and never push. Every cable is a spatial tendon between two end-cap sites and a
+``general`` tendon actuator with an affine bias and ``forcerange="-max_tension 0"``:
+``force = k * r - k * l - c * ldot`` clamped to ``[-max_tension, 0]`` (negative = pulling), i.e.
+tension ``= clip(k (l - r) + c ldot, 0, max_tension)``, where ``l`` is the cable length, ``r`` its
+rest length. An actuated cable keeps ``r`` in its activation (``dyntype="integrator"``, control =
+rest-length velocity in m/s limited to ``+-motor_speed``, ``actrange`` = the rest-length range):
+the activation *is* the motor position. A passive cable has gain 0 and ``r`` fixed in its bias.
+``passive_cable="tendon"`` instead models passive cables as tendons with a dead-band spring
+(``springlength="0 r"``) and tendon damping; that damping also acts on a slack cable, which is
+why the actuator form (damping only through the clamped tension) is the default.
+
+Actuation follows SUPERball v1: two opposite closed faces are all-passive; the other six closed
+faces form the *belt*, and the 12 cables between belt faces and the open faces of the belt are
+actuated (each belt face has 2 actuated cables and 1 passive). ``all_actuated=True`` actuates all
+24 cables (SUPERball v2).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import os
+from dataclasses import dataclass
+from functools import cached_property
+
+import mujoco
+import numpy as np
+
+from gpslab.validation import check_positive
+
+__all__ = ["SuperballParams", "Topology", "SuperballModel", "ideal_nodes"]
+
+_REST_CACHE: dict[SuperballParams, tuple[np.ndarray, np.ndarray]] = {}
+
+
+@dataclass(frozen=True)
+class SuperballParams:
+    """Physical and numerical parameters of the SUPERball model (SI units).
+
+    Defaults follow the published SUPERball v1 / NTRT models; see ``docs/superball.md``.
+
+    Attributes
+    ----------
+    rod_length : m, end-cap to end-cap (cable attachment points on the rod axis).
+    rod_radius : m, capsule radius (collision and inertia).
+    rod_mass : kg per rod (uniform capsule).
+    pair_spacing : m, distance between parallel rods; ``None`` means ``rod_length / 2``.
+    active_stiffness, passive_stiffness : N/m.
+    active_pretension, passive_pretension : N, tension at the ideal cable length; sets the
+        nominal rest length ``r0 = l_ideal - pretension / stiffness``.
+    cable_damping : N s/m, on every cable (acts only through the pull-only tension).
+    max_tension : N, largest cable tension (actuator force limit).
+    motor_speed : m/s, largest rest-length rate of an actuated cable.
+    rest_length_range : (min, max) m, rest-length range of actuated cables.
+    all_actuated : actuate all 24 cables (SUPERball v2) instead of the 12-cable belt.
+    passive_cable : ``"actuator"`` (pull-only spring-damper, default) or ``"tendon"`` (dead-band
+        tendon spring + tendon damping).
+    friction : sliding friction coefficient, rod-ground and rod-rod.
+    timestep : s, physics step.
+    rod_collisions : rods collide with each other as well as with the ground.
+    imu : add accelerometers (one per rod centre); costs a little physics time.
+    """
+
+    rod_length: float = 1.684
+    rod_radius: float = 0.031
+    rod_mass: float = 3.5
+    pair_spacing: float | None = None
+    active_stiffness: float = 3150.0
+    active_pretension: float = 126.0
+    passive_stiffness: float = 1000.0
+    passive_pretension: float = 40.0
+    cable_damping: float = 50.0
+    max_tension: float = 2500.0
+    motor_speed: float = 0.25
+    rest_length_range: tuple[float, float] = (0.6, 1.0)
+    all_actuated: bool = False
+    passive_cable: str = "actuator"
+    friction: float = 1.0
+    timestep: float = 0.002
+    rod_collisions: bool = True
+    imu: bool = True
+
+    def __post_init__(self):
+        for name in ("rod_length", "rod_radius", "rod_mass", "active_stiffness",
+                     "passive_stiffness", "max_tension", "motor_speed", "timestep"):
+            check_positive(name, getattr(self, name))
+        for name in ("active_pretension", "passive_pretension", "cable_damping", "friction"):
+            check_positive(name, getattr(self, name), allow_zero=True)
+        if self.pair_spacing is not None:
+            check_positive("pair_spacing", self.pair_spacing)
+        lo, hi = (float(v) for v in self.rest_length_range)
+        if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo < hi):
+            raise ValueError(f"rest_length_range must be (min, max) with 0 < min < max, "
+                             f"got {self.rest_length_range!r}")
+        object.__setattr__(self, "rest_length_range", (lo, hi))
+        if self.passive_cable not in ("actuator", "tendon"):
+            raise ValueError(
+                f"passive_cable must be 'actuator' or 'tendon', got {self.passive_cable!r}")
+        if 2 * self.rod_radius >= self.spacing:
+            raise ValueError(f"rod_radius {self.rod_radius!r} too large for the pair spacing")
+        if not lo <= self.active_rest_length <= hi:
+            raise ValueError(
+                f"rest_length_range {self.rest_length_range!r} must contain the nominal active "
+                f"rest length {self.active_rest_length:.4f} m (set by active_pretension)")
+
+    @property
+    def spacing(self) -> float:
+        """m, distance between parallel rods."""
+        return self.rod_length / 2 if self.pair_spacing is None else float(self.pair_spacing)
+
+    @property
+    def ideal_cable_length(self) -> float:
+        """m, cable length in the ideal geometry (all cables equal)."""
+        L, s = self.rod_length, self.spacing
+        return float(np.sqrt((L / 2 - s / 2) ** 2 + (L / 2) ** 2 + (s / 2) ** 2))
+
+    @property
+    def active_rest_length(self) -> float:
+        """m, nominal rest length of an actuated cable."""
+        return self.ideal_cable_length - self.active_pretension / self.active_stiffness
+
+    @property
+    def passive_rest_length(self) -> float:
+        """m, rest length of a passive cable."""
+        return self.ideal_cable_length - self.passive_pretension / self.passive_stiffness
+
+    def replace(self, **changes) -> SuperballParams:
+        """A copy with some fields changed (validated)."""
+        return dataclasses.replace(self, **changes)
+
+
+def ideal_nodes(rod_length: float = 1.684, spacing: float | None = None) -> np.ndarray:
+    """Node (rod end) positions of the ideal six-bar, centred at the origin: (12, 3) in m.
+
+    Rod ``i`` runs from node ``2i`` to node ``2i + 1``; rods ``2k, 2k+1`` are parallel to axis
+    ``k`` and offset by ``+-spacing / 2`` along axis ``(k + 2) % 3``.
+    """
+    L = float(rod_length)
+    s = L / 2 if spacing is None else float(spacing)
+    P = np.zeros((12, 3))
+    for k in range(3):
+        off = (k + 2) % 3
+        for j, sgn in enumerate((1.0, -1.0)):
+            i = 2 * k + j
+            P[2 * i, k], P[2 * i + 1, k] = -L / 2, L / 2
+            P[2 * i, off] = P[2 * i + 1, off] = sgn * s / 2
+    return P
+
+
+@dataclass(frozen=True)
+class Topology:
+    """Combinatorics of the six-bar (index arrays; nodes are rod ends, see :func:`ideal_nodes`).
+
+    Attributes
+    ----------
+    rods : (6, 2) node indices of each rod.
+    cables : (24, 2) node indices of each cable.
+    triangles : (20, 3) node indices of the icosahedron faces; rows 0-7 are the closed faces
+        (three cables), rows 8-19 the open ones (two cables and a parallel-rod gap).
+    face_cables : (8, 3) cable indices of each closed face.
+    passive_faces : (2,) the two opposite all-passive closed faces.
+    belt_faces : (6,) the other closed faces, in rolling order around the belt axis.
+    belt_cycle : (12,) triangle indices of the belt strip (closed and open faces alternating),
+        each sharing an actuated cable with the next, in the positive sense about ``belt_axis``.
+    actuated : (24,) bool, which cables are actuated in SUPERball v1.
+    belt_axis : (3,) unit vector from passive face 1 to passive face 0 in the ideal geometry.
+    """
+
+    rods: np.ndarray
+    cables: np.ndarray
+    triangles: np.ndarray
+    face_cables: np.ndarray
+    passive_faces: np.ndarray
+    belt_faces: np.ndarray
+    belt_cycle: np.ndarray
+    actuated: np.ndarray
+    belt_axis: np.ndarray
+
+    @staticmethod
+    def build(nodes: np.ndarray) -> Topology:
+        """Derive the topology from ideal node positions (12, 3)."""
+        rods = np.arange(12).reshape(6, 2)
+        rod_of = np.repeat(np.arange(6), 2)
+        partner_rod = rod_of ^ 1  # rods 2k and 2k+1 are parallel
+        D = np.linalg.norm(nodes[:, None] - nodes[None], axis=-1)
+        cables = set()
+        for i in range(12):
+            cand = [j for j in range(12) if rod_of[j] not in (rod_of[i], partner_rod[i])]
+            for j in sorted(cand, key=lambda j: D[i, j])[:4]:
+                cables.add((min(i, j), max(i, j)))
+        cables = np.array(sorted(cables))
+        if len(cables) != 24:
+            raise RuntimeError(f"six-bar topology: expected 24 cables, found {len(cables)}")
+        gaps = set()
+        for i in range(12):  # the parallel partner's nearer end
+            j = min((j for j in range(12) if rod_of[j] == partner_rod[i]), key=lambda j: D[i, j])
+            gaps.add((min(i, j), max(i, j)))
+        cable_set = {tuple(c) for c in cables}
+        edges = cable_set | gaps
+        closed, open_ = [], []
+        for tri in itertools.combinations(range(12), 3):
+            es = [(tri[0], tri[1]), (tri[0], tri[2]), (tri[1], tri[2])]
+            if all(e in edges for e in es):
+                (closed if all(e in cable_set for e in es) else open_).append(tri)
+        if len(closed) != 8 or len(open_) != 12:
+            raise RuntimeError(f"six-bar topology: {len(closed)} closed / {len(open_)} open faces")
+        triangles = np.array(closed + open_)
+        cable_index = {tuple(c): k for k, c in enumerate(cables)}
+
+        def tri_cables(tri):
+            es = [(tri[0], tri[1]), (tri[0], tri[2]), (tri[1], tri[2])]
+            return [cable_index[e] for e in es if e in cable_index]
+
+        face_cables = np.array([tri_cables(t) for t in closed])
+        if sorted(face_cables.ravel().tolist()) != list(range(24)):
+            raise RuntimeError("six-bar topology: closed faces do not partition the cables")
+        # passive faces: the opposite pair whose centroid direction is nearest (1, 1, 1)
+        cent = nodes[triangles].mean(axis=1)
+        f0 = int(np.argmax(cent[:8] @ np.ones(3)))
+        f1 = int(np.argmin(np.linalg.norm(cent[:8] + cent[f0], axis=1)))
+        passive_faces = np.array([f0, f1])
+        axis = cent[f0] - cent[f1]
+        axis /= np.linalg.norm(axis)
+        cable_open = {}
+        for t in range(8, 20):
+            for c in tri_cables(triangles[t]):
+                cable_open[c] = t
+        cap_open = {cable_open[c] for f in passive_faces for c in face_cables[f]}
+        actuated = np.zeros(24, dtype=bool)
+        for f in range(8):
+            if f in passive_faces:
+                continue
+            for c in face_cables[f]:
+                actuated[c] = cable_open[c] not in cap_open
+        if actuated.sum() != 12:
+            raise RuntimeError(f"six-bar topology: {actuated.sum()} actuated belt cables, not 12")
+        # belt strip: triangles touching actuated cables, ordered by azimuth about the axis
+        strip = sorted({t for t in range(8, 20) for c in tri_cables(triangles[t]) if actuated[c]}
+                       | {f for f in range(8) if f not in passive_faces})
+        e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(axis, e1)
+        az = np.array([np.arctan2(cent[t] @ e2, cent[t] @ e1) for t in strip])
+        belt_cycle = np.array(strip)[np.argsort(az)]
+        if len(belt_cycle) != 12:
+            raise RuntimeError("six-bar topology: belt strip is not 12 faces")
+        belt_faces = np.array([t for t in belt_cycle if t < 8])
+        return Topology(rods, cables, triangles, face_cables, passive_faces, belt_faces,
+                        belt_cycle, actuated, axis)
+
+    def triangle_cables(self, t: int) -> list[int]:
+        """Cable indices on the edges of triangle ``t`` (3 for closed, 2 for open faces)."""
+        tri = self.triangles[t]
+        es = {(min(a, b), max(a, b)) for a, b in itertools.combinations(tri, 2)}
+        return [k for k, c in enumerate(self.cables) if (int(c[0]), int(c[1])) in es]
+
+
+_AXIS_QUAT = {  # body frame z -> rod direction (world axis k)
+    0: np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0]),
+    1: np.array([np.cos(np.pi / 4), -np.sin(np.pi / 4), 0.0, 0.0]),
+    2: np.array([1.0, 0.0, 0.0, 0.0]),
+}
+
+
+class SuperballModel:
+    """The SUPERball MuJoCo model: spec, compiled ``MjModel``, topology and index maps.
+
+    Parameters
+    ----------
+    params : SuperballParams, optional
+
+    Attributes
+    ----------
+    params, topology, nodes (12, 3) ideal node positions (m, centred at the origin)
+    spec : mujoco.MjSpec, model : mujoco.MjModel
+    cable_actuated : (24,) bool, which cables are motor-driven in this model
+    active_cables : (m,) cable indices of the actuated cables, in actuator order 0..m-1
+    cable_actuator : (24,) actuator id of each cable (``passive_cable="actuator"``) or -1
+    cable_tendon : (24,) tendon id of each cable
+    nominal_rest : (24,) m, nominal rest lengths of all cables
+    """
+
+    def __init__(self, params: SuperballParams | None = None):
+        self.params = SuperballParams() if params is None else params
+        p = self.params
+        self.nodes = ideal_nodes(p.rod_length, p.spacing)
+        self.topology = Topology.build(self.nodes)
+        self.cable_actuated = (np.ones(24, dtype=bool) if p.all_actuated
+                               else self.topology.actuated.copy())
+        self.active_cables = np.flatnonzero(self.cable_actuated)
+        self.nominal_rest = np.where(self.cable_actuated, p.active_rest_length,
+                                     p.passive_rest_length)
+        self.spec = self._build_spec()
+        self.model = self.spec.compile()
+        m = self.model
+        self.cable_tendon = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, f"cable{k}") for k in range(24)])
+        self.cable_actuator = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"cable{k}") for k in range(24)])
+        if not np.array_equal(self.cable_actuator[self.active_cables],
+                              np.arange(len(self.active_cables))):
+            raise RuntimeError("actuated cables must be actuators 0..m-1")
+        self.end_site = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"end{n}") for n in range(12)])
+        self.rod_body = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"rod{i}") for i in range(6)])
+        self.rod_geom = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"rod{i}") for i in range(6)])
+
+    # -- sizes ---------------------------------------------------------------------------------
+    @property
+    def n_active(self) -> int:
+        """Number of actuated cables m (12 for v1, 24 for v2)."""
+        return int(self.cable_actuated.sum())
+
+    @property
+    def total_mass(self) -> float:
+        """kg, sum of body masses."""
+        return float(self.model.body_mass.sum())
+
+    # -- building ------------------------------------------------------------------------------
+    def _build_spec(self) -> mujoco.MjSpec:
+        p = self.params
+        topo = self.topology
+        spec = mujoco.MjSpec()
+        spec.modelname = "superball"
+        spec.compiler.degree = False
+        opt = spec.option
+        opt.timestep = p.timestep
+        opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+        opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
+        opt.iterations = 50
+        opt.ls_iterations = 20
+        spec.visual.global_.offwidth = 1280
+        spec.visual.global_.offheight = 960
+        spec.visual.quality.shadowsize = 1024  # software EGL renders 4096 shadows slowly
+        spec.stat.extent = 2.0
+        spec.stat.center = [0.0, 0.0, 0.8]
+
+        # physics parameters live in these named default classes
+        main = spec.add_default("superball", spec.default)
+        rod = spec.add_default("rod", main)
+        rod.geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+        rod.geom.size = [p.rod_radius, p.rod_length / 2 - p.rod_radius, 0.0]
+        rod.geom.mass = p.rod_mass
+        rod.geom.friction = [p.friction, 0.005, 0.0001]
+        rod.geom.condim = 3
+        rod.geom.contype = 1
+        rod.geom.conaffinity = 1 if p.rod_collisions else 0  # the floor collides either way
+        rod.geom.rgba = [0.82, 0.62, 0.25, 1.0]
+        endcap = spec.add_default("endcap", main)
+        endcap.site.size = [1.3 * p.rod_radius, 0, 0]
+        endcap.site.rgba = [0.15, 0.15, 0.15, 1.0]
+        imu = spec.add_default("imu", main)
+        imu.site.size = [0.01, 0, 0]
+        imu.site.rgba = [0.1, 0.7, 0.1, 0.0]
+        cable = spec.add_default("cable", main)
+        cable.tendon.width = 0.006
+        act_cls = spec.add_default("active", cable)
+        act_cls.tendon.rgba = [0.85, 0.1, 0.1, 1.0]
+        ac = act_cls.actuator
+        ac.trntype = mujoco.mjtTrn.mjTRN_TENDON
+        ac.dyntype = mujoco.mjtDyn.mjDYN_INTEGRATOR
+        ac.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        ac.gainprm[0] = p.active_stiffness
+        ac.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        ac.biasprm[:3] = [0.0, -p.active_stiffness, -p.cable_damping]
+        ac.ctrllimited = 1
+        ac.ctrlrange = [-p.motor_speed, p.motor_speed]
+        ac.actlimited = 1
+        ac.actrange = list(p.rest_length_range)
+        ac.forcelimited = 1
+        ac.forcerange = [-p.max_tension, 0.0]
+        pas_cls = spec.add_default("passive", cable)
+        pas_cls.tendon.rgba = [0.3, 0.3, 0.75, 1.0]
+        pa = pas_cls.actuator
+        pa.trntype = mujoco.mjtTrn.mjTRN_TENDON
+        pa.dyntype = mujoco.mjtDyn.mjDYN_NONE
+        pa.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        pa.gainprm[0] = 0.0
+        pa.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        pa.biasprm[:3] = [p.passive_stiffness * p.passive_rest_length, -p.passive_stiffness,
+                          -p.cable_damping]
+        pa.ctrllimited = 0
+        pa.forcelimited = 1
+        pa.forcerange = [-p.max_tension, 0.0]
+        if p.passive_cable == "tendon":
+            pas_cls.tendon.stiffness = [p.passive_stiffness, 0.0, 0.0]
+            pas_cls.tendon.damping = [p.cable_damping, 0.0, 0.0]
+            pas_cls.tendon.springlength = [0.0, p.passive_rest_length]
+
+        # assets and scene
+        spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
+                         rgb1=[0.22, 0.27, 0.32], rgb2=[0.3, 0.35, 0.4])
+        mat = spec.add_material(name="grid", texrepeat=[1, 1], texuniform=True)
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+        spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=256, height=256,
+                         rgb1=[0.55, 0.7, 0.85], rgb2=[0.1, 0.15, 0.2])
+        wb = spec.worldbody
+        wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
+                    material="grid", friction=[p.friction, 0.005, 0.0001], condim=3,
+                    contype=1, conaffinity=1)
+        wb.add_light(name="sun", pos=[0, 0, 6], dir=[0, 0, -1],
+                     type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                     castshadow=True)
+        wb.add_camera(name="track", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+                      pos=[0.0, -5.0, 2.6], xyaxes=[1, 0, 0, 0, 0.45, 0.89])
+
+        # rods: body origin at the rod centre, body z along the rod (node 2i at -L/2)
+        lift = p.rod_length / 2 + p.rod_radius + 0.05
+        for i in range(6):
+            k = i // 2
+            a, b = self.nodes[2 * i], self.nodes[2 * i + 1]
+            body = wb.add_body(name=f"rod{i}", pos=(0.5 * (a + b) + [0, 0, lift]).tolist(),
+                               quat=_AXIS_QUAT[k].tolist())
+            body.add_freejoint(name=f"rod{i}")
+            body.add_geom(default=rod, name=f"rod{i}")
+            body.add_site(default=endcap, name=f"end{2 * i}", pos=[0, 0, -p.rod_length / 2])
+            body.add_site(default=endcap, name=f"end{2 * i + 1}", pos=[0, 0, p.rod_length / 2])
+            if p.imu:
+                body.add_site(default=imu, name=f"imu{i}")
+
+        # cables: actuated ones first so their actuators are 0..m-1
+        order = list(self.active_cables) + [k for k in range(24) if not self.cable_actuated[k]]
+        for k in range(24):
+            n0, n1 = topo.cables[k]
+            t = spec.add_tendon(default=act_cls if self.cable_actuated[k] else pas_cls,
+                                name=f"cable{k}")
+            t.wrap_site(f"end{n0}")
+            t.wrap_site(f"end{n1}")
+        for k in order:
+            if self.cable_actuated[k]:
+                spec.add_actuator(default=act_cls, name=f"cable{k}", target=f"cable{k}")
+            elif p.passive_cable == "actuator":
+                spec.add_actuator(default=pas_cls, name=f"cable{k}", target=f"cable{k}")
+
+        # sensors (motor positions are the actuator activations, data.act: no sensor reads them)
+        for n in range(12):
+            spec.add_sensor(name=f"end{n}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+                            objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"end{n}")
+        for n in range(12):
+            spec.add_sensor(name=f"end{n}_vel", type=mujoco.mjtSensor.mjSENS_FRAMELINVEL,
+                            objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"end{n}")
+        if p.imu:
+            for i in range(6):
+                spec.add_sensor(name=f"imu{i}_acc", type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
+                                objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"imu{i}")
+        for k in range(24):
+            spec.add_sensor(name=f"cable{k}_length", type=mujoco.mjtSensor.mjSENS_TENDONPOS,
+                            objtype=mujoco.mjtObj.mjOBJ_TENDON, objname=f"cable{k}")
+        for k in range(24):
+            if self.cable_actuated[k] or p.passive_cable == "actuator":
+                spec.add_sensor(name=f"cable{k}_force", type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
+                                objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname=f"cable{k}")
+        return spec
+
+    # -- sensor layout -------------------------------------------------------------------------
+    @cached_property
+    def sensor_slices(self) -> dict[str, slice]:
+        """Slices of ``data.sensordata`` by group: end_pos (36), end_vel (36), imu (18, if any),
+        cable_length (24), actuator_force (one per cable actuator)."""
+        m = self.model
+        groups: dict[str, list[int]] = {}
+        for s in range(m.nsensor):
+            name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, s)
+            key = ("end_pos" if name.endswith("_pos") else "end_vel" if name.endswith("_vel")
+                   else "imu" if name.endswith("_acc") else "cable_length"
+                   if name.endswith("_length") else "actuator_force")
+            adr, dim = int(m.sensor_adr[s]), int(m.sensor_dim[s])
+            groups.setdefault(key, []).extend(range(adr, adr + dim))
+        return {k: slice(v[0], v[-1] + 1) for k, v in groups.items()}
+
+    # -- cable tensions ------------------------------------------------------------------------
+    def cable_tensions(self, data: mujoco.MjData) -> np.ndarray:
+        """Tension of every cable, (24,) in N (>= 0 pulls), from the current ``data``.
+
+        The actuator force (and, for ``passive_cable="tendon"``, the tendon's spring and damping
+        force) along the cable, sign flipped so that pulling is positive.
+        """
+        m = self.model
+        out = np.zeros(24)
+        has = self.cable_actuator >= 0
+        out[has] = -data.actuator_force[self.cable_actuator[has]]
+        if self.params.passive_cable == "tendon":
+            tid = self.cable_tendon[~has]
+            length, vel = data.ten_length[tid], data.ten_velocity[tid]
+            lo = m.tendon_lengthspring[tid, 1]
+            out[~has] = (m.tendon_stiffness[tid] * np.maximum(length - lo, 0.0)
+                         + m.tendon_damping[tid] * vel)
+        return out
+
+    # -- resting poses -------------------------------------------------------------------------
+    def ideal_qpos_on_face(self, face: int) -> np.ndarray:
+        """``qpos`` (42,) of the ideal geometry resting on closed face ``face`` (0-7), the face's
+        nodes a hair above the floor."""
+        P = self.nodes
+        c = P[self.topology.triangles[face]].mean(axis=0)
+        R = _rotation_between(c / np.linalg.norm(c), np.array([0.0, 0.0, -1.0]))
+        Q = P @ R.T
+        Q[:, 2] -= Q[:, 2].min() - self.params.rod_radius - 0.002
+        qpos = np.zeros(42)
+        qR = _quat_from_matrix(R)
+        for i in range(6):
+            qpos[7 * i:7 * i + 3] = 0.5 * (Q[2 * i] + Q[2 * i + 1])
+            qpos[7 * i + 3:7 * i + 7] = _quat_mul(qR, _AXIS_QUAT[i // 2])
+        return qpos
+
+    def node_positions(self, qpos: np.ndarray) -> np.ndarray:
+        """Node positions (..., 12, 3) in m from ``qpos`` (..., 42)."""
+        from gpslab.envs.superball.rotations import quat_to_zaxis
+
+        q = np.asarray(qpos, dtype=float).reshape(qpos.shape[:-1] + (6, 7))
+        c = q[..., :3]
+        z = quat_to_zaxis(q[..., 3:])
+        half = 0.5 * self.params.rod_length
+        return np.stack([c - half * z, c + half * z], axis=-2).reshape(
+            qpos.shape[:-1] + (12, 3))
+
+    def rolling_direction(self, qpos: np.ndarray, face: int) -> np.ndarray:
+        """Unit horizontal direction (2,) the belt gait rolls in from closed face ``face``.
+
+        For a belt face: perpendicular to the horizontal projection of the belt axis (rolling
+        along the belt is rolling about it), on the side of the next belt face (the next closed
+        face of :attr:`Topology.belt_cycle`). A passive face is off the belt (the belt axis is
+        vertical there): the direction of its first corner from its centroid, a fixed choice.
+        """
+        topo = self.topology
+        P = self.node_positions(qpos)
+        if face in topo.passive_faces:  # belt axis is vertical here: pick a face corner
+            tri = P[topo.triangles[face]]
+            d = (tri[0] - tri.mean(0))[:2]
+        else:
+            cyc = list(topo.belt_cycle)
+            i = cyc.index(face)
+            nxt = cyc[(i + 2) % 12]
+            step = (P[topo.triangles[nxt]].mean(0) - P[topo.triangles[face]].mean(0))[:2]
+            ax = (P[topo.triangles[topo.passive_faces[0]]].mean(0)
+                  - P[topo.triangles[topo.passive_faces[1]]].mean(0))
+            d = np.array([ax[1], -ax[0]])  # rolling about the belt axis: perpendicular to it
+            d *= np.sign(d @ step)
+        return d / np.linalg.norm(d)
+
+    def rest_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """Resting poses on the 8 closed faces: ``qpos`` (8, 42), ``act`` (8, na).
+
+        Found once per parameter set (cached for the process) by letting the ideal geometry,
+        placed on each face with nominal rest lengths, settle under pretension and gravity
+        (5 s with extra velocity damping on every rod, which speeds settling without changing
+        the equilibrium; the pose is returned at rest, velocities zero). Each pose is turned
+        about the vertical so that its rolling direction (:meth:`rolling_direction`) is +x, and
+        its centroid is at x = y = 0.
+        """
+        key = self.params
+        if key in _REST_CACHE:
+            q, a = _REST_CACHE[key]
+            return q.copy(), a.copy()
+        m = self.spec.compile()
+        m.dof_damping[:] = 20.0
+        d = mujoco.MjData(m)
+        qs, acts = np.zeros((8, m.nq)), np.zeros((8, m.na))
+        for f in range(8):
+            mujoco.mj_resetData(m, d)
+            d.qpos[:] = self.ideal_qpos_on_face(f)
+            d.act[:] = self.nominal_rest[self.active_cables]
+            mujoco.mj_step(m, d, int(round(5.0 / m.opt.timestep)))
+            q = d.qpos.copy()
+            u = self.rolling_direction(q, f)
+            qs[f] = _yaw_qpos(q, -np.arctan2(u[1], u[0]))
+            acts[f] = d.act
+        _REST_CACHE[key] = (qs, acts)
+        return qs.copy(), acts.copy()
+
+    # -- export --------------------------------------------------------------------------------
+    def to_xml(self, keyframes: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> str:
+        """The model as an MJCF string; ``keyframes`` maps names to (qpos (nq,), act (na,))."""
+        spec = self.spec.copy() if keyframes else self.spec
+        for name, (qpos, act) in (keyframes or {}).items():
+            spec.add_key(name=name, qpos=np.asarray(qpos, float).tolist(),
+                         act=np.asarray(act, float).tolist())
+        if keyframes:
+            spec.compile()
+        return spec.to_xml()
+
+    def export_xml(self, path: str | os.PathLike, keyframes=None) -> str:
+        """Write the MJCF to ``path``: a ``.xml`` file, or a directory (created if needed) to
+        hold ``superball.xml``.
+
+        Returns the file path written. The file loads in plain ``mujoco.MjModel.from_xml_path``
+        and in ``python -m mujoco.viewer --mjcf=PATH``.
+        """
+        path = os.fspath(path)
+        if not path.lower().endswith(".xml"):
+            path = os.path.join(path, "superball.xml")
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        with open(path, "w") as fh:
+            fh.write(self.to_xml(keyframes))
+        return path
+
+
+# -- small quaternion helpers (w, x, y, z) --------------------------------------------------------
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
+    return q
+
+
+def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotation matrix taking unit vector u to unit vector v (shortest arc)."""
+    q = _shortest_arc(u, v)
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, q)
+    return R.reshape(3, 3)
+
+
+def _shortest_arc(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    c = float(np.dot(u, v))
+    if c < -1.0 + 1e-12:  # opposite: any perpendicular axis
+        ax = np.cross(u, [1.0, 0.0, 0.0])
+        if np.linalg.norm(ax) < 1e-6:
+            ax = np.cross(u, [0.0, 1.0, 0.0])
+        ax /= np.linalg.norm(ax)
+        return np.array([0.0, *ax])
+    q = np.array([1.0 + c, *np.cross(u, v)])
+    return q / np.linalg.norm(q)
+
+
+def _yaw_qpos(qpos: np.ndarray, angle: float) -> np.ndarray:
+    """Turn a pose (42,) by ``angle`` rad about the vertical through its centroid, centroid
+    moved to x = y = 0."""
+    q = np.asarray(qpos, dtype=float).reshape(6, 7).copy()
+    c, s = np.cos(angle), np.sin(angle)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    qz = np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
+    cen = q[:, :3].mean(axis=0)
+    cen[2] = 0.0
+    q[:, :3] = (q[:, :3] - cen) @ Rz.T
+    for i in range(6):
+        q[i, 3:] = _quat_mul(qz, q[i, 3:])
+    return q.ravel()

@@ -1,0 +1,82 @@
+"""Batched rotation helpers for the SUPERball state chart (quaternions are MuJoCo's w, x, y, z).
+
+The simulator state stores each rod's orientation as a rotation vector ``r`` (axis * angle, rad,
+``|r| <= pi``). MuJoCo perturbs a free joint's orientation in the body frame,
+``R(q) -> R(q) exp([w]x)``; the two are related by the right Jacobian of SO(3):
+``R(r + dr) = R(r) exp([J_r(r) dr]x)`` to first order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["quat_to_rotvec", "rotvec_to_quat", "quat_to_zaxis", "right_jacobian",
+           "wrap_rotvec_near"]
+
+_SMALL = 1e-8
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) -> rotation vectors (..., 3) with angle in [0, pi]."""
+    q = np.asarray(q, dtype=float)
+    w = q[..., :1]
+    v = q[..., 1:]
+    aw = np.abs(w)  # q and -q are the same rotation: use w >= 0
+    n = np.sqrt(np.sum(v * v, axis=-1, keepdims=True))
+    big = n > _SMALL
+    # theta / n, with its limit 2 / w (1 - n^2 / (3 w^2)) for tiny n
+    factor = np.where(big, 2.0 * np.arctan2(n, aw) / np.where(big, n, 1.0),
+                      (2.0 - 2.0 * n * n / (3.0 * aw * aw + _SMALL)) / np.maximum(aw, _SMALL))
+    return np.where(w < 0, -factor, factor) * v
+
+
+def rotvec_to_quat(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) -> unit quaternions (..., 4), w first."""
+    r = np.asarray(r, dtype=float)
+    theta = np.linalg.norm(r, axis=-1, keepdims=True)
+    half_sinc = 0.5 * np.sinc(theta / (2.0 * np.pi))  # sin(theta/2) / theta
+    return np.concatenate([np.cos(0.5 * theta), half_sinc * r], axis=-1)
+
+
+def quat_to_zaxis(q: np.ndarray) -> np.ndarray:
+    """World direction of the body z axis, (..., 3), from quaternions (..., 4)."""
+    w, x, y, z = (q[..., i] for i in range(4))
+    return np.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+
+
+def _skew(r: np.ndarray) -> np.ndarray:
+    K = np.zeros(r.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2] = -r[..., 2], r[..., 1]
+    K[..., 1, 0], K[..., 1, 2] = r[..., 2], -r[..., 0]
+    K[..., 2, 0], K[..., 2, 1] = -r[..., 1], r[..., 0]
+    return K
+
+
+def right_jacobian(r: np.ndarray) -> np.ndarray:
+    """Right Jacobian of SO(3) at rotation vectors (..., 3): (..., 3, 3)."""
+    r = np.asarray(r, dtype=float)
+    th = np.linalg.norm(r, axis=-1)[..., None, None]
+    K = _skew(r)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
+    b = np.where(small, 1.0 / 6.0 - th**2 / 120.0, (ths - np.sin(ths)) / ths**3)
+    return np.eye(3) - a * K + b * (K @ K)
+
+
+def wrap_rotvec_near(r1: np.ndarray, r0: np.ndarray) -> np.ndarray:
+    """The representative of rotation ``r1`` (..., 3) nearest ``r0`` (same rotation, angle
+    shifted by a multiple of 2 pi about the same axis), so ``r1 - r0`` is a small difference."""
+    r1 = np.asarray(r1, dtype=float)
+    r0 = np.asarray(r0, dtype=float)
+    th = np.linalg.norm(r1, axis=-1, keepdims=True)
+    axis = np.where(th > _SMALL, r1 / np.where(th > _SMALL, th, 1.0), 0.0)
+    best = r1
+    best_d = np.linalg.norm(r1 - r0, axis=-1, keepdims=True)
+    for k in (-1.0, 1.0):
+        cand = r1 + 2.0 * np.pi * k * axis
+        dk = np.linalg.norm(cand - r0, axis=-1, keepdims=True)
+        better = dk < best_d
+        best = np.where(better, cand, best)
+        best_d = np.where(better, dk, best_d)
+    return best
