@@ -1,1 +1,30 @@
-"""Algorithms of gpslab: the LQR family (``gpslab.algos.lqr``), iLQR/DDP, planners, MDGPS."""
+"""Algorithms of gpslab: the LQR family (``gpslab.algos.lqr``), iLQR/DDP, planners, MDGPS.
+
+``ILQR``, ``ILQRDivergenceError``, ``SimulatorAdapter`` and ``RewardCost`` are imported lazily
+(on first attribute access) so that ``import gpslab.algos`` stays cheap and does not compile
+numba kernels.
+"""
+
+from __future__ import annotations
+
+__all__ = ["ILQR", "ILQRDivergenceError", "RewardCost", "SimulatorAdapter", "compare_ddp"]
+
+_LAZY = {
+    "ILQR": "gpslab.algos.ilqr",
+    "ILQRDivergenceError": "gpslab.algos.ilqr",
+    "compare_ddp": "gpslab.algos.ilqr",
+    "SimulatorAdapter": "gpslab.algos.adapters",
+    "RewardCost": "gpslab.algos.adapters",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'gpslab.algos' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Sequence
 
 __all__ = ["make_logger"]
@@ -16,8 +17,15 @@ def make_logger(folder: str | os.PathLike | None = None, *, verbose: int = 1,
     only if it is installed); stdout output when ``verbose >= 1``. ``formats`` overrides the
     choice (any of ``"stdout"``, ``"csv"``, ``"tensorboard"``, ``"log"``, ``"json"``).
     """
-    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
 
+    if folder is None:
+        # SB3's configure() would create a temporary log folder for every call; without a
+        # folder only stdout output makes sense
+        if formats is not None and set(formats) - {"stdout"}:
+            raise ValueError(f"formats {sorted(set(formats) - {'stdout'})} need a log folder")
+        want_stdout = verbose >= 1 if formats is None else "stdout" in formats
+        return Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if want_stdout else [])
     if formats is None:
         formats = ["stdout"] if verbose >= 1 else []
         if folder is not None:

@@ -11,7 +11,7 @@ Shapes follow the project convention: states ``x`` (B, n), controls ``u`` (B, m)
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -19,6 +19,7 @@ if TYPE_CHECKING:
     from gpslab.costs import Cost
 
 __all__ = [
+    "NativeStep",
     "Simulator",
     "as_simulator",
     "fd_jacobians",
@@ -43,8 +44,10 @@ class Simulator(Protocol):
         The task's cost; the env's reward is ``-cost`` (one definition for both).
 
     Optional methods, used when present: ``dynamics_jacobians(x, u) -> (A (B,n,n), B (B,n,m))``,
-    ``dynamics_hessians(x, u) -> (f_xx (B,n,n,n), f_uu (B,n,m,m), f_ux (B,n,m,n))`` and
-    ``state_from_observation(obs (..., obs_dim)) -> x (..., n)``.
+    ``dynamics_hessians(x, u) -> (f_xx (B,n,n,n), f_uu (B,n,m,m), f_ux (B,n,m,n))``,
+    ``state_from_observation(obs (..., obs_dim)) -> x (..., n)`` and
+    ``native_step() -> NativeStep | None`` (a compiled one-step transition, see
+    :class:`NativeStep`, that lets optimisers compile whole rollouts).
     """
 
     state_dim: int
@@ -69,6 +72,22 @@ class Simulator(Protocol):
 
     def state_difference(self, x1: np.ndarray, x0: np.ndarray) -> np.ndarray:
         """``x1 - x0`` in the state's tangent space (angles wrapped to [-pi, pi)), shape (..., n)."""
+
+
+class NativeStep(NamedTuple):
+    """A simulator's one-step transition as C function pointers, for compiled rollouts.
+
+    ``step`` and ``difference`` are ctypes function pointers (e.g. ``numba.cfunc(...).ctypes``)
+    with the C signature ``void f(const double *a, const double *b, const double *params,
+    double *out)``: ``step`` writes ``out = f(x=a, u=b)`` (n,) exactly as ``step_state`` does
+    for one row (limits clipped, angles wrapped), ``difference`` writes ``out = a - b`` in the
+    tangent space as ``state_difference`` (None: plain subtraction). ``params`` is a
+    contiguous float64 array passed through unchanged (physical constants).
+    """
+
+    step: Any
+    difference: Any
+    params: np.ndarray
 
 
 def as_simulator(env: Any) -> Simulator:

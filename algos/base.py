@@ -1,0 +1,321 @@
+"""Small stable-baselines3-like base class shared by gpslab's model-based algorithms.
+
+It holds the plumbing every algorithm needs and nothing algorithmic: env handling (a Gymnasium
+env, an env id or a bare :class:`gpslab.simulator.Simulator`), seeding, the SB3 logger,
+callback conversion (``None`` / list / callable / ``BaseCallback`` exactly as SB3 converts
+them, plus a progress bar over iterations), ``get_env`` and the pickle-free ``save`` /
+``load`` skeleton on :mod:`gpslab.serialization`. :class:`gpslab.algos.ILQR` uses it and MDGPS
+is meant to.
+
+A subclass implements ``learn``, ``predict``, :meth:`BaseAlgorithm._get_arrays` and
+:meth:`BaseAlgorithm._set_arrays`, and lists its constructor hyperparameters in
+``_hyperparameters`` (they are saved as JSON and passed back to the constructor on load).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpslab.serialization import PolicyFileError, load_arrays, save_arrays
+from gpslab.simulator import Simulator, as_simulator
+
+__all__ = ["BaseAlgorithm", "IterationProgressBar"]
+
+
+def _jsonable(value: Any) -> Any:
+    """``value`` made JSON-serialisable (tuples/arrays -> lists, non-finite floats -> None)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer, int)):
+        return int(value)
+    if isinstance(value, (np.floating, float)):
+        v = float(value)
+        return v if np.isfinite(v) else None
+    if value is None or isinstance(value, str):
+        return value
+    raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
+
+
+class IterationProgressBar:
+    """Factory of the progress-bar callback (tqdm's rich bar) over optimiser iterations.
+
+    Built lazily so that importing :mod:`gpslab.algos` never imports rich or tqdm.
+    """
+
+    def __new__(cls, total: int):
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        class _Bar(BaseCallback):
+            def __init__(self, total: int):
+                super().__init__()
+                self.total = total
+                self.pbar = None
+
+            def _on_training_start(self) -> None:
+                try:
+                    from tqdm.rich import tqdm
+                except ImportError:  # rich missing: plain tqdm
+                    from tqdm import tqdm
+                with warnings.catch_warnings():  # tqdm.rich warns that it is experimental
+                    warnings.simplefilter("ignore")
+                    self.pbar = tqdm(total=self.total, desc="iterations")
+
+            def _on_step(self) -> bool:
+                if self.pbar is not None:
+                    self.pbar.update(1)
+                return True
+
+            def _on_training_end(self) -> None:
+                if self.pbar is not None:
+                    self.pbar.refresh()
+                    self.pbar.close()
+
+        return _Bar(total)
+
+
+class _NoCallback:
+    """What ``ConvertCallback(None)`` does (nothing), without importing stable-baselines3."""
+
+    def init_callback(self, model) -> None:
+        pass
+
+    def on_training_start(self, locals_, globals_) -> None:
+        pass
+
+    def update_locals(self, locals_) -> None:
+        pass
+
+    def on_step(self) -> bool:
+        return True
+
+    def on_training_end(self) -> None:
+        pass
+
+
+class BaseAlgorithm:
+    """Common plumbing of gpslab algorithms (SB3 contract where it applies).
+
+    Parameters
+    ----------
+    env : gymnasium.Env | str | Simulator | None
+        The environment, its registered id (made with ``gymnasium.make(env, **env_kwargs)``)
+        or an object implementing :class:`gpslab.simulator.Simulator` directly (e.g.
+        :class:`gpslab.algos.adapters.SimulatorAdapter`). ``None`` only when loading.
+    env_kwargs : dict, optional
+        Keyword arguments for ``gymnasium.make`` when ``env`` is an id.
+    seed : int, optional
+        Seeds ``self.rng`` (a ``numpy.random.Generator``) and the env's reset.
+    verbose : int
+        0 silent, 1 the logger prints each dump to stdout.
+    tensorboard_log, log_dir : path, optional
+        Folder for CSV and TensorBoard output of the logger (either name; ``log_dir`` wins).
+
+    Attributes
+    ----------
+    env : the Gymnasium env (or None for a bare simulator), sim : the simulator behind it,
+    env_id, env_kwargs : how to re-make the env on load (None when unknown),
+    num_timesteps : int, simulator transitions spent so far.
+    """
+
+    #: constructor arguments saved with the model (subclasses extend)
+    _hyperparameters: tuple[str, ...] = ()
+
+    def __init__(self, env: Any, *, env_kwargs: dict | None = None, seed: int | None = None,
+                 verbose: int = 0, tensorboard_log: str | os.PathLike | None = None,
+                 log_dir: str | os.PathLike | None = None):
+        if seed is not None and (isinstance(seed, bool) or not float(seed).is_integer()):
+            raise ValueError(f"seed must be an integer or None, got {seed!r}")
+        self.seed = None if seed is None else int(seed)
+        self.rng = np.random.default_rng(self.seed)
+        if not isinstance(verbose, (int, np.integer)) or verbose < 0:
+            raise ValueError(f"verbose must be an integer >= 0, got {verbose!r}")
+        self.verbose = int(verbose)
+        self.tensorboard_log = None if tensorboard_log is None else str(tensorboard_log)
+        self.log_dir = None if log_dir is None else str(log_dir)
+        self.env_kwargs = dict(env_kwargs or {})
+        self.env, self.sim, self.env_id = self._resolve_env(env, self.env_kwargs)
+        self.num_timesteps = 0
+        self._logger = None
+        self._vec_env = None
+
+    # -- environment ------------------------------------------------------------------------------
+    @staticmethod
+    def _resolve_env(env: Any, env_kwargs: dict):
+        """(gym env or None, simulator or None, env id or None) from the constructor's ``env``."""
+        if env is None:
+            return None, None, None
+        if isinstance(env, str):
+            import gymnasium
+
+            import gpslab  # noqa: F401  (registers the gpslab/ ids)
+
+            env = gymnasium.make(env, **env_kwargs)
+        sim = as_simulator(env)
+        gym_env = None
+        try:
+            import gymnasium
+
+            if isinstance(env, gymnasium.Env):
+                gym_env = env
+            elif isinstance(getattr(env, "env", None), gymnasium.Env):  # e.g. SimulatorAdapter
+                gym_env = env.env
+        except ImportError:  # pragma: no cover
+            pass
+        env_id = None
+        spec = getattr(gym_env, "spec", None)
+        if spec is not None and getattr(spec, "id", None):
+            env_id = spec.id
+            try:
+                env_kwargs.update(_jsonable(dict(spec.kwargs or {})))
+            except TypeError:  # kwargs that JSON cannot hold: the env cannot be re-made on load
+                env_id = None
+        return gym_env, sim, env_id
+
+    def get_env(self):
+        """The training env as an SB3 ``VecEnv`` (a ``DummyVecEnv`` around the Gymnasium env),
+        or None when the algorithm drives a bare simulator."""
+        if self.env is None:
+            return None
+        if self._vec_env is None:
+            from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
+
+            env = self.env
+            self._vec_env = env if isinstance(env, VecEnv) else DummyVecEnv([lambda: env])
+        return self._vec_env
+
+    def _check_sim(self, sim: Simulator) -> None:
+        """Hook for subclasses: validate a simulator given at load time."""
+
+    # -- logger -----------------------------------------------------------------------------------
+    @property
+    def logger(self):
+        """The SB3 ``Logger`` (made on first use by :func:`gpslab.logger.make_logger`)."""
+        if self._logger is None:
+            folder = self.log_dir or self.tensorboard_log
+            if folder is None and self.verbose == 0:
+                # nothing to write: SB3's configure() would still create a temporary folder
+                from stable_baselines3.common.logger import Logger
+
+                self._logger = Logger(folder=None, output_formats=[])
+            else:
+                from gpslab.logger import make_logger
+
+                self._logger = make_logger(folder, verbose=self.verbose)
+        return self._logger
+
+    @property
+    def _logging(self) -> bool:
+        """Whether the logger writes anywhere (records are skipped otherwise, for speed).
+
+        Does not create a silent logger (which would import stable-baselines3 and torch).
+        """
+        if self._logger is None and not (self.log_dir or self.tensorboard_log or self.verbose):
+            return False
+        return bool(self.logger.output_formats)
+
+    def set_logger(self, logger) -> None:
+        """Use an existing SB3 ``Logger`` (as SB3's ``set_logger``)."""
+        self._logger = logger
+
+    # -- callbacks --------------------------------------------------------------------------------
+    def _init_callback(self, callback: Any, progress_bar: bool = False, total: int = 0):
+        """Convert ``callback`` as SB3 does and call its ``init_callback(self)``.
+
+        ``None`` and callables ``f(locals, globals) -> bool`` become ``ConvertCallback``, lists
+        ``CallbackList``; ``progress_bar`` appends a bar over ``total`` iterations.
+        """
+        if callback is None and not progress_bar:
+            return _NoCallback()  # no stable-baselines3 (and torch) import when not needed
+        from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
+
+        if isinstance(callback, list):
+            callback = CallbackList(callback)
+        if not isinstance(callback, BaseCallback):
+            if callback is not None and not callable(callback):
+                raise TypeError(f"callback must be a BaseCallback, a list of them, a callable or "
+                                f"None, got {type(callback).__name__}")
+            callback = ConvertCallback(callback)
+        if progress_bar:
+            callback = CallbackList([callback, IterationProgressBar(total)])
+        callback.init_callback(self)
+        return callback
+
+    # -- persistence ------------------------------------------------------------------------------
+    def _get_arrays(self) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def _set_arrays(self, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+        raise NotImplementedError
+
+    def _extra_metadata(self) -> dict[str, Any]:
+        """JSON-serialisable results (not constructor args) saved with the model."""
+        return {}
+
+    def _hyperparameter_values(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self._hyperparameters}
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the model as one pickle-free gpslab file (safetensors arrays + JSON header).
+
+        Holds the arrays of :meth:`_get_arrays`, the hyperparameters, the env id and kwargs
+        (when known, so :meth:`load` can re-make the env) and the results. Returns the path
+        (``.safetensors`` added when ``path`` has no suffix).
+        """
+        meta = {
+            "class": type(self).__name__,
+            "hyperparameters": _jsonable(self._hyperparameter_values()),
+            "env_id": self.env_id,
+            "env_kwargs": _jsonable(self.env_kwargs) if self.env_id else None,
+            "seed": self.seed,
+            "num_timesteps": int(self.num_timesteps),
+            "results": _jsonable(self._extra_metadata()),
+        }
+        return save_arrays(path, self._get_arrays(), kind=type(self).__name__, metadata=meta)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, env: Any = None, **kwargs):
+        """Read a file written by :meth:`save`; no code from the file is executed.
+
+        ``env`` replaces the saved env; without it the env is re-made from the saved id and
+        kwargs when there are any (a warning, and no env, when that fails). ``kwargs``
+        override saved hyperparameters. Raises :class:`gpslab.serialization.PolicyFileError`
+        (a ``ValueError``) for a missing, corrupt or foreign file.
+        """
+        arrays, meta = load_arrays(path, kind=cls.__name__)
+        hyper = dict(meta.get("hyperparameters") or {})
+        hyper.update(kwargs)
+        env_kwargs = meta.get("env_kwargs") or {}
+        if env is None and meta.get("env_id"):
+            try:
+                import gymnasium
+
+                import gpslab  # noqa: F401
+
+                env = gymnasium.make(meta["env_id"], **env_kwargs)
+            except Exception as exc:  # the env may live in a package not installed here
+                warnings.warn(f"could not re-make env {meta['env_id']!r} ({exc}); loaded "
+                              "without an env, observations are taken as simulator states",
+                              stacklevel=2)
+                env = None
+        try:
+            model = cls(env, env_kwargs=env_kwargs if isinstance(env, str) else None,
+                        seed=meta.get("seed"), _init_setup_model=False, **hyper)
+        except TypeError as exc:
+            raise PolicyFileError(f"{str(path)!r}: saved hyperparameters do not fit "
+                                  f"{cls.__name__}: {exc}") from exc
+        if model.env_id is None and meta.get("env_id") and env is None:
+            model.env_id, model.env_kwargs = meta["env_id"], dict(env_kwargs)
+        model.num_timesteps = int(meta.get("num_timesteps", 0))
+        model._set_arrays(arrays, meta)
+        return model
