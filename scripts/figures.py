@@ -37,8 +37,8 @@ RUNS: dict[str, list[str]] = {
 }
 
 COLUMNS = [("horizon", "N"), ("initial_cost", "J init"), ("final_cost", "J final"),
-           ("iterations", "iters"), ("final_angle_error", "|e_theta| (rad)"),
-           ("final_velocity_error", "|e_thd| (rad/s)"), ("wall_time_s", "time (s)")]
+           ("iterations", "iters"), ("final_angle_error", "angle err (rad)"),
+           ("final_velocity_error", "speed err (rad/s)"), ("wall_time_s", "learn() s, fresh process")]
 
 
 def _run(tag: str, overrides: list[str], work: Path) -> dict:
