@@ -15,6 +15,7 @@ A subclass implements ``learn``, ``predict``, :meth:`BaseAlgorithm._get_arrays` 
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from pathlib import Path
 from typing import Any
@@ -45,6 +46,47 @@ def _jsonable(value: Any) -> Any:
     if value is None or isinstance(value, str):
         return value
     raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
+
+
+_PLAIN_STRING = re.compile(r"^[A-Za-z0-9_.+-]{1,64}$")
+
+
+def _plain(value: Any) -> bool:
+    """JSON values a policy file may pass to an env constructor: numbers, bools, None, short
+    identifier-like strings (no path separators) and lists of those."""
+    if value is None or isinstance(value, (bool, int, float)):
+        return True
+    if isinstance(value, str):
+        return bool(_PLAIN_STRING.match(value))
+    if isinstance(value, list):
+        return all(_plain(v) for v in value)
+    return False
+
+
+def _remake_saved_env(env_id: Any, env_kwargs: dict) -> Any:
+    """The env a policy file names, re-made only when that is safe; else None (with a warning)."""
+    from gpslab.envs import ENV_IDS
+
+    if not isinstance(env_id, str) or env_id not in ENV_IDS:
+        warnings.warn(f"the policy file names env {env_id!r}, which is not a gpslab env id; "
+                      "it is not re-made (pass env=...)", stacklevel=3)
+        return None
+    safe = {k: v for k, v in env_kwargs.items() if isinstance(k, str) and _plain(v)
+            and k != "render_mode"}
+    dropped = sorted(set(env_kwargs) - set(safe))
+    if dropped:
+        warnings.warn(f"env kwargs {dropped} from the policy file are not re-applied (only plain "
+                      "numbers and names are)", stacklevel=3)
+    try:
+        import gymnasium
+
+        import gpslab  # noqa: F401
+
+        return gymnasium.make(env_id, **safe)
+    except Exception as exc:  # noqa: BLE001 (a bad saved kwarg: load without an env)
+        warnings.warn(f"could not re-make env {env_id!r} ({exc}); loaded without an env, "
+                      "observations are taken as simulator states", stacklevel=3)
+        return None
 
 
 class IterationProgressBar:
@@ -287,35 +329,40 @@ class BaseAlgorithm:
     def load(cls, path: str | os.PathLike, env: Any = None, **kwargs):
         """Read a file written by :meth:`save`; no code from the file is executed.
 
-        ``env`` replaces the saved env; without it the env is re-made from the saved id and
-        kwargs when there are any (a warning, and no env, when that fails). ``kwargs``
-        override saved hyperparameters. Raises :class:`gpslab.serialization.PolicyFileError`
-        (a ``ValueError``) for a missing, corrupt or foreign file.
+        ``env`` replaces the saved env. Without it the env is re-made from the saved id and
+        kwargs, but only for gpslab's own registered ids (a file cannot make Gymnasium import a
+        module of its choosing) and only with plain scalar kwargs (path-like strings, e.g. an
+        XML export folder, are dropped); otherwise the model loads without an env, with a
+        warning. ``kwargs`` override saved hyperparameters. Raises
+        :class:`gpslab.serialization.PolicyFileError` (a ``ValueError``) for a missing, corrupt
+        or foreign file, or one whose metadata does not fit ``cls``.
         """
         arrays, meta = load_arrays(path, kind=cls.__name__)
+        where = repr(str(path))
+        if not isinstance(meta, dict) or not isinstance(meta.get("hyperparameters") or {}, dict):
+            raise PolicyFileError(f"{where}: metadata is not a JSON object of the expected form")
         hyper = dict(meta.get("hyperparameters") or {})
+        unknown = sorted(set(hyper) - set(cls._hyperparameters))
+        if unknown:
+            raise PolicyFileError(f"{where}: unknown hyperparameters {unknown} for {cls.__name__}")
         hyper.update(kwargs)
         env_kwargs = meta.get("env_kwargs") or {}
+        if not isinstance(env_kwargs, dict):
+            raise PolicyFileError(f"{where}: env_kwargs must be a JSON object")
         if env is None and meta.get("env_id"):
-            try:
-                import gymnasium
-
-                import gpslab  # noqa: F401
-
-                env = gymnasium.make(meta["env_id"], **env_kwargs)
-            except Exception as exc:  # the env may live in a package not installed here
-                warnings.warn(f"could not re-make env {meta['env_id']!r} ({exc}); loaded "
-                              "without an env, observations are taken as simulator states",
-                              stacklevel=2)
-                env = None
+            env = _remake_saved_env(meta["env_id"], env_kwargs)
         try:
-            model = cls(env, env_kwargs=env_kwargs if isinstance(env, str) else None,
-                        seed=meta.get("seed"), _init_setup_model=False, **hyper)
-        except TypeError as exc:
-            raise PolicyFileError(f"{str(path)!r}: saved hyperparameters do not fit "
+            model = cls(env, env_kwargs=None, seed=meta.get("seed"), _init_setup_model=False,
+                        **hyper)
+        except (TypeError, ValueError) as exc:
+            raise PolicyFileError(f"{where}: saved hyperparameters do not fit "
                                   f"{cls.__name__}: {exc}") from exc
         if model.env_id is None and meta.get("env_id") and env is None:
-            model.env_id, model.env_kwargs = meta["env_id"], dict(env_kwargs)
-        model.num_timesteps = int(meta.get("num_timesteps", 0))
-        model._set_arrays(arrays, meta)
+            model.env_id, model.env_kwargs = str(meta["env_id"]), dict(env_kwargs)
+        try:
+            model.num_timesteps = int(meta.get("num_timesteps", 0))
+            model._set_arrays(arrays, meta)
+        except (TypeError, ValueError, KeyError, AttributeError) as exc:
+            raise PolicyFileError(f"{where}: arrays or results do not fit {cls.__name__}: "
+                                  f"{exc}") from exc
         return model

@@ -26,8 +26,8 @@ One iteration (:meth:`ILQR.learn`):
    (3.3), control limits handled by a box-constrained QP on du (Tassa et al. 2014);
 3. forward pass (3.18) for all line-search step sizes alpha at once (one batched
    ``step_state`` call per time step, or a compiled rollout when the simulator has a native
-   step); the candidate with the lowest cost among those whose actual improvement is at least
-   ``armijo`` times the improvement the backward pass expects is accepted;
+   step); the largest alpha whose actual improvement is at least ``armijo`` times the
+   improvement the backward pass expects is accepted;
 4. lambda schedule (3.4): divided by ``lambda_factor`` on success, multiplied on failure;
    stop at relative cost change < ``tol``, a small gradient, lambda > ``lambda_max``,
    ``max_iter`` or the ``total_timesteps`` budget.
@@ -299,6 +299,11 @@ class ILQR(BaseAlgorithm):
         elif isinstance(init, Trajectory):
             u = self._check_init_array(init.u, "init (Trajectory.u)")
             xs = as_array("init (Trajectory.x)", init.x, shape=(T + 1, n))
+            gap = np.abs(np.asarray(self.sim.state_difference(xs[0], self.x0), dtype=float))
+            if np.max(gap) > 1e-6:
+                raise ValueError(f"init (Trajectory) starts at {xs[0].tolist()} but x0 is "
+                                 f"{self.x0.tolist()}; pass x0=init.x[0] (or init=init.u to "
+                                 "reuse only its controls)")
             self._lin_x = np.ascontiguousarray(xs)
         elif hasattr(init, "predict") and callable(init.predict):
             u = self._policy_controls(init)
@@ -565,6 +570,7 @@ class ILQR(BaseAlgorithm):
         k_warm = np.zeros((self.horizon, self.action_dim))
         self.converged, self.stop_reason = False, "max_iter"
         n_accepted, all_nonfinite = 0, False
+        prev = None  # (x_bar, u_bar, cost, derivs, fresh, k_warm) before the last accepted step
         start = time.perf_counter()
         iteration = 0
         for iteration in range(1, self.max_iter + 1):
@@ -584,12 +590,21 @@ class ILQR(BaseAlgorithm):
                                          time_backward_s=t_fwd - t_back)
             if fail_t >= 0:
                 bad = [name for name, a in derivs.items() if not np.all(np.isfinite(a))]
-                if bad:
+                if bad and prev is None:
                     raise ILQRDivergenceError(
                         f"iteration {iteration}: non-finite derivatives ({', '.join(bad)}) "
-                        "along the current trajectory; the simulator or cost returned NaN/inf "
+                        "along the initial trajectory; the simulator or cost returned NaN/inf "
                         "near it")
-                entry["cause"] = f"non-finite Q at t={fail_t}"
+                if bad:
+                    # the last accepted step reached states where the simulator's derivatives
+                    # are not finite: undo it and damp more (nothing accepted so far is lost)
+                    self.x_bar, self.u_bar, self.cost, derivs, fresh, k_warm = prev
+                    x_lin, prev = self.x_bar, None
+                    entry["cost"] = self.cost
+                    entry["cause"] = (f"non-finite derivatives ({', '.join(bad)}) after the "
+                                      "last step; step undone")
+                else:
+                    entry["cause"] = f"non-finite Q at t={fail_t}"
             else:
                 if not first_tracking:
                     fresh = (K, k)
@@ -612,6 +627,7 @@ class ILQR(BaseAlgorithm):
             accepted = entry["accepted"]
             if accepted:
                 n_accepted += 1
+                prev = (self.x_bar, self.u_bar, self.cost, derivs, fresh, k_warm)
                 self.x_bar, self.u_bar = np.ascontiguousarray(X[a]), np.ascontiguousarray(U[a])
                 self.cost = entry["cost"] = new_cost
                 x_lin, derivs, fresh, k_warm = self.x_bar, None, None, k
@@ -784,7 +800,11 @@ class ILQR(BaseAlgorithm):
         if state is None:
             t = np.zeros(B, dtype=np.int64)
         else:
-            t = np.asarray(state, dtype=np.int64).reshape(-1).copy()
+            raw = np.asarray(state).reshape(-1)
+            if raw.dtype.kind not in "iu" and not (raw.dtype.kind == "f"
+                                                   and np.all(np.mod(raw, 1) == 0)):
+                raise ValueError(f"state must hold integer time indices, got {state!r}")
+            t = raw.astype(np.int64)
             if t.shape[0] != B:
                 raise ValueError(f"state must hold one time index per observation ({B}), got "
                                  f"shape {np.shape(state)}")
@@ -792,8 +812,12 @@ class ILQR(BaseAlgorithm):
                 raise ValueError("state (time indices) must be >= 0")
         if episode_start is not None:
             es = np.asarray(episode_start, dtype=bool).reshape(-1)
-            if es.shape[0] == B:
-                t[es] = 0
+            if es.shape[0] == 1 and B > 1:
+                es = np.repeat(es, B)
+            if es.shape[0] != B:
+                raise ValueError(f"episode_start must hold one flag per observation ({B}), got "
+                                 f"shape {np.shape(episode_start)}")
+            t[es] = 0
         T = self.horizon
         tc = np.minimum(t, T - 1)
         ref = self.x_bar[tc].copy()

@@ -4,8 +4,10 @@ Physics (3.5.1): ``tau = m l^2 thdd + b thd + m g l sin(th)``. The angle ``th`` 
 the hanging position: ``th = 0`` hangs down, ``th = pi`` is upright. One step of ``dt`` seconds
 integrates with semi-implicit Euler by default (velocity first, then angle with the new
 velocity) or classic RK4 with the torque held constant (``integrator="rk4"``). After each step
-the angle is wrapped to [-pi, pi), the velocity clipped to [-max_speed, max_speed] and the
-torque is always clipped to [-max_torque, max_torque] before it acts.
+the angle is wrapped to [-pi, pi), the velocity clipped to [-max_speed, max_speed] (for the
+semi-implicit step before the angle update, as in Gymnasium's pendulum, so the angle moves
+with the clipped velocity) and the torque is always clipped to [-max_torque, max_torque]
+before it acts.
 
 Three registered tasks share this physics and differ only in their cost object:
 
@@ -99,7 +101,8 @@ class PendulumPhysics:
         tau = np.clip(u[:, 0], -self.max_torque, self.max_torque)
         dt = self.dt
         if self.integrator == "semi_implicit":
-            thd_new = thd + dt * self.accel(th, thd, tau)
+            # velocity first, clipped, then the angle with the clipped velocity
+            thd_new = np.clip(thd + dt * self.accel(th, thd, tau), -self.max_speed, self.max_speed)
             th_new = th + dt * thd_new
         else:
             k1t, k1v = thd, self.accel(th, thd, tau)
@@ -529,6 +532,7 @@ def _native_kernels():
         tau = min(max(u[0], -max_torque), max_torque)
         if p[7] == 0.0:
             thd_new = thd + dt * ((tau - b * thd - m * g * l * np.sin(th)) / inertia)
+            thd_new = min(max(thd_new, -max_speed), max_speed)
             th_new = th + dt * thd_new
         else:
             k1t = thd

@@ -104,7 +104,7 @@ class Cost:
         x = np.atleast_2d(np.asarray(x, dtype=float))
         u = np.atleast_2d(np.asarray(u, dtype=float))
         t = np.broadcast_to(np.asarray(t), (x.shape[0],))
-        n, m = x.shape[1], u.shape[1]
+        n = x.shape[1]
         z = np.concatenate([x, u], axis=1)
 
         def f(zz):

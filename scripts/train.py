@@ -175,6 +175,10 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     _check_kwargs("algo", algo_cls, algo_cfg, reserved=("env", "init", "init_value", "seed",
                                                           "verbose", "log_dir"))
     seed = int(cfg.seed)
+    try:  # hyperparameter values are checked before any env, planner or solver work
+        algo_cls(None, seed=seed, _init_setup_model=False, **algo_cfg)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"algo: {exc}") from exc
     env = make_env(cfg)
     init_kwargs, plan_horizon = build_init(cfg, env)
     if plan_horizon is not None and plan_horizon != algo_cfg.get("horizon"):
@@ -223,12 +227,9 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     if cfg.get("analysis"):
         summary.update(ANALYSES[cfg.analysis](env, algo.x_bar[-1], run_dir, bool(cfg.output.plots)))
     if cfg.output.video:
-        import gymnasium
-
         from gpslab.envs.rendering import record_video
 
-        venv = gymnasium.make(cfg.env.id, render_mode="rgb_array",
-                              **OmegaConf.to_container(cfg.env.kwargs, resolve=True))
+        venv = make_env(cfg, render_mode="rgb_array", horizon=int(algo.u_bar.shape[0]))
         summary["video_path"] = str(record_video(venv, algo, run_dir / "rollout.mp4", seed=seed,
                                                  steps=cfg.output.get("video_steps")))
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))

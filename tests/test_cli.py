@@ -64,12 +64,15 @@ def test_default_run_writes_outputs_and_reaches_upright(tmp_path):
     ("init.kind=magic", "init.kind"),
     ("algo.name=nope", "algo.name"),
     ("algo.control_limits=soft", "control_limits"),
+    ("init=rrt algo.lambda_factor=0.5", "lambda_factor"),
 ])
 def test_bad_config_fails_before_any_work(tmp_path, override, needle):
     run_dir = tmp_path / "run"
-    res = gps_train(f"hydra.run.dir={run_dir}", override)
+    res = gps_train(f"hydra.run.dir={run_dir}", *override.split())
     assert res.returncode != 0
-    assert needle in res.stderr + res.stdout
+    out = res.stderr + res.stdout
+    assert needle in out
+    assert "planner:" not in out  # failed before planning (the planner logs when it ran)
     assert not (run_dir / "policy.safetensors").exists()
 
 

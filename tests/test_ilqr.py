@@ -547,18 +547,17 @@ class NaNBeyond:
 
 
 def test_divergent_simulator_never_yields_nan_policy():
+    # accepted progress leads towards states where the simulator returns NaN: such steps are
+    # undone or rejected, lambda rises, and the result keeps what was gained
     sim = NaNBeyond(limit=5.0)
-    try:
-        model = ILQR(sim, derivatives="fd", max_iter=40).learn()
-    except ILQRDivergenceError as exc:
-        assert "iteration" in str(exc)
-    else:
-        for a in (model.u_bar, model.x_bar, model.K, model.k):
-            assert np.all(np.isfinite(a))
-        assert np.isfinite(model.cost) and model.cost < model.cost_init
-        assert any(not h["accepted"] for h in model.history[1:])  # NaN candidates rejected
-        a, _ = model.predict(model.sim.observation(model.x0))
+    model = ILQR(sim, derivatives="fd", max_iter=40).learn()
+    for a in (model.u_bar, model.x_bar, model.K, model.k):
         assert np.all(np.isfinite(a))
+    assert np.isfinite(model.cost) and model.cost < model.cost_init
+    assert any(not h["accepted"] for h in model.history[1:])  # NaN candidates rejected
+    assert any("step undone" in h.get("cause", "") for h in model.history)
+    a, _ = model.predict(model.sim.observation(model.x0))
+    assert np.all(np.isfinite(a))
 
 
 def test_nonfinite_initial_rollout_raises_immediately():

@@ -1,9 +1,9 @@
 """Packaging: every package folder is listed in pyproject.toml and the namespace is `gpslab`."""
 
-import tomllib
 from pathlib import Path
 
 import pytest
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -96,6 +96,13 @@ def test_analytic_jacobians_and_hessians_match_finite_differences():
     for an, fd in zip(sim.dynamics_hessians(x, u), fd_hessians(sim.step_state, x, u,
                                                                 diff=sim.state_difference)):
         assert np.allclose(an, fd, atol=1e-5)
+    # where the velocity clip is active (|thd| pushed past max_speed) and where the torque clip is
+    x = np.array([[0.3, 6.99], [-0.2, -6.99], [0.1, 2.0]])
+    u = np.array([[9.0], [-9.0], [50.0]])
+    A, B = sim.dynamics_jacobians(x, u)
+    Af, Bf = fd_jacobians(sim.step_state, x, u, diff=sim.state_difference)
+    assert np.allclose(A, Af, atol=1e-7) and np.allclose(B, Bf, atol=1e-7)
+    assert np.all(A[:2, 1] == 0) and np.all(B[:, :, 0] == 0)
 
 
 @pytest.mark.parametrize("env_id,kwargs", [

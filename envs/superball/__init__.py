@@ -12,10 +12,10 @@
 - :func:`record_video` (:mod:`gpslab.envs.rendering`, shared by all envs): mp4 of a rollout.
 """
 
+from gpslab.envs.rendering import record_video
 from gpslab.envs.superball.env import ACTION_MODES, OBS_MODES, SuperballCost, SuperballEnv
 from gpslab.envs.superball.gait import ScriptedGait
 from gpslab.envs.superball.model import SuperballModel, SuperballParams, Topology, ideal_nodes
-from gpslab.envs.rendering import record_video
 
 __all__ = [
     "ACTION_MODES",
