@@ -60,7 +60,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from gpslab.simulator import Simulator, as_simulator
-from gpslab.trajectory import Trajectory
+from gpslab.trajectory import Trajectory, open_loop_states
 from gpslab.validation import as_array, check_horizon, check_positive
 
 __all__ = ["BACKENDS", "PLANNERS", "PlanningError", "plan", "planned_cost"]
@@ -809,10 +809,7 @@ def _to_trajectory(prob: _Problem, raw: dict, *, planner, backend, seed, horizon
             u = np.concatenate([u, np.tile(hold, (horizon - planned, 1))])
         else:
             u = u[:horizon]
-    x = np.empty((u.shape[0] + 1, prob.x0.size))
-    x[0] = prob.x0
-    for t in range(u.shape[0]):  # sequential, exactly as Trajectory.replay does it
-        x[t + 1] = sim.step_state(x[t][None], u[t][None])[0]
+    x = open_loop_states(sim, prob.x0, u)
     # The planner's own node states must be the replayed states at the segment ends.
     ends = np.cumsum([0] + steps)
     keep = ends <= u.shape[0]

@@ -9,7 +9,18 @@ import numpy as np
 
 from gpslab.validation import as_array
 
-__all__ = ["Trajectory"]
+__all__ = ["Trajectory", "open_loop_states"]
+
+
+def open_loop_states(sim, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """States (T+1, n) from applying controls ``u`` (T, m) open loop from ``x0`` (n,)."""
+    x0 = np.asarray(x0, dtype=float)
+    u = np.asarray(u, dtype=float)
+    xs = np.empty((u.shape[0] + 1, x0.shape[0]))
+    xs[0] = x0
+    for t in range(u.shape[0]):  # sequential by nature
+        xs[t + 1] = sim.step_state(xs[t][None], u[t][None])[0]
+    return xs
 
 
 @dataclass
@@ -43,11 +54,7 @@ class Trajectory:
 
     def replay(self, sim) -> np.ndarray:
         """States (T+1, n) from replaying ``u`` open loop from ``x[0]`` through ``sim.step_state``."""
-        xs = np.empty_like(self.x)
-        xs[0] = self.x[0]
-        for t in range(self.horizon):  # sequential by nature
-            xs[t + 1] = sim.step_state(xs[t][None], self.u[t][None])[0]
-        return xs
+        return open_loop_states(sim, self.x[0], self.u)
 
     def save(self, path):
         """Write as a pickle-free gpslab file (see :mod:`gpslab.serialization`); return the path."""
