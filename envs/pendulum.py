@@ -255,13 +255,23 @@ class EnergyCost(_PendulumCost):
 
     with ``E(x) = 1/2 m l^2 thd^2 - m g l cos(th)`` (J) and ``E* = E(goal)`` (upright at rest:
     ``E* = m g l``). Defaults: we = 1, we_final = 10, wc = 0.01. The thesis gives no formula;
-    this is the squared energy error it describes. Derivatives are exact (the Hessian is not
-    PSD everywhere; iLQR's regularisation handles that).
+    this is the squared energy error it describes.
+
+    ``hessian="gauss_newton"`` (default) gives the state Hessian ``grad E grad E^T`` (PSD; the
+    term ``(E - E*) hess E`` is dropped), ``"exact"`` the full one, which is indefinite away
+    from the manifold. On the 3.5.4 experiment iLQR converges in 13 iterations with the
+    Gauss-Newton Hessian and in 130 with the exact one, to the same cost.
     """
 
+    HESSIANS = ("gauss_newton", "exact")
+
     def __init__(self, *, physics: PendulumPhysics, goal=(np.pi, 0.0), horizon: int = 300,
-                 we: float = 1.0, we_final: float = 10.0, wc: float = 0.01):
+                 we: float = 1.0, we_final: float = 10.0, wc: float = 0.01,
+                 hessian: str = "gauss_newton"):
         super().__init__(goal=goal, horizon=horizon, dt=physics.dt, wc=wc)
+        if hessian not in self.HESSIANS:
+            raise ValueError(f"energy_hessian must be one of {self.HESSIANS}, got {hessian!r}")
+        self.hessian = hessian
         self.physics = physics
         self.we = check_positive("we", we, allow_zero=True)
         self.we_final = check_positive("we_final", we_final, allow_zero=True)
@@ -276,7 +286,9 @@ class EnergyCost(_PendulumCost):
         hessE[:, 0, 0] = p.m * p.g * p.l * np.cos(x[:, 0])
         hessE[:, 1, 1] = p.inertia
         # d2/dx2 of (E - E*)^2 / 2 = grad grad^T + (E - E*) hess(E)
-        H = grad[:, :, None] * grad[:, None, :] + dE[:, None, None] * hessE
+        H = grad[:, :, None] * grad[:, None, :]
+        if self.hessian == "exact":
+            H = H + dE[:, None, None] * hessE
         return dE, grad * dE[:, None], H
 
     def running(self, x, u, t):
@@ -599,11 +611,14 @@ class PendulumTrackStateEnv(PendulumEnv):
 
 
 class PendulumEnergyEnv(PendulumEnv):
-    """Reach the goal state's energy manifold (thesis 3.5.4); kwargs ``we``, ``we_final``, ``wc``."""
+    """Reach the goal state's energy manifold (thesis 3.5.4).
+
+    Extra kwargs (see :class:`EnergyCost`): ``we``, ``we_final``, ``wc``, ``energy_hessian``.
+    """
 
     def __init__(self, *, we: float = 1.0, we_final: float = 10.0, wc: float = 0.01,
-                 horizon: int = 300, **kwargs):
-        self._cost_kwargs = dict(we=we, we_final=we_final, wc=wc)
+                 energy_hessian: str = "gauss_newton", horizon: int = 300, **kwargs):
+        self._cost_kwargs = dict(we=we, we_final=we_final, wc=wc, hessian=energy_hessian)
         super().__init__(horizon=horizon, **kwargs)
 
     def _make_cost(self):

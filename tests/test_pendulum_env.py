@@ -107,7 +107,7 @@ def test_analytic_jacobians_and_hessians_match_finite_differences():
 
 @pytest.mark.parametrize("env_id,kwargs", [
     (IDS[0], {"cost": "intermediate"}), (IDS[0], {"cost": "time_varying"}),
-    (IDS[0], {"cost": "final_only"}), (IDS[1], {}), (IDS[2], {}),
+    (IDS[0], {"cost": "final_only"}), (IDS[1], {"energy_hessian": "exact"}), (IDS[2], {}),
 ])
 def test_cost_derivatives_match_finite_differences(env_id, kwargs):
     cost = gymnasium.make(env_id, **kwargs).unwrapped.cost
@@ -154,6 +154,20 @@ def test_reset_start_goal_and_options():
     b = noisy.reset(seed=5)[1]["state"]
     c = noisy.reset(seed=6)[1]["state"]
     assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_energy_gauss_newton_hessian_is_psd_and_gradient_exact():
+    gn = gymnasium.make(IDS[1]).unwrapped.cost
+    ex = gymnasium.make(IDS[1], energy_hessian="exact").unwrapped.cost
+    rng = np.random.default_rng(4)
+    x = np.column_stack([rng.uniform(-3, 3, 40), rng.uniform(-6, 6, 40)])
+    u, t = np.zeros((40, 1)), np.arange(40)
+    a, b = gn.running_derivatives(x, u, t), ex.running_derivatives(x, u, t)
+    assert np.allclose(a.l_x, b.l_x) and not np.allclose(a.l_xx, b.l_xx)
+    assert np.all(np.linalg.eigvalsh(a.l_xx) >= -1e-12)
+    assert np.any(np.linalg.eigvalsh(b.l_xx) < -1e-6)  # the exact one is indefinite somewhere
+    with pytest.raises(ValueError, match="energy_hessian"):
+        gymnasium.make(IDS[1], energy_hessian="newton")
 
 
 def test_energy_cost_zero_on_goal_manifold():

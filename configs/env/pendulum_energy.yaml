@@ -6,6 +6,7 @@ kwargs:
   we: 1.0
   we_final: 10.0
   wc: 0.01
+  energy_hessian: gauss_newton   # gauss_newton (PSD, default) | exact
   dt: 0.01
   start: [1.5707963267948966, 0.0]
   goal: [3.141592653589793, 0.0]
