@@ -1,6 +1,7 @@
 # Primary config of `gps-train`. Pick an experiment with `experiment=<name>` (files in
 # experiment/); any value can be overridden on the command line, e.g. `algo.horizon=179`.
-# Multirun (`-m`) sweeps run in parallel through the joblib launcher and write summary.csv.
+# Multirun (`-m`) sweeps run in parallel through the joblib launcher (one job per core) and
+# write summary.csv; `hydra/launcher=submitit_slurm` (extra [cluster]) sends them to Slurm.
 defaults:
   - env: pendulum_track_state
   - algo: ilqr
@@ -26,8 +27,6 @@ hydra:
   sweep:
     dir: multirun/${name}/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra:job.num}
-  launcher:
-    n_jobs: -1       # one job per core
   callbacks:
     summary:
       _target_: gpslab.scripts.callbacks.SweepSummary

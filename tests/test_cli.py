@@ -88,3 +88,18 @@ def test_horizon_sweep_runs_in_parallel_and_writes_summary(tmp_path):
     by_h = {int(r["horizon"]): r for r in rows}
     assert float(by_h[137]["final_angle_error"]) < 0.05
     assert all(float(r["final_cost"]) <= float(r["initial_cost"]) for r in rows)
+
+
+@pytest.mark.slow
+def test_sweep_through_submitit_launcher(tmp_path):
+    """The cluster path: the same sweep through Hydra's submitit launcher (local executor, the
+    engine behind ``hydra/launcher=submitit_slurm``)."""
+    pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    sweep = tmp_path / "sweep"
+    res = gps_train("-m", "hydra/launcher=submitit_local", "algo.horizon=78,137",
+                    f"hydra.sweep.dir={sweep}", "verbose=0", "output.plots=false",
+                    "hydra.launcher.timeout_min=5")
+    assert res.returncode == 0, res.stderr[-3000:]
+    rows = list(csv.DictReader((sweep / "summary.csv").open()))
+    assert sorted(int(r["horizon"]) for r in rows) == [78, 137]
+    assert all((sweep / r["job"] / "policy.safetensors").exists() for r in rows)
