@@ -442,6 +442,42 @@ def test_blowup_is_truncation_not_nan(env):
     np.testing.assert_allclose(env.get_state(), x, atol=1e-12)  # rolled back, not reset
 
 
+@pytest.mark.parametrize("speed", [5e3, 1e11])
+def test_blowup_is_flagged_for_every_reset_cause(env, speed):
+    # 5e3 rad/s makes the accelerations fail, 1e11 trips MuJoCo's bad-velocity check: both make
+    # MuJoCo reset the data to the default pose, which must never pass as a real step
+    env.reset(options={"face": 3})
+    x = env.get_state()
+    x[36:72] = speed
+    env.set_state(x)
+    _, _, _, trunc, info = env.step(np.zeros(12))
+    assert trunc and info["sim_unstable"]
+
+
+def test_blowup_inside_step_state_returns_nan_rows(env):
+    env.reset(options={"face": 3})
+    good = env.get_state()
+    bad = good.copy()
+    bad[36:72] = 5e3
+    u = np.tile(0.5 * (env.action_low + env.action_high), (3, 1))  # physical units
+    out = env.step_state(np.stack([good, bad, good]), u)
+    assert np.all(np.isfinite(out[[0, 2]])) and np.all(np.isnan(out[1]))
+    np.testing.assert_array_equal(out[0], out[2])
+    roll = env.rollout(np.stack([good, bad]), np.tile(u[:2, None], (1, 4, 1)))
+    assert np.all(np.isfinite(roll[0])) and np.all(np.isnan(roll[1, 1:]))
+
+
+def test_get_set_state_round_trip_then_step(env):
+    env.reset(options={"face": 2})
+    for _ in range(3):
+        env.step(np.full(12, 0.3))
+    x = env.get_state()
+    a = np.full(12, -0.5)
+    ref = env.step(a)[0]
+    env.set_state(x)
+    np.testing.assert_allclose(env.step(a)[0], ref, atol=1e-10)
+
+
 @pytest.mark.slow
 @settings(max_examples=4, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -63,7 +63,14 @@ __all__ = ["SuperballEnv", "SuperballCost", "OBS_MODES", "ACTION_MODES"]
 OBS_MODES = ("state", "sensors")
 ACTION_MODES = ("rest_length", "velocity")
 
-_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+# MuJoCo resets the data (to the default pose) after any of these; each is an integration failure
+_RESET_WARNINGS = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC,
+                                          mujoco.mjtWarning.mjWARN_BADQVEL,
+                                          mujoco.mjtWarning.mjWARN_BADQPOS))
+
+
+def _reset_count(d) -> int:
+    return sum(int(d.warning[w].number) for w in _RESET_WARNINGS)
 _ROLLOUT_BUDGET = 1 << 15  # physics steps per mujoco.rollout call (bounds its output buffer)
 
 
@@ -395,14 +402,14 @@ class SuperballEnv(gym.Env):
         d.qvel[:] = qvel
         d.act[:] = act
         mujoco.mj_forward(self.model, d)
-        self._nbad = d.warning[_BADQACC].number
+        self._nbad = _reset_count(d)
         self._x = self._chart_now()
         self._refresh()
 
     def _unstable(self) -> bool:
         d = self.data
-        nbad = d.warning[_BADQACC].number
-        if nbad != self._nbad:  # MuJoCo reset the data after a non-finite acceleration
+        nbad = _reset_count(d)
+        if nbad != self._nbad:  # MuJoCo reset the data after bad accelerations/velocities/positions
             self._nbad = nbad
             return True
         vv = float(np.dot(d.qvel, d.qvel))
@@ -573,19 +580,34 @@ class SuperballEnv(gym.Env):
         tseg = max(1, min(T, _ROLLOUT_BUDGET // fs))
         bseg = max(1, min(B, _ROLLOUT_BUDGET // (fs * tseg)))
         models = [self.model] * bseg
+        h = float(self.model.opt.timestep)
         for b0 in range(0, B, bseg):
             b1 = min(B, b0 + bseg)
-            init = np.ascontiguousarray(s0[b0:b1])
+            init = np.array(s0[b0:b1])
+            # The time slot carries a clock: MuJoCo silently resets a diverging state to the
+            # default pose (and its time to 0) inside mujoco.rollout, which shows up as a break
+            # in the clock. Such rows become NaN from the reset on (never a plausible-looking
+            # teleported state).
+            init[:, 0] = 1.0
+            dead = np.zeros(b1 - b0, dtype=bool)
             for t0 in range(0, T, tseg):
                 t1 = min(T, t0 + tseg)
-                ctrl = np.zeros((b1 - b0, (t1 - t0) * fs, self._nu))
+                n = (t1 - t0) * fs
+                ctrl = np.zeros((b1 - b0, n, self._nu))
                 ctrl[:, :, : self.action_dim] = np.repeat(vel[b0:b1, t0:t1], fs, axis=1)
-                buf = np.empty((b1 - b0, (t1 - t0) * fs, self._nstate))
+                buf = np.empty((b1 - b0, n, self._nstate))
                 roller.rollout(models[: b1 - b0], self._roll_data, init, ctrl, skip_checks=True,
-                               nstep=(t1 - t0) * fs, initial_warmstart=None, state=buf,
-                               sensordata=None)
+                               nstep=n, initial_warmstart=None, state=buf, sensordata=None)
+                clock = init[:, :1] + h * np.arange(1, n + 1)[None]
+                broke = np.abs(buf[:, :, 0] - clock) > 1e-6
+                broke |= ~np.all(np.isfinite(buf), axis=2)
+                broke = np.logical_or.accumulate(broke | dead[:, None], axis=1)
+                buf[broke] = np.nan
+                dead = broke[:, -1]
                 out[b0:b1, t0:t1] = buf[:, fs - 1::fs]
                 init = np.ascontiguousarray(buf[:, -1])
+                init[dead] = s0[b0:b1][dead]  # keep the pool's inputs valid; outputs stay NaN
+                init[dead, 0] = 1.0
         out[:, :, 0] = 0.0  # time is not part of the simulator state
         return out
 
@@ -593,7 +615,9 @@ class SuperballEnv(gym.Env):
         """Batched transition over one control period: x (B, n), u (B, m) -> x' (B, n).
 
         ``u`` in physical units (clipped to ``action_low/high`` as the env clips); runs on
-        ``mujoco.rollout`` (multi-threaded); the env's own state is untouched.
+        ``mujoco.rollout`` (multi-threaded); the env's own state is untouched. A row whose
+        integration fails (MuJoCo's bad position/velocity/acceleration reset) comes back NaN,
+        so optimisers reject it instead of accepting a teleported state.
         """
         x = as_array("x", x, ndim=2, shape=(None, self.state_dim))
         u = as_array("u", u, ndim=2, shape=(x.shape[0], self.action_dim))
