@@ -467,6 +467,13 @@ def test_blowup_inside_step_state_returns_nan_rows(env):
     assert np.all(np.isfinite(roll[0])) and np.all(np.isnan(roll[1, 1:]))
 
 
+def test_conflicting_or_non_boolean_kwargs_raise():
+    with pytest.raises(ValueError, match="not both"):
+        SuperballEnv(control_period=0.1, frame_skip=50)
+    with pytest.raises(ValueError, match="all_actuated"):
+        SuperballEnv(params={"all_actuated": "no"})
+
+
 def test_get_set_state_round_trip_then_step(env):
     env.reset(options={"face": 2})
     for _ in range(3):

@@ -172,7 +172,7 @@ class SuperballEnv(gym.Env):
     control_period : float, s
         Time per ``step`` (default 0.1); must be a multiple of ``params.timestep``.
     frame_skip : int, optional
-        Physics steps per ``step``; overrides ``control_period`` when given.
+        Physics steps per ``step``, instead of ``control_period`` (giving both is an error).
     action_mode : ``"rest_length"`` (default) or ``"velocity"``.
     obs : ``"state"`` (default) or ``"sensors"``.
     heading : float (rad, 0 = +x) or (2,) direction; the direction the reward asks to roll.
@@ -187,7 +187,8 @@ class SuperballEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, params=None, *, control_period: float = 0.1, frame_skip: int | None = None,
+    def __init__(self, params=None, *, control_period: float | None = None,
+                 frame_skip: int | None = None,
                  action_mode: str = "rest_length", obs: str = "state", heading=0.0,
                  horizon: int = 300, velocity_weight: float = 1.0, ctrl_cost_weight: float = 0.1,
                  reset_noise_scale: float = 0.0, render_mode: str | None = None,
@@ -195,10 +196,13 @@ class SuperballEnv(gym.Env):
                  xml_dir: str | os.PathLike | None = None):
         self.params = _as_params(params)
         p = self.params
+        if frame_skip is not None and control_period is not None:
+            raise ValueError("give control_period or frame_skip, not both "
+                             f"(got {control_period!r} and {frame_skip!r})")
         if frame_skip is not None:
             self.frame_skip = _int_arg("frame_skip", frame_skip, 1)
         else:
-            cp = check_positive("control_period", control_period)
+            cp = check_positive("control_period", 0.1 if control_period is None else control_period)
             fs = int(round(cp / p.timestep))
             if fs < 1 or abs(fs * p.timestep - cp) > 1e-9 * max(1.0, cp):
                 raise ValueError(f"control_period must be a positive multiple of the timestep "

@@ -96,6 +96,9 @@ class SuperballParams:
     imu: bool = True
 
     def __post_init__(self):
+        for name in ("all_actuated", "rod_collisions", "imu"):
+            if hasattr(self, name) and not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         for name in ("rod_length", "rod_radius", "rod_mass", "active_stiffness",
                      "passive_stiffness", "max_tension", "motor_speed", "timestep"):
             check_positive(name, getattr(self, name))
