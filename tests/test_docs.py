@@ -28,3 +28,23 @@ def test_lqr_demo_reproduces_reference_gains(tmp_path, capsys):
     assert (tmp_path / "lqr_upright.png").stat().st_size > 5000
     err = float(re.search(r"\|e_theta\| = ([0-9.e+-]+)", out).group(1))
     assert err < 1e-3
+
+
+def _python_blocks(doc):
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / doc).read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    # API signature listings are not runnable examples
+    return [b for b in blocks if not re.match(r"\s*\w+\(env, planner=", b)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("doc", ["README.md", "docs/ilqr.md", "docs/planners.md",
+                                 "docs/superball.md"])
+def test_documented_examples_run(doc, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # examples write their files (policies, videos) here
+    blocks = _python_blocks(doc)
+    assert blocks
+    for code in blocks:
+        exec(compile(code, doc, "exec"), {"__name__": "__doc_example__"})
