@@ -246,6 +246,7 @@ class ILQR(BaseAlgorithm):
         self._dlam = 1.0
         self._lin_x: np.ndarray | None = None
         self._native_step = None
+        self._native_cost = None
         self._deriv_mode: str | None = None
         self._setup_timesteps = 0
         self.init_kind = init if isinstance(init, str) else type(init).__name__
@@ -385,6 +386,28 @@ class ILQR(BaseAlgorithm):
                 np.ascontiguousarray(u_bar), np.ascontiguousarray(K), np.ascontiguousarray(k),
                 np.ascontiguousarray(alphas, dtype=float), self.action_low, self.action_high)
         return self._rollout_numpy(K, k, alphas, u_bar, x0, x_ref)
+
+    def _rollout_costs(self, K, k, alphas, u_bar, x_ref):
+        """:meth:`_rollout` about ``x_ref`` from x0 plus the candidates' costs (A,) (inf where
+        the rollout or its cost is not finite).
+
+        With a native step and a cost that has a compiled form (``native_cost()``, see
+        :class:`gpslab.costs.NativeCost`) the costs are summed inside the compiled rollout;
+        otherwise by one batched :meth:`gpslab.costs.Cost.total` call.
+        """
+        ns, nc = self._native_step, self._native_cost
+        if ns is None or nc is None:
+            X, U, finite = self._rollout(K, k, alphas, u_bar, x_ref=x_ref)
+            costs = self._total_cost(X, U)
+            costs[~finite] = np.inf
+            return X, U, finite, costs
+        self.num_timesteps += alphas.shape[0] * u_bar.shape[0]
+        has_diff = ns.difference is not None
+        return ilqr_core.forward_pass_native_cost(
+            ns.step, ns.difference if has_diff else ns.step, has_diff, ns.params, nc.running,
+            nc.terminal, nc.params, self.x0, np.ascontiguousarray(x_ref),
+            np.ascontiguousarray(u_bar), np.ascontiguousarray(K), np.ascontiguousarray(k),
+            np.ascontiguousarray(alphas, dtype=float), self.action_low, self.action_high)
 
     def _rollout_numpy(self, K, k, alphas, u_bar, x0, x_ref):
         """Forward pass batched over alphas: one ``step_state`` call of A rows per time step."""
@@ -554,6 +577,10 @@ class ILQR(BaseAlgorithm):
             self.num_timesteps = self._setup_timesteps
             self.history = []
             self.lam, self._dlam = self.lambda_init, 1.0
+        # the cost's compiled form for the line search, made from its current weights
+        native_cost = getattr(self.sim.cost, "native_cost", None)
+        self._native_cost = (native_cost() if self._native_step is not None
+                             and callable(native_cost) else None)
         callback = self._init_callback(callback, progress_bar, total=self.max_iter)
         callback.on_training_start(locals(), globals())
         if not self.history:  # iteration 0: the initial trajectory, for plots
@@ -691,9 +718,7 @@ class ILQR(BaseAlgorithm):
         all_costs = np.full(A, np.inf)
         first = None
         for sl in chunks:
-            X, U, finite = self._rollout(K, k, self.alphas[sl], self.u_bar, x_ref=x_lin)
-            costs = self._total_cost(X, U)
-            costs[~finite] = np.inf
+            X, U, finite, costs = self._rollout_costs(K, k, self.alphas[sl], self.u_bar, x_lin)
             all_costs[sl] = costs
             exp = expected[sl]
             actual = J - costs

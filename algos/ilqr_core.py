@@ -24,6 +24,7 @@ __all__ = [
     "backward_pass",
     "box_qp",
     "forward_pass_native",
+    "forward_pass_native_cost",
     "regularized_inverse",
 ]
 
@@ -485,3 +486,67 @@ def forward_pass_native(step, diff, has_diff, params, x0, x_bar, u_bar, K, k, al
                 X[a, t + 1, i] = out[i]
                 xt[i] = out[i]
     return X, U, finite
+
+
+@njit(cache=True)
+def forward_pass_native_cost(step, diff, has_diff, params, running, terminal, cost_params, x0,
+                             x_bar, u_bar, K, k, alphas, low, high):
+    """:func:`forward_pass_native` that also returns each rollout's total cost.
+
+    ``running`` and ``terminal`` are C function pointers (:class:`gpslab.costs.NativeCost`)
+    with the signatures ``double running(const double* x, const double* u, int64 t, const
+    double* params)`` and ``double terminal(const double* x, const double* params)``, called
+    with ``cost_params``. The cost ``sum_t running(x_t, u_t, t) + terminal(x_T)`` is summed
+    in time order.
+
+    Returns ``X`` (A, T+1, n), ``U`` (A, T, m), ``finite`` (A,) bool and ``costs`` (A,), inf
+    where the rollout or its cost is not finite.
+    """
+    A = alphas.shape[0]
+    T, m = u_bar.shape
+    n = x0.shape[0]
+    X = np.full((A, T + 1, n), np.nan)
+    U = np.full((A, T, m), np.nan)
+    finite = np.ones(A, dtype=np.bool_)
+    costs = np.full(A, np.inf)
+    xt = np.empty(n)
+    xr = np.empty(n)
+    dx = np.empty(n)
+    ut = np.empty(m)
+    out = np.empty(n)
+    for a in range(A):
+        alpha = alphas[a]
+        xt[:] = x0
+        X[a, 0] = x0
+        run = 0.0
+        for t in range(T):
+            if has_diff:
+                xr[:] = x_bar[t]
+                diff(xt.ctypes, xr.ctypes, params.ctypes, dx.ctypes)
+            else:
+                for i in range(n):
+                    dx[i] = xt[i] - x_bar[t, i]
+            for i in range(m):
+                s = u_bar[t, i] + alpha * k[t, i]
+                for j in range(n):
+                    s += K[t, i, j] * dx[j]
+                ut[i] = min(max(s, low[i]), high[i])
+            run += running(xt.ctypes, ut.ctypes, t, cost_params.ctypes)
+            step(xt.ctypes, ut.ctypes, params.ctypes, out.ctypes)
+            ok = True
+            for i in range(n):
+                if not np.isfinite(out[i]):
+                    ok = False
+            if not ok:
+                finite[a] = False
+                break
+            for i in range(m):
+                U[a, t, i] = ut[i]
+            for i in range(n):
+                X[a, t + 1, i] = out[i]
+                xt[i] = out[i]
+        if finite[a]:
+            J = run + terminal(xt.ctypes, cost_params.ctypes)
+            if np.isfinite(J):
+                costs[a] = J
+    return X, U, finite, costs

@@ -45,7 +45,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from gpslab.costs import Cost, RunningDerivatives, TerminalDerivatives
+from gpslab.costs import Cost, NativeCost, RunningDerivatives, TerminalDerivatives
 from gpslab.validation import as_array, check_horizon, check_positive, wrap_angle
 
 __all__ = [
@@ -123,25 +123,10 @@ class PendulumPhysics:
         """
         if self.integrator != "semi_implicit":
             raise NotImplementedError("analytic Jacobians exist for the semi-implicit step only")
-        th, thd = x[:, 0], x[:, 1]
-        n = x.shape[0]
-        dt, I = self.dt, self.inertia
-        tau = u[:, 0]
-        active_u = (np.abs(tau) <= self.max_torque).astype(float)
-        thd_new = thd + dt * self.accel(th, thd, np.clip(tau, -self.max_torque, self.max_torque))
-        free_v = (np.abs(thd_new) <= self.max_speed).astype(float)
-        dv_dth = -dt * self.m * self.g * self.l * np.cos(th) / I * free_v
-        dv_dthd = (1.0 - dt * self.b / I) * free_v
-        dv_du = dt / I * active_u * free_v
-        A = np.empty((n, 2, 2))
-        A[:, 0, 0] = 1.0 + dt * dv_dth
-        A[:, 0, 1] = dt * dv_dthd
-        A[:, 1, 0] = dv_dth
-        A[:, 1, 1] = dv_dthd
-        B = np.empty((n, 2, 1))
-        B[:, 0, 0] = dt * dv_du
-        B[:, 1, 0] = dv_du
-        return A, B
+        x = np.ascontiguousarray(x, dtype=float)
+        u = np.ascontiguousarray(u, dtype=float)
+        return _jacobian_kernel()(x, u, self.m, self.l, self.b, self.g, self.dt, self.inertia,
+                                  self.max_speed, self.max_torque)
 
     def hessians(self, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Analytic f_xx (B, 2, 2, 2), f_uu (B, 2, 1, 1), f_ux (B, 2, 1, 2) of the semi-implicit step."""
@@ -227,7 +212,32 @@ class TrackStateCost(_PendulumCost):
         e, ed = self._errors(x)
         return 0.5 * (self.wp * e**2 + self.wv * ed**2)
 
+    def _compiled(self) -> bool:
+        """True unless a subclass overrides the values the compiled kernels reproduce."""
+        cls = type(self)
+        return (cls.running is TrackStateCost.running and cls.terminal is TrackStateCost.terminal
+                and cls.schedule is TrackStateCost.schedule)
+
     def running_derivatives(self, x, u, t):
+        if not self._compiled():
+            return self._running_derivatives_numpy(x, u, t)
+        x = np.ascontiguousarray(np.atleast_2d(x), dtype=float)
+        u = np.ascontiguousarray(np.atleast_2d(u), dtype=float)
+        t = np.asarray(t, dtype=float)
+        if t.shape != (x.shape[0],):
+            t = np.broadcast_to(t, (x.shape[0],))
+        # one compiled loop with the operations of :meth:`running` and the formulas below
+        run, _ = _track_derivative_kernels()
+        return RunningDerivatives(*run(x, u, t, self._native_params()))
+
+    def terminal_derivatives(self, x):
+        if not self._compiled():
+            return self._terminal_derivatives_numpy(x)
+        x = np.ascontiguousarray(np.atleast_2d(x), dtype=float)
+        _, term = _track_derivative_kernels()
+        return TerminalDerivatives(*term(x, self._native_params()))
+
+    def _running_derivatives_numpy(self, x, u, t):
         x, u = np.atleast_2d(x), np.atleast_2d(u)
         e, ed = self._errors(x)
         s = self.schedule(t) * self.dt
@@ -240,12 +250,29 @@ class TrackStateCost(_PendulumCost):
         luu = np.full((B, 1, 1), self.dt * self.wc)
         return RunningDerivatives(self.running(x, u, t), lx, lu, lxx, luu, np.zeros((B, 1, 2)))
 
-    def terminal_derivatives(self, x):
+    def _terminal_derivatives_numpy(self, x):
         x = np.atleast_2d(x)
         e, ed = self._errors(x)
         lxx = np.zeros((x.shape[0], 2, 2))
         lxx[:, 0, 0], lxx[:, 1, 1] = self.wp, self.wv
         return TerminalDerivatives(self.terminal(x), np.stack([self.wp * e, self.wv * ed], 1), lxx)
+
+    def _native_params(self) -> np.ndarray:
+        """(dt, wc, wp_run, wv_run, wp, wv, goal_th, goal_thd, mode index, horizon) of the
+        compiled kernels, from the current attributes."""
+        return np.array([self.dt, self.wc, self.wp_run, self.wv_run, self.wp, self.wv,
+                         self.goal[0], self.goal[1], float(self.MODES.index(self.mode)),
+                         float(self.horizon)])
+
+    def native_cost(self) -> NativeCost | None:
+        """Compiled :meth:`running` / :meth:`terminal` (:class:`gpslab.costs.NativeCost`).
+
+        None for a subclass that overrides either (its compiled form would not match).
+        """
+        if not self._compiled():
+            return None
+        running, terminal = _native_track_cost_kernels()
+        return NativeCost(running.ctypes, terminal.ctypes, self._native_params())
 
 
 class EnergyCost(_PendulumCost):
@@ -568,6 +595,166 @@ def _native_kernels():
 
     _NATIVE = (_pendulum_step, _pendulum_difference)
     return _NATIVE
+
+
+_JACOBIAN_KERNEL = None
+
+
+def _jacobian_kernel():
+    """Compiled (numba) :meth:`PendulumPhysics.jacobians` of the semi-implicit step, made once.
+
+    ``f(x (B, 2), u (B, 1), m, l, b, g, dt, inertia, max_speed, max_torque) -> A, B`` with the
+    operations of the array formulas: d thd'/d(th, thd, u) zero where the velocity clip is
+    active, d thd'/du zero where the torque clip is.
+    """
+    global _JACOBIAN_KERNEL
+    if _JACOBIAN_KERNEL is not None:
+        return _JACOBIAN_KERNEL
+    from numba import njit
+
+    @njit(cache=True)
+    def _semi_implicit_jacobians(x, u, m, l, b, g, dt, inertia, max_speed, max_torque):
+        n = x.shape[0]
+        A = np.empty((n, 2, 2))
+        B = np.empty((n, 2, 1))
+        mgl = m * g * l
+        kv = 1.0 - dt * b / inertia
+        ku = dt / inertia
+        for i in range(n):
+            th, thd, tau = x[i, 0], x[i, 1], u[i, 0]
+            active_u = 1.0 if abs(tau) <= max_torque else 0.0
+            tc = tau
+            if tc < -max_torque:
+                tc = -max_torque
+            if tc > max_torque:
+                tc = max_torque
+            thd_new = thd + dt * ((tc - b * thd - mgl * np.sin(th)) / inertia)
+            free_v = 1.0 if abs(thd_new) <= max_speed else 0.0
+            dv_dth = -dt * m * g * l * np.cos(th) / inertia * free_v
+            dv_dthd = kv * free_v
+            dv_du = ku * active_u * free_v
+            A[i, 0, 0] = 1.0 + dt * dv_dth
+            A[i, 0, 1] = dt * dv_dthd
+            A[i, 1, 0] = dv_dth
+            A[i, 1, 1] = dv_dthd
+            B[i, 0, 0] = dt * dv_du
+            B[i, 1, 0] = dv_du
+        return A, B
+
+    _JACOBIAN_KERNEL = _semi_implicit_jacobians
+    return _JACOBIAN_KERNEL
+
+
+_TRACK_DERIVATIVES = None
+
+
+def _track_derivative_kernels():
+    """Compiled (numba) running / terminal derivatives of :class:`TrackStateCost`, made once.
+
+    Same operations as :meth:`TrackStateCost.running` / :meth:`TrackStateCost.terminal` and
+    their derivative formulas, ``l = dt [wc/2 u^2 + s(t)/2 (wp_run e^2 + wv_run ed^2)]``:
+    ``l_x = dt s(t) (wp_run e, wv_run ed)``, ``l_u = dt wc u``, diagonal Hessians, ``l_ux = 0``
+    (params as :meth:`TrackStateCost._native_params`).
+    """
+    global _TRACK_DERIVATIVES
+    if _TRACK_DERIVATIVES is not None:
+        return _TRACK_DERIVATIVES
+    from numba import njit
+
+    @njit(cache=True)
+    def _running(x, u, t, p):
+        dt, wc, wp_run, wv_run, g0, g1, mode, horizon = p[0], p[1], p[2], p[3], p[6], p[7], \
+            p[8], p[9]
+        n = x.shape[0]
+        l = np.empty(n)
+        lx = np.empty((n, 2))
+        lu = np.empty((n, 1))
+        lxx = np.zeros((n, 2, 2))
+        luu = np.empty((n, 1, 1))
+        lux = np.zeros((n, 1, 2))
+        dw = dt * wc
+        for i in range(n):
+            e = (x[i, 0] - g0 + np.pi) % (2.0 * np.pi) - np.pi
+            ed = x[i, 1] - g1
+            if mode == 0.0:  # intermediate
+                sched = 1.0
+            elif mode == 1.0:  # final_only
+                sched = 0.0
+            else:  # time_varying
+                r = t[i] / horizon
+                sched = r * r
+            s = sched * dt
+            lx[i, 0] = s * wp_run * e
+            lx[i, 1] = s * wv_run * ed
+            lxx[i, 0, 0] = s * wp_run
+            lxx[i, 1, 1] = s * wv_run
+            ui = u[i, 0]
+            l[i] = dt * (0.5 * wc * (ui * ui) + 0.5 * sched * (wp_run * (e * e) + wv_run * (ed * ed)))
+            lu[i, 0] = dw * ui
+            luu[i, 0, 0] = dw
+        return l, lx, lu, lxx, luu, lux
+
+    @njit(cache=True)
+    def _terminal(x, p):
+        wp, wv, g0, g1 = p[4], p[5], p[6], p[7]
+        n = x.shape[0]
+        l = np.empty(n)
+        lx = np.empty((n, 2))
+        lxx = np.zeros((n, 2, 2))
+        for i in range(n):
+            e = (x[i, 0] - g0 + np.pi) % (2.0 * np.pi) - np.pi
+            ed = x[i, 1] - g1
+            lx[i, 0] = wp * e
+            lx[i, 1] = wv * ed
+            lxx[i, 0, 0] = wp
+            lxx[i, 1, 1] = wv
+            l[i] = 0.5 * (wp * (e * e) + wv * (ed * ed))
+        return l, lx, lxx
+
+    _TRACK_DERIVATIVES = (_running, _terminal)
+    return _TRACK_DERIVATIVES
+
+
+_NATIVE_TRACK_COST = None
+
+
+def _native_track_cost_kernels():
+    """numba cfuncs (running, terminal) of :class:`TrackStateCost`, made once per process.
+
+    Same operations as :meth:`TrackStateCost.running` / :meth:`TrackStateCost.terminal`;
+    params = (dt, wc, wp_run, wv_run, wp, wv, goal_th, goal_thd, mode index, horizon).
+    """
+    global _NATIVE_TRACK_COST
+    if _NATIVE_TRACK_COST is not None:
+        return _NATIVE_TRACK_COST
+    from numba import carray, cfunc, types
+
+    ptr = types.CPointer(types.float64)
+
+    @cfunc(types.float64(ptr, ptr, types.int64, ptr), cache=True)
+    def _track_running(xp, up, t, pp):
+        x, u, p = carray(xp, 2), carray(up, 1), carray(pp, 10)
+        dt, wc, wp_run, wv_run = p[0], p[1], p[2], p[3]
+        e = (x[0] - p[6] + np.pi) % (2.0 * np.pi) - np.pi
+        ed = x[1] - p[7]
+        if p[8] == 0.0:  # intermediate
+            s = 1.0
+        elif p[8] == 1.0:  # final_only
+            s = 0.0
+        else:  # time_varying
+            r = t / p[9]
+            s = r * r
+        return dt * (0.5 * wc * (u[0] * u[0]) + 0.5 * s * (wp_run * (e * e) + wv_run * (ed * ed)))
+
+    @cfunc(types.float64(ptr, ptr), cache=True)
+    def _track_terminal(xp, pp):
+        x, p = carray(xp, 2), carray(pp, 10)
+        e = (x[0] - p[6] + np.pi) % (2.0 * np.pi) - np.pi
+        ed = x[1] - p[7]
+        return 0.5 * (p[4] * (e * e) + p[5] * (ed * ed))
+
+    _NATIVE_TRACK_COST = (_track_running, _track_terminal)
+    return _NATIVE_TRACK_COST
 
 
 def _draw_pendulum(theta: float, goal_theta: float, _max_torque: float, size: int = 256) -> np.ndarray:

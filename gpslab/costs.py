@@ -8,11 +8,11 @@ ones where cheap. Shapes: ``x`` (B, n), ``u`` (B, m), ``t`` (B,) integer time in
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["Cost", "RunningDerivatives", "TerminalDerivatives", "fd_gradient_hessian"]
+__all__ = ["Cost", "NativeCost", "RunningDerivatives", "TerminalDerivatives", "fd_gradient_hessian"]
 
 
 class RunningDerivatives(NamedTuple):
@@ -35,6 +35,24 @@ class TerminalDerivatives(NamedTuple):
     l: np.ndarray
     l_x: np.ndarray
     l_xx: np.ndarray
+
+
+class NativeCost(NamedTuple):
+    """A cost's running and terminal terms as C function pointers, for compiled rollouts.
+
+    ``running`` and ``terminal`` are ctypes function pointers (e.g.
+    ``numba.cfunc(...).ctypes``) with the C signatures ``double running(const double *x,
+    const double *u, int64_t t, const double *params)`` and ``double terminal(const double
+    *x, const double *params)``, returning :meth:`Cost.running` / :meth:`Cost.terminal` of one
+    point (x (n,), u (m,), time index t) with the same operations. ``params`` is a contiguous
+    float64 array passed through unchanged (weights, goal, ...). The optimisers that use it
+    (iLQR's forward pass with a :class:`gpslab.simulator.NativeStep`) sum the terms in time
+    order, so totals agree with :meth:`Cost.total` to rounding.
+    """
+
+    running: Any
+    terminal: Any
+    params: np.ndarray
 
 
 def fd_gradient_hessian(f, z: np.ndarray, *, eps: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -97,6 +115,14 @@ class Cost:
         fin = self.terminal(x[..., T, :].reshape(-1, x.shape[-1])).reshape(lead)
         out = run + fin
         return float(out) if out.ndim == 0 else out
+
+    def native_cost(self) -> NativeCost | None:
+        """Compiled form of :meth:`running` and :meth:`terminal` (see :class:`NativeCost`).
+
+        None (the default): optimisers evaluate the cost through :meth:`total`. A subclass
+        that overrides it must give the values of :meth:`running` and :meth:`terminal`.
+        """
+        return None
 
     # -- derivatives (finite differences unless overridden) -------------------------------------
     def running_derivatives(self, x: np.ndarray, u: np.ndarray, t: np.ndarray) -> RunningDerivatives:

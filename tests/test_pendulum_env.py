@@ -218,3 +218,30 @@ def test_render_and_video(tmp_path):
     assert path.stat().st_size > 1000
     with pytest.raises(ValueError, match="rgb_array"):
         record_video(gymnasium.make(IDS[0]), np.zeros((3, 1)), tmp_path / "x.mp4")
+
+
+@pytest.mark.parametrize("mode", ["intermediate", "final_only", "time_varying"])
+def test_compiled_cost_and_derivatives_equal_the_numpy_ones(mode):
+    import ctypes
+
+    cost = gymnasium.make(IDS[0], cost=mode, horizon=60).unwrapped.cost
+    rng = np.random.default_rng(5)
+    x = np.column_stack([rng.uniform(-3, 3, 61), rng.uniform(-7, 7, 61)])
+    u = rng.uniform(-10, 10, (60, 1))
+    nc = cost.native_cost()
+    assert nc is not None
+    dp = ctypes.POINTER(ctypes.c_double)
+    run, term = nc.running, nc.terminal  # ctypes function pointers, callable from Python
+    p = np.ascontiguousarray(nc.params, dtype=float)
+
+    def ptr(a):
+        return np.ascontiguousarray(a, dtype=float).ctypes.data_as(dp)
+
+    total = sum(run(ptr(x[t]), ptr(u[t]), t, ptr(p)) for t in range(60)) + term(ptr(x[60]), ptr(p))
+    assert total == pytest.approx(cost.total(x, u), rel=1e-12)
+    t = np.arange(60)
+    for a, b in zip(cost.running_derivatives(x[:60], u, t),
+                    cost._running_derivatives_numpy(x[:60], u, t)):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
+    for a, b in zip(cost.terminal_derivatives(x), cost._terminal_derivatives_numpy(x)):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
