@@ -310,8 +310,9 @@ def test_initialisation_study_writes_tables_and_figures(tmp_path):
 @pytest.mark.slow
 def test_sst_improves_on_its_first_solution():
     env = pendulum()
-    first = plan(env, "sst", seed=0, max_iterations=20_000, stop_on_first=True)
-    full = plan(env, "sst", seed=0, max_iterations=20_000)
+    # a generous wall-clock cap: the iteration budget must decide even on a slow, busy machine
+    first = plan(env, "sst", seed=0, max_iterations=20_000, stop_on_first=True, time_budget=600.0)
+    full = plan(env, "sst", seed=0, max_iterations=20_000, time_budget=600.0)
     assert full.info["terminated_by"] == "iterations" and full.info["solved"]
     assert full.horizon <= first.horizon
     assert full.horizon < 170  # near the 137-step minimum-time swing-up
