@@ -22,6 +22,8 @@ import tempfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
+
 #: tag -> gps-train overrides
 RUNS: dict[str, list[str]] = {
     "track_state": ["experiment=track_state"],
@@ -54,6 +56,50 @@ def _run(tag: str, overrides: list[str], work: Path) -> dict:
     return summary
 
 
+def custom_behavior_sweep(out: Path, work: Path, horizons=range(180, 191)) -> Path:
+    """Thesis figure 3.18(b): the custom-behaviour solutions for N = 180..190 in one phase plot.
+
+    Runs ``gps-train -m experiment=custom_behavior algo.horizon=180,...,190`` (joblib launcher)
+    and overlays the optimised trajectories read back from the saved policies.
+    """
+    import gymnasium
+    import matplotlib.pyplot as plt
+
+    import gpslab  # noqa: F401
+    from gpslab.algos import ILQR
+    from gpslab.plots import break_at_wrap
+
+    sweep = work / "custom_behavior_sweep"
+    hs = ",".join(str(h) for h in horizons)
+    cmd = [sys.executable, "-m", "gpslab.scripts.train", "-m", "experiment=custom_behavior",
+           f"algo.horizon={hs}", f"hydra.sweep.dir={sweep}", "verbose=0", "output.plots=false"]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"custom-behaviour sweep failed:\n{res.stderr[-2000:]}")
+    band, speed = gymnasium.make("gpslab/Pendulum-custom-behavior-v0").unwrapped.behavior_region()
+    fig, ax = plt.subplots(figsize=(6.0, 4.5), layout="constrained")
+    ax.plot([-band, band, band, -band, -band], [speed, speed, -speed, -speed, speed], "-",
+            color="tab:green", lw=1.0, label="target behaviour")
+    cmap = plt.get_cmap("viridis")
+    for i, policy in enumerate(sorted(sweep.glob("*/policy.safetensors"),
+                                      key=lambda p: int(p.parent.name))):
+        model = ILQR.load(policy, env=gymnasium.make("gpslab/Pendulum-custom-behavior-v0"))
+        n = model.u_bar.shape[0]
+        ax.plot(*break_at_wrap(model.x_bar[:, 0], model.x_bar[:, 1]), "-", lw=1.0,
+                color=cmap(i / max(1, len(horizons) - 1)), label=f"N = {n}" if i in (0, 10) else None)
+    ax.plot(np.pi / 2, 0.0, "+", color="k", ms=14, mew=2, label="start")
+    ax.set_xlim(-np.pi, np.pi)
+    ax.set_xlabel(r"$\theta$ (rad, 0 = hanging)")
+    ax.set_ylabel(r"$\dot\theta$ (rad/s)")
+    ax.set_title(f"custom behaviour, N = {min(horizons)}..{max(horizons)}")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    path = out / "custom_behavior_sweep_phase.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.4g}"
@@ -66,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--table", type=Path, default=None, help="default: <out>/../results.md")
     parser.add_argument("--only", nargs="*", default=None, choices=sorted(RUNS))
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--no-sweep", action="store_true",
+                        help="skip the custom-behaviour horizon sweep figure (N = 180..190)")
     args = parser.parse_args(argv)
     tags = args.only or list(RUNS)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -78,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
                 src = Path(s["run_dir"]) / f"{kind}.png"
                 if src.exists():
                     shutil.copy(src, args.out / f"{tag}_{kind}.png")
+        if not args.no_sweep and args.only is None:
+            print(f"sweep figure: {custom_behavior_sweep(args.out, work)}")
     lines = ["| run | " + " | ".join(h for _, h in COLUMNS) + " | command |",
              "|---" * (len(COLUMNS) + 2) + "|"]
     for tag, s in summaries.items():
