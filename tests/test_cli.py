@@ -103,3 +103,14 @@ def test_sweep_through_submitit_launcher(tmp_path):
     rows = list(csv.DictReader((sweep / "summary.csv").open()))
     assert sorted(int(r["horizon"]) for r in rows) == [78, 137]
     assert all((sweep / r["job"] / "policy.safetensors").exists() for r in rows)
+
+
+@pytest.mark.slow
+def test_figures_script_writes_figures_and_table(tmp_path):
+    from gpslab.scripts.figures import main
+
+    out = tmp_path / "figures"
+    assert main(["--only", "track_state_final", "--out", str(out)]) == 0
+    assert (out / "track_state_final_phase.png").stat().st_size > 5000
+    table = (tmp_path / "results.md").read_text()
+    assert "`gps-train experiment=track_state_final`" in table and "| 137 |" in table
