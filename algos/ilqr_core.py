@@ -493,6 +493,10 @@ def forward_pass_native_cost(step, diff, has_diff, params, running, terminal, co
                              x_bar, u_bar, K, k, alphas, low, high):
     """:func:`forward_pass_native` that also returns each rollout's total cost.
 
+    The loop body repeats :func:`forward_pass_native`'s on purpose: factoring it into
+    helpers that take the C function pointers as arguments was measured 1.4x slower on the
+    iLQR benchmark (numba does not inline across them).
+
     ``running`` and ``terminal`` are C function pointers (:class:`gpslab.costs.NativeCost`)
     with the signatures ``double running(const double* x, const double* u, int64 t, const
     double* params)`` and ``double terminal(const double* x, const double* params)``, called
