@@ -39,7 +39,7 @@ ALGORITHMS = {
     "ilqr": "gpslab.algos.ilqr:ILQR",
 }
 
-#: keys of ``init`` per kind (besides ``kind``)
+#: ``init.kind`` values that run a kinodynamic planner
 PLANNER_KINDS = ("rrt", "sst")
 
 
@@ -55,8 +55,6 @@ def _resolve(spec: str):
 def _check_kwargs(where: str, target, kwargs: dict[str, Any], reserved=()) -> None:
     """Fail with the list of valid keys when ``kwargs`` has one that ``target`` does not take."""
     params = inspect.signature(target).parameters
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()) and where == "env.kwargs":
-        return  # env constructors forward **kwargs to their base; they validate themselves
     valid = [n for n, p in params.items()
              if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD) and n not in reserved]
     bad = sorted(set(kwargs) - set(valid))

@@ -76,15 +76,19 @@ def test_bad_config_fails_before_any_work(tmp_path, override, needle):
     assert not (run_dir / "policy.safetensors").exists()
 
 
-@pytest.mark.slow
-def test_horizon_sweep_runs_in_parallel_and_writes_summary(tmp_path):
-    sweep = tmp_path / "sweep"
+def _sweep_78_137(sweep, *overrides):
+    """Run the N = 78, 137 sweep of experiment 2; return the rows of its summary.csv."""
     res = gps_train("-m", "experiment=track_state_final", "algo.horizon=78,137",
-                    f"hydra.sweep.dir={sweep}", "verbose=0", "output.plots=false",
-                    "hydra.launcher.n_jobs=2")
+                    f"hydra.sweep.dir={sweep}", "verbose=0", "output.plots=false", *overrides)
     assert res.returncode == 0, res.stderr[-3000:]
     rows = list(csv.DictReader((sweep / "summary.csv").open()))
     assert sorted(int(r["horizon"]) for r in rows) == [78, 137]
+    return rows
+
+
+@pytest.mark.slow
+def test_horizon_sweep_runs_in_parallel_and_writes_summary(tmp_path):
+    rows = _sweep_78_137(tmp_path / "sweep", "hydra.launcher.n_jobs=2")
     by_h = {int(r["horizon"]): r for r in rows}
     assert float(by_h[137]["final_angle_error"]) < 0.05
     assert all(float(r["final_cost"]) <= float(r["initial_cost"]) for r in rows)
@@ -96,12 +100,7 @@ def test_sweep_through_submitit_launcher(tmp_path):
     engine behind ``hydra/launcher=submitit_slurm``)."""
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
     sweep = tmp_path / "sweep"
-    res = gps_train("-m", "hydra/launcher=submitit_local", "algo.horizon=78,137",
-                    f"hydra.sweep.dir={sweep}", "verbose=0", "output.plots=false",
-                    "hydra.launcher.timeout_min=5")
-    assert res.returncode == 0, res.stderr[-3000:]
-    rows = list(csv.DictReader((sweep / "summary.csv").open()))
-    assert sorted(int(r["horizon"]) for r in rows) == [78, 137]
+    rows = _sweep_78_137(sweep, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5")
     assert all((sweep / r["job"] / "policy.safetensors").exists() for r in rows)
 
 
