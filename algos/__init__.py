@@ -1,18 +1,19 @@
 """Algorithms of gpslab: the LQR family (``gpslab.algos.lqr``), iLQR/DDP, planners, MDGPS.
 
-``ILQR``, ``ILQRDivergenceError``, ``SimulatorAdapter`` and ``RewardCost`` are imported lazily
+``ILQR``, ``ILQRSettings``, ``ILQRDivergenceError``, ``SimulatorAdapter`` and ``RewardCost`` are
+imported lazily
 (on first attribute access) so that ``import gpslab.algos`` stays cheap and does not compile
 numba kernels.
 """
 
 from __future__ import annotations
 
-__all__ = ["ILQR", "ILQRDivergenceError", "RewardCost", "SimulatorAdapter", "compare_ddp"]
+__all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings", "RewardCost", "SimulatorAdapter"]
 
 _LAZY = {
     "ILQR": "gpslab.algos.ilqr",
     "ILQRDivergenceError": "gpslab.algos.ilqr",
-    "compare_ddp": "gpslab.algos.ilqr",
+    "ILQRSettings": "gpslab.algos.ilqr_settings",
     "SimulatorAdapter": "gpslab.algos.adapters",
     "RewardCost": "gpslab.algos.adapters",
 }

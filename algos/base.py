@@ -8,8 +8,14 @@ them, plus a progress bar over iterations), ``get_env`` and the pickle-free ``sa
 is meant to.
 
 A subclass implements ``learn``, ``predict``, :meth:`BaseAlgorithm._get_arrays` and
-:meth:`BaseAlgorithm._set_arrays`, and lists its constructor hyperparameters in
-``_hyperparameters`` (they are saved as JSON and passed back to the constructor on load).
+:meth:`BaseAlgorithm._set_arrays`, names its settings dataclass in ``settings_class`` (a
+:class:`gpslab.settings.Settings`; the instance is ``self.settings``, saved as JSON and given
+back to the constructor on load), and implements the small contract ``gps-train`` uses:
+:meth:`BaseAlgorithm.summary` and :meth:`BaseAlgorithm.plot_data`.
+
+The simulator is wrapped once in a :class:`gpslab.simulator.CountedSimulator` (``self.sim``):
+every transition anything evaluates through it is counted there, and ``num_timesteps`` reads
+that count.
 """
 
 from __future__ import annotations
@@ -23,7 +29,8 @@ from typing import Any
 import numpy as np
 
 from gpslab.serialization import PolicyFileError, load_arrays, save_arrays
-from gpslab.simulator import Simulator, as_simulator
+from gpslab.settings import Settings
+from gpslab.simulator import Simulator, as_simulator, counted
 
 __all__ = ["BaseAlgorithm", "IterationProgressBar"]
 
@@ -167,11 +174,12 @@ class BaseAlgorithm:
     ----------
     env : the Gymnasium env (or None for a bare simulator), sim : the simulator behind it,
     env_id, env_kwargs : how to re-make the env on load (None when unknown),
-    num_timesteps : int, simulator transitions spent so far.
+    num_timesteps : int, simulator transitions evaluated so far (read from the counted
+    simulator; every rollout, line search, finite difference and env derivative that simulates).
     """
 
-    #: constructor arguments saved with the model (subclasses extend)
-    _hyperparameters: tuple[str, ...] = ()
+    #: the settings dataclass of the algorithm (saved with the model)
+    settings_class: type[Settings] = Settings
 
     def __init__(self, env: Any, *, env_kwargs: dict | None = None, seed: int | None = None,
                  verbose: int = 0, tensorboard_log: str | os.PathLike | None = None,
@@ -187,7 +195,7 @@ class BaseAlgorithm:
         self.log_dir = None if log_dir is None else str(log_dir)
         self.env_kwargs = dict(env_kwargs or {})
         self.env, self.sim, self.env_id = self._resolve_env(env, self.env_kwargs)
-        self.num_timesteps = 0
+        self._num_timesteps = 0
         self._logger = None
         self._vec_env = None
 
@@ -203,7 +211,7 @@ class BaseAlgorithm:
             import gpslab  # noqa: F401  (registers the gpslab/ ids)
 
             env = gymnasium.make(env, **env_kwargs)
-        sim = as_simulator(env)
+        sim = counted(as_simulator(env))
         gym_env = None
         try:
             import gymnasium
@@ -223,6 +231,65 @@ class BaseAlgorithm:
             except TypeError:  # kwargs that JSON cannot hold: the env cannot be re-made on load
                 env_id = None
         return gym_env, sim, env_id
+
+    @property
+    def num_timesteps(self) -> int:
+        """Simulator transitions evaluated (the counted simulator's total; the saved count for
+        a model loaded without an env)."""
+        return self.sim.num_transitions if self.sim is not None else self._num_timesteps
+
+    @num_timesteps.setter
+    def num_timesteps(self, value: int) -> None:
+        if self.sim is not None:
+            self.sim.num_transitions = int(value)
+        else:
+            self._num_timesteps = int(value)
+
+    # -- the maps between the env's observations/actions and the simulator's states/controls --
+    def states_from_observations(self, observation: np.ndarray) -> np.ndarray:
+        """States (B, n) from observations (B, obs_dim) by the env's own map.
+
+        Uses the simulator's ``state_from_observation`` (which may itself refuse, naming why),
+        or takes the observation as the state where the simulator says it is one
+        (``observation_is_state``). Anything else is an error: a state-feedback policy never
+        guesses that an observation is a state. Pass states to :meth:`predict_state` instead
+        (e.g. ``info["state"]`` or ``env.unwrapped.get_state()``).
+        """
+        sim = self.sim
+        if sim is None:
+            raise ValueError(f"this {type(self).__name__} has no env, so observations cannot be "
+                             "mapped to simulator states; pass env= to load(), or call "
+                             "predict_state(x) with states")
+        sfo = getattr(sim, "state_from_observation", None)
+        if callable(sfo):
+            return np.asarray(sfo(observation), dtype=float)
+        if getattr(sim, "observation_is_state", False):
+            return np.asarray(observation, dtype=float)
+        raise ValueError(f"{type(sim.sim).__name__} has no state_from_observation and does not "
+                         "declare observation_is_state, so its observations cannot be taken as "
+                         "simulator states; call predict_state(x) with states (e.g. "
+                         "env.unwrapped.get_state()), or give the simulator that map")
+
+    def controls_to_actions(self, u: np.ndarray) -> np.ndarray:
+        """Controls in simulator units (B, m) -> the env's actions, by its ``control_to_action``
+        (identity when it has none, or when the model has no env)."""
+        fn = getattr(self.sim, "control_to_action", None) if self.sim is not None else None
+        return np.asarray(fn(u), dtype=float) if callable(fn) else u
+
+    def actions_to_controls(self, a: np.ndarray) -> np.ndarray:
+        """The env's actions (B, m) -> controls in simulator units (``action_to_control``)."""
+        fn = getattr(self.sim, "action_to_control", None) if self.sim is not None else None
+        return np.asarray(fn(a), dtype=float) if callable(fn) else np.asarray(a, dtype=float)
+
+    # -- the contract gps-train uses ------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """JSON-serialisable figures of the run (``summary.json``): at least ``env_steps``."""
+        return {"env_steps": int(self.num_timesteps)}
+
+    def plot_data(self) -> dict[str, Any]:
+        """Arrays for the run's plots: ``x`` (T+1, n), ``u`` (T, m) of the result, optionally
+        ``x_init``/``u_init`` and ``costs`` (per iteration); empty when there is nothing to plot."""
+        return {}
 
     def get_env(self):
         """The training env as an SB3 ``VecEnv`` (a ``DummyVecEnv`` around the Gymnasium env),
@@ -305,7 +372,7 @@ class BaseAlgorithm:
         return {}
 
     def _hyperparameter_values(self) -> dict[str, Any]:
-        return {name: getattr(self, name) for name in self._hyperparameters}
+        return self.settings.to_dict()
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the model as one pickle-free gpslab file (safetensors arrays + JSON header).
@@ -329,7 +396,8 @@ class BaseAlgorithm:
     def load(cls, path: str | os.PathLike, env: Any = None, **kwargs):
         """Read a file written by :meth:`save`; no code from the file is executed.
 
-        ``env`` replaces the saved env. Without it the env is re-made from the saved id and
+        ``env`` replaces the saved env. ``kwargs`` override saved settings. Without ``env`` the
+        env is re-made from the saved id and
         kwargs, but only for gpslab's own registered ids (a file cannot make Gymnasium import a
         module of its choosing) and only with plain scalar kwargs (path-like strings, e.g. an
         XML export folder, are dropped); otherwise the model loads without an env, with a
@@ -342,10 +410,15 @@ class BaseAlgorithm:
         if not isinstance(meta, dict) or not isinstance(meta.get("hyperparameters") or {}, dict):
             raise PolicyFileError(f"{where}: metadata is not a JSON object of the expected form")
         hyper = dict(meta.get("hyperparameters") or {})
-        unknown = sorted(set(hyper) - set(cls._hyperparameters))
+        unknown = sorted(set(hyper) - set(cls.settings_class.field_names()))
         if unknown:
             raise PolicyFileError(f"{where}: unknown hyperparameters {unknown} for {cls.__name__}")
         hyper.update(kwargs)
+        try:
+            settings = cls.settings_class.from_dict(hyper)
+        except (TypeError, ValueError) as exc:
+            raise PolicyFileError(f"{where}: saved hyperparameters do not fit "
+                                  f"{cls.__name__}: {exc}") from exc
         env_kwargs = meta.get("env_kwargs") or {}
         if not isinstance(env_kwargs, dict):
             raise PolicyFileError(f"{where}: env_kwargs must be a JSON object")
@@ -353,7 +426,7 @@ class BaseAlgorithm:
             env = _remake_saved_env(meta["env_id"], env_kwargs)
         try:
             model = cls(env, env_kwargs=None, seed=meta.get("seed"), _init_setup_model=False,
-                        **hyper)
+                        settings=settings)
         except (TypeError, ValueError) as exc:
             raise PolicyFileError(f"{where}: saved hyperparameters do not fit "
                                   f"{cls.__name__}: {exc}") from exc

@@ -1,1 +1,18 @@
-"""Hydra configuration files of gpslab (``pkg://gpslab.configs``)."""
+"""Hydra configuration files of gpslab (``pkg://gpslab.configs``).
+
+Importing this package registers each settings dataclass's defaults as a Hydra config node
+(``algo/ilqr_settings``, ...), so the YAML files of a group start from those defaults
+(``defaults: [ilqr_settings, _self_]``) and only choose and override: a default lives in
+one place, the dataclass.
+"""
+
+
+def _register() -> None:
+    from gpslab.algos.ilqr_settings import register_configs as register_ilqr
+    from gpslab.algos.planners.settings import register_configs as register_planners
+
+    register_ilqr()
+    register_planners()
+
+
+_register()

@@ -19,12 +19,17 @@ if TYPE_CHECKING:
     from gpslab.costs import Cost
 
 __all__ = [
+    "CountedSimulator",
     "NativeStep",
     "Simulator",
     "as_simulator",
+    "counted",
+    "DERIVATIVE_MODES",
     "fd_jacobians",
     "fd_hessians",
+    "inside_limits",
     "linearize",
+    "second_derivatives",
 ]
 
 
@@ -43,11 +48,22 @@ class Simulator(Protocol):
     cost : gpslab.costs.Cost
         The task's cost; the env's reward is ``-cost`` (one definition for both).
 
-    Optional methods, used when present: ``dynamics_jacobians(x, u) -> (A (B,n,n), B (B,n,m))``,
-    ``dynamics_hessians(x, u) -> (f_xx (B,n,n,n), f_uu (B,n,m,m), f_ux (B,n,m,n))``,
-    ``state_from_observation(obs (..., obs_dim)) -> x (..., n)`` and
-    ``native_step() -> NativeStep | None`` (a compiled one-step transition, see
-    :class:`NativeStep`, that lets optimisers compile whole rollouts).
+    Optional, used when present:
+
+    - ``dynamics_jacobians(x, u) -> (A (B,n,n), B (B,n,m))`` and ``dynamics_hessians(x, u) ->
+      (f_xx (B,n,n,n), f_uu (B,n,m,m), f_ux (B,n,m,n))``: derivatives the env provides;
+      ``jacobian_transitions`` / ``hessian_transitions`` (int, default 0): how many transitions'
+      worth of simulation one point of them costs (0 for closed-form derivatives; SUPERball's
+      Jacobians run MuJoCo's finite differences), so that they are counted honestly;
+    - ``rollout(x0 (B, n), u (B, T, m)) -> (B, T+1, n)``: a batched open-loop rollout;
+    - ``native_step() -> NativeStep | None``: a compiled one-step transition (see
+      :class:`NativeStep`) that lets optimisers compile whole rollouts;
+    - the maps between the env's observations/actions and the simulator's states/controls:
+      ``state_from_observation(obs (..., obs_dim)) -> x (..., n)`` (may raise ``ValueError``
+      where an observation does not determine the state), ``observation_is_state`` (bool),
+      ``action_to_control(a (..., m)) -> u`` and ``control_to_action(u (..., m)) -> a`` (absent:
+      the env's actions are the controls). A state-feedback policy never takes an observation
+      as a state unless one of these says it is.
     """
 
     state_dim: int
@@ -114,6 +130,83 @@ def as_simulator(env: Any) -> Simulator:
             f"{', '.join(missing)}); wrap it in gpslab.algos.adapters.SimulatorAdapter"
         )
     return sim
+
+
+class CountedSimulator:
+    """A simulator that counts every transition evaluated through it.
+
+    Algorithms wrap their simulator once (:func:`counted`) and pass everything through it:
+    rollouts, line searches, finite differences (one row of ``step_state`` = one transition),
+    ``rollout`` (B * T), env-provided derivatives that simulate (B times the simulator's
+    ``jacobian_transitions`` / ``hessian_transitions``) and compiled rollouts, which report
+    their transitions through :meth:`record`. Every other attribute is the wrapped
+    simulator's. ``num_transitions`` is the running total.
+    """
+
+    _COUNTED = ("rollout", "dynamics_jacobians", "dynamics_hessians")
+
+    def __init__(self, sim: Any):
+        object.__setattr__(self, "sim", sim)
+        object.__setattr__(self, "num_transitions", 0)
+
+    def __getattr__(self, name: str) -> Any:
+        # only reached for names not defined here: the wrapped simulator's attributes
+        if name in CountedSimulator._COUNTED:
+            fn = getattr(self.sim, name)  # AttributeError when the simulator lacks it
+            wrapped = getattr(self, f"_counted_{name}")(fn)
+            object.__setattr__(self, name, wrapped)  # made once, then a plain attribute
+            return wrapped
+        return getattr(self.sim, name)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name == "num_transitions":
+            object.__setattr__(self, name, int(value))
+        else:
+            setattr(self.sim, name, value)
+
+    def record(self, n: int) -> None:
+        """Count ``n`` transitions evaluated outside ``step_state`` (compiled rollouts)."""
+        object.__setattr__(self, "num_transitions", self.num_transitions + int(n))
+
+    def step_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        out = self.sim.step_state(x, u)
+        self.record(np.shape(out)[0] if np.ndim(out) == 2 else 1)
+        return out
+
+    def _counted_rollout(self, fn):
+        def rollout(x0, u, *args, **kwargs):
+            out = fn(x0, u, *args, **kwargs)
+            self.record(np.shape(u)[0] * np.shape(u)[1])
+            return out
+        return rollout
+
+    def _counted_dynamics_jacobians(self, fn):
+        per_point = int(getattr(self.sim, "jacobian_transitions", 0))
+
+        def dynamics_jacobians(x, u, *args, **kwargs):
+            out = fn(x, u, *args, **kwargs)
+            if per_point:
+                self.record(np.atleast_2d(x).shape[0] * per_point)
+            return out
+        return dynamics_jacobians
+
+    def _counted_dynamics_hessians(self, fn):
+        per_point = int(getattr(self.sim, "hessian_transitions", 0))
+
+        def dynamics_hessians(x, u, *args, **kwargs):
+            out = fn(x, u, *args, **kwargs)
+            if per_point:
+                self.record(np.atleast_2d(x).shape[0] * per_point)
+            return out
+        return dynamics_hessians
+
+    def __repr__(self) -> str:
+        return f"CountedSimulator({self.sim!r}, num_transitions={self.num_transitions})"
+
+
+def counted(sim: Any) -> CountedSimulator:
+    """``sim`` behind a :class:`CountedSimulator` (returned as is if it already is one)."""
+    return sim if isinstance(sim, CountedSimulator) else CountedSimulator(sim)
 
 
 def _diff(sim_or_diff, a, b):
@@ -186,16 +279,79 @@ def fd_hessians(step, x: np.ndarray, u: np.ndarray, *, eps: float | np.ndarray =
     return H[:, :, :n, :n].copy(), H[:, :, n:, n:].copy(), H[:, :, n:, :n].copy()
 
 
-def linearize(sim: Simulator, x: np.ndarray, u: np.ndarray, *, eps: float | np.ndarray = 1e-5
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """Jacobians ``A`` (T, n, n), ``B`` (T, n, m) of ``sim`` at (x (T, n), u (T, m)).
+#: ``derivatives`` options of the dynamics derivatives (``"analytic"``: old name of ``"env"``)
+DERIVATIVE_MODES = ("auto", "fd", "env")
 
-    Analytic when the simulator provides ``dynamics_jacobians`` (and it does not raise
-    ``NotImplementedError``), central finite differences from ``step_state`` otherwise.
+
+def inside_limits(u: np.ndarray, low: np.ndarray, high: np.ndarray, margin: float) -> np.ndarray:
+    """Controls moved ``margin`` inside the limits, for finite differences.
+
+    The simulator clips controls, so a central difference across a limit sees half the control
+    effect (``f(u_max + eps) = f(u_max)``). Limit-hugging controls (the box QP puts them exactly
+    on the limit) are differenced just inside it: the one-sided derivative the box QP needs,
+    within O(margin) of the true one for smooth dynamics. Limits narrower than the margin are
+    left as they are.
     """
-    if hasattr(sim, "dynamics_jacobians"):
+    lo, hi = low + margin, high - margin
+    ok = hi > lo
+    if not np.any(ok & (np.isfinite(lo) | np.isfinite(hi))):
+        return u
+    return np.where(ok, np.clip(u, np.where(ok, lo, -np.inf), np.where(ok, hi, np.inf)), u)
+
+
+def _use_env(sim, name: str, derivatives: str) -> bool:
+    if derivatives == "fd":
+        return False
+    if derivatives == "env" and not hasattr(sim, name):
+        raise ValueError(f"derivatives='env' but the simulator has no {name}; use 'fd' or 'auto'")
+    return hasattr(sim, name)
+
+
+def linearize(sim: Simulator, x: np.ndarray, u: np.ndarray, *, derivatives: str = "auto",
+              eps: float = 1e-5) -> tuple[np.ndarray, np.ndarray]:
+    """Dynamics Jacobians ``A`` (T, n, n), ``B`` (T, n, m) of ``sim`` at x (T, n), u (T, m).
+
+    ``derivatives``: ``"env"`` the simulator's ``dynamics_jacobians``; ``"fd"`` central finite
+    differences of ``step_state`` in one batched call (``T * 2 (n + m)`` transitions, controls
+    on a limit differenced just inside it, :func:`inside_limits`); ``"auto"`` the env's when it
+    has them and they do not raise ``NotImplementedError``, else FD. Pass a counted simulator
+    (:class:`CountedSimulator`) and every transition this costs is counted.
+    """
+    if type(x) is not np.ndarray or x.ndim != 2:
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+    if type(u) is not np.ndarray or u.ndim != 2:
+        u = np.atleast_2d(np.asarray(u, dtype=float))
+    if derivatives != "fd" and (derivatives == "auto" and hasattr(sim, "dynamics_jacobians")
+                                or _use_env(sim, "dynamics_jacobians", derivatives)):
         try:
-            return sim.dynamics_jacobians(np.atleast_2d(x), np.atleast_2d(u))
+            A, B = sim.dynamics_jacobians(x, u)
+            return np.ascontiguousarray(A, dtype=float), np.ascontiguousarray(B, dtype=float)
         except NotImplementedError:  # e.g. an integrator without analytic derivatives
+            if derivatives == "env":
+                raise
+    low = np.asarray(sim.action_low, dtype=float)
+    high = np.asarray(sim.action_high, dtype=float)
+    with np.errstate(all="ignore"):
+        A, B = fd_jacobians(sim.step_state, x, inside_limits(u, low, high, eps), eps=eps,
+                            diff=sim.state_difference)
+    return np.ascontiguousarray(A), np.ascontiguousarray(B)
+
+
+def second_derivatives(sim: Simulator, x: np.ndarray, u: np.ndarray, *,
+                       derivatives: str = "auto", eps: float = 1e-5):
+    """``f_xx`` (T, n, n, n), ``f_uu`` (T, n, m, m), ``f_ux`` (T, n, m, n) (DDP), chosen as in
+    :func:`linearize` (FD: :func:`fd_hessians` with a step of at least 1e-4)."""
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    u = np.atleast_2d(np.asarray(u, dtype=float))
+    if _use_env(sim, "dynamics_hessians", derivatives if derivatives != "env" else "auto"):
+        try:
+            return tuple(np.ascontiguousarray(a, dtype=float) for a in sim.dynamics_hessians(x, u))
+        except NotImplementedError:
             pass
-    return fd_jacobians(sim.step_state, x, u, eps=eps, diff=sim.state_difference)
+    h = max(eps, 1e-4)
+    low = np.asarray(sim.action_low, dtype=float)
+    high = np.asarray(sim.action_high, dtype=float)
+    with np.errstate(all="ignore"):
+        out = fd_hessians(sim.step_state, x, inside_limits(u, low, high, 1.1 * h), eps=h,
+                          diff=sim.state_difference)
+    return tuple(np.ascontiguousarray(a, dtype=float) for a in out)

@@ -13,14 +13,11 @@ __all__ = ["Trajectory", "open_loop_states"]
 
 
 def open_loop_states(sim, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """States (T+1, n) from applying controls ``u`` (T, m) open loop from ``x0`` (n,)."""
-    x0 = np.asarray(x0, dtype=float)
-    u = np.asarray(u, dtype=float)
-    xs = np.empty((u.shape[0] + 1, x0.shape[0]))
-    xs[0] = x0
-    for t in range(u.shape[0]):  # sequential by nature
-        xs[t + 1] = sim.step_state(xs[t][None], u[t][None])[0]
-    return xs
+    """States (T+1, n) from applying controls ``u`` (T, m) open loop from ``x0`` (n,), through
+    the one sampler (:func:`gpslab.sampling.open_loop`)."""
+    from gpslab.sampling import open_loop
+
+    return open_loop(sim, x0, u).x[0, 0]
 
 
 @dataclass

@@ -90,5 +90,10 @@ def check_horizon(name: str, value) -> int:
 
 
 def wrap_angle(theta):
-    """Wrap angles (radians) to [-pi, pi)."""
-    return (np.asarray(theta) + np.pi) % (2.0 * np.pi) - np.pi
+    """Wrap angles (radians, a float or an array) to [-pi, pi).
+
+    Plain arithmetic, no ``np.asarray``: numba compiles it to scalar operations inside the
+    pendulum's compiled kernels (an array conversion there allocates per call and was measured
+    to halve the compiled rollouts' speed).
+    """
+    return (theta + np.pi) % (2.0 * np.pi) - np.pi

@@ -21,9 +21,9 @@ algorithm -> ``learn`` -> save and plot. Every value is checked before any work 
 from __future__ import annotations
 
 import importlib
-import inspect
 import json
 import logging
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -34,7 +34,10 @@ from omegaconf import DictConfig, OmegaConf
 
 log = logging.getLogger("gps-train")
 
-#: algorithm name in ``algo.name`` -> "module:Class"
+#: algorithm name in ``algo.name`` -> "module:Class". A registered class follows the
+#: contract of :class:`gpslab.algos.base.BaseAlgorithm`: ``settings_class`` (the options of
+#: ``algo.*``), the constructor ``Cls(env, settings=..., seed=, verbose=, log_dir=, **init)``,
+#: ``learn(progress_bar=)``, ``save``, ``predict``, ``summary()`` and ``plot_data()``.
 ALGORITHMS = {
     "ilqr": "gpslab.algos.ilqr:ILQR",
 }
@@ -52,14 +55,13 @@ def _resolve(spec: str):
     return getattr(importlib.import_module(module), name)
 
 
-def _check_kwargs(where: str, target, kwargs: dict[str, Any], reserved=()) -> None:
-    """Fail with the list of valid keys when ``kwargs`` has one that ``target`` does not take."""
-    params = inspect.signature(target).parameters
-    valid = [n for n, p in params.items()
-             if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD) and n not in reserved]
-    bad = sorted(set(kwargs) - set(valid))
-    if bad:
-        raise ConfigError(f"unknown key(s) {bad} in {where}; valid keys: {sorted(valid)}")
+def build_settings(algo_cls, algo_cfg: dict[str, Any]):
+    """``algo_cls.settings_class`` from the ``algo`` node (its ``name`` removed); a wrong key or
+    value raises :class:`ConfigError` naming it, before any work starts."""
+    try:
+        return algo_cls.settings_class.from_dict(algo_cfg, where="algo.")
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def make_env(cfg: DictConfig, **overrides):
@@ -74,8 +76,8 @@ def make_env(cfg: DictConfig, **overrides):
         raise ConfigError(f"env.id {cfg.env.id!r} is not a registered Gymnasium id")
     try:
         return gymnasium.make(cfg.env.id, **kwargs)
-    except TypeError as exc:  # an unknown kwarg
-        raise ConfigError(f"env.kwargs rejected by {cfg.env.id}: {exc}") from exc
+    except (TypeError, ValueError) as exc:  # an unknown kwarg or a bad value
+        raise ConfigError(f"env.kwargs rejected by {cfg.env.id}: {exc}") from None
 
 
 def build_init(cfg: DictConfig, env) -> tuple[dict[str, Any], int | None]:
@@ -91,14 +93,20 @@ def build_init(cfg: DictConfig, env) -> tuple[dict[str, Any], int | None]:
     if kind == "zeros":
         return {"init": "zeros"}, None
     if kind == "constant":
-        return {"init": "constant", "init_value": float(init.pop("value", 2.0))}, None
+        value = init.pop("value", None)
+        return ({"init": "constant"} if value is None
+                else {"init": "constant", "init_value": value}), None
     if kind in PLANNER_KINDS:
         from gpslab.algos.planners import plan
+        from gpslab.algos.planners.settings import make_settings
 
-        _check_kwargs("init", plan, init, reserved=("env", "planner", "seed"))
+        try:
+            settings = make_settings(kind, init)
+        except ValueError as exc:
+            raise ConfigError(f"init: {exc}") from None
         env.reset(seed=int(cfg.seed))
         t0 = time.perf_counter()
-        traj = plan(env, planner=kind, seed=int(cfg.seed), **init)
+        traj = plan(env, planner=kind, seed=int(cfg.seed), settings=settings)
         traj.info["planning_time_s"] = round(time.perf_counter() - t0, 4)
         log.info("%s planner: %d steps in %.2f s", kind.upper(), traj.horizon,
                  traj.info["planning_time_s"])
@@ -113,19 +121,46 @@ def task_metrics(env, x: np.ndarray, u: np.ndarray) -> dict[str, float]:
 
 
 def closed_loop_rollout(env, policy, seed: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Run ``policy.predict`` in ``env`` from its reset state; return states, controls, return."""
+    """Run ``policy.predict`` in ``env`` from its reset state; return the simulator states, the
+    controls (the actions mapped by the env's ``action_to_control``) and the return.
+
+    A policy whose env's observations are not its states (SUPERball's default ``obs``) gets
+    the state from the env itself through ``predict_state``, as the docs describe."""
+    sim = env.unwrapped
     obs, info = env.reset(seed=seed)
-    xs, us, ret = [env.unwrapped.get_state()], [], 0.0
+    xs, us, ret = [sim.get_state()], [], 0.0
     state, start = None, np.ones((1,), dtype=bool)
+    to_control = getattr(sim, "action_to_control", None)
+    by_state = hasattr(policy, "predict_state") and not _observations_give_states(sim, obs)
     while True:
-        action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+        if by_state:
+            action, state = policy.predict_state(xs[-1], state=state, episode_start=start)
+        else:
+            action, state = policy.predict(obs, state=state, episode_start=start,
+                                           deterministic=True)
         start = np.zeros((1,), dtype=bool)
         obs, r, terminated, truncated, info = env.step(action)
-        xs.append(env.unwrapped.get_state())
-        us.append(np.asarray(action, dtype=float).reshape(-1))
+        xs.append(sim.get_state())
+        a = np.asarray(action, dtype=float).reshape(-1)
+        us.append(np.asarray(to_control(a), dtype=float) if callable(to_control) else a)
         ret += float(r)
         if terminated or truncated:
             return np.array(xs), np.array(us), ret
+
+
+def _observations_give_states(sim, obs) -> bool:
+    """Whether the env's observations are its states or map to them (``state_from_observation``
+    accepting them)."""
+    if getattr(sim, "observation_is_state", False):
+        return True
+    fn = getattr(sim, "state_from_observation", None)
+    if not callable(fn):
+        return False
+    try:
+        fn(np.asarray(obs, dtype=float)[None])
+        return True
+    except ValueError:
+        return False
 
 
 def _energy_passive(env, x_final: np.ndarray, run_dir: Path, plots: bool,
@@ -162,77 +197,79 @@ ANALYSES = {"energy_passive": _energy_passive}
 def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     """Run the experiment described by ``cfg``, writing outputs to ``run_dir``; return the summary."""
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
     name = algo_cfg.pop("name", None)
     if name not in ALGORITHMS:
         raise ConfigError(f"algo.name must be one of {sorted(ALGORITHMS)}, got {name!r}")
     if cfg.get("analysis") is not None and cfg.analysis not in ANALYSES:
         raise ConfigError(f"analysis must be null or one of {sorted(ANALYSES)}, got {cfg.analysis!r}")
+    for key in ("seed", "verbose"):
+        if isinstance(cfg.get(key), bool) or not isinstance(cfg.get(key), int):
+            raise ConfigError(f"{key} must be an integer, got {cfg.get(key)!r}")
     algo_cls = _resolve(ALGORITHMS[name])
-    _check_kwargs("algo", algo_cls, algo_cfg, reserved=("env", "init", "init_value", "seed",
-                                                          "verbose", "log_dir"))
+    settings = build_settings(algo_cls, algo_cfg)  # checked before any env or planner work
     seed = int(cfg.seed)
-    try:  # hyperparameter values are checked before any env, planner or solver work
-        algo_cls(None, seed=seed, _init_setup_model=False, **algo_cfg)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"algo: {exc}") from exc
     env = make_env(cfg)
     init_kwargs, plan_horizon = build_init(cfg, env)
-    if plan_horizon is not None and plan_horizon != algo_cfg.get("horizon"):
+    if "init_value" in init_kwargs:
+        settings = build_settings(algo_cls, {**settings.to_dict(),
+                                             "init_value": init_kwargs.pop("init_value")})
+    if plan_horizon is not None and plan_horizon != settings.horizon:
         # the planner chose N: the episode (and time-varying cost weights) follow it
-        algo_cfg["horizon"] = plan_horizon
+        settings = settings.replace(horizon=plan_horizon)
         env = make_env(cfg, horizon=plan_horizon)
-    algo = algo_cls(env, seed=seed, verbose=int(cfg.verbose), log_dir=str(run_dir),
-                    **init_kwargs, **algo_cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    algo = algo_cls(env, settings=settings, seed=seed, verbose=int(cfg.verbose),
+                    log_dir=str(run_dir), **init_kwargs)
 
     t0 = time.perf_counter()
     algo.learn(progress_bar=bool(cfg.progress_bar))
     wall = time.perf_counter() - t0
 
-    summary: dict[str, Any] = {
-        "experiment": cfg.get("name"), "env_id": cfg.env.id, "algo": name, "seed": seed,
-        "horizon": int(algo.u_bar.shape[0]), "final_cost": float(algo.cost),
-        "initial_cost": float(algo.history[0]["cost"]) if algo.history else None,
-        "iterations": len(algo.history) - 1 if algo.history else 0,
-        "converged": bool(algo.converged), "env_steps": int(algo.num_timesteps),
-        "wall_time_s": round(wall, 4),
-    }
-    summary.update(task_metrics(env, algo.x_bar, algo.u_bar))
+    summary: dict[str, Any] = {"experiment": cfg.get("name"), "env_id": cfg.env.id, "algo": name,
+                               "seed": seed}
+    summary.update(algo.summary())
+    summary["wall_time_s"] = round(wall, 4)
+    data = algo.plot_data()
+    if "x" in data:
+        summary.update(task_metrics(env, data["x"], data["u"]))
     xs_cl, us_cl, ret = closed_loop_rollout(env, algo, seed)
     summary["closed_loop_cost"] = -ret
     summary.update({f"closed_loop_{k}": v for k, v in task_metrics(env, xs_cl, us_cl).items()})
 
-    plan = init_kwargs["init"]
+    plan = init_kwargs.get("init")
     if hasattr(plan, "info") and hasattr(plan, "save"):  # a planner's Trajectory
         summary["plan_cost"] = float(env.unwrapped.cost.total(plan.x, plan.u))
         summary["planning_time_s"] = plan.info.get("planning_time_s")
+        summary["plan_transitions"] = plan.info.get("transitions")
         summary["plan_path"] = str(plan.save(run_dir / "plan.safetensors"))
     if cfg.output.save_policy:
         summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))
     sim = env.unwrapped
-    if cfg.output.plots and sim.state_dim == 2:
+    if cfg.output.plots and sim.state_dim == 2 and "x" in data:
         from gpslab.plots import control_plot, cost_plot, phase_plot
 
-        title = f"{cfg.get('name')}  N = {summary['horizon']}  J = {summary['final_cost']:.4g}"
+        title = f"{cfg.get('name')}  N = {summary.get('horizon')}  J = {summary['final_cost']:.4g}"
         band = sim.behavior_region() if hasattr(sim, "behavior_region") else None
         extra = [(sim.goal_manifold(), "goal energy")] if hasattr(sim, "goal_manifold") else []
-        phase_plot(algo.x_bar, algo.x_init, goal=None if band else getattr(sim, "goal", None),
+        phase_plot(data["x"], data.get("x_init"), goal=None if band else getattr(sim, "goal", None),
                    band=band, extra=extra, path=run_dir / "phase.png", title=title)
-        control_plot(algo.u_bar, algo.u_init, dt=sim.dt, limits=(sim.action_low, sim.action_high),
-                     path=run_dir / "controls.png", title=title)
-        cost_plot([h["cost"] for h in algo.history], path=run_dir / "cost.png", title=title)
+        control_plot(data["u"], data.get("u_init"), dt=sim.dt,
+                     limits=(sim.action_low, sim.action_high), path=run_dir / "controls.png",
+                     title=title)
+        if data.get("costs"):
+            cost_plot(data["costs"], path=run_dir / "cost.png", title=title)
     if cfg.get("analysis"):
-        summary.update(ANALYSES[cfg.analysis](env, algo.x_bar[-1], run_dir, bool(cfg.output.plots)))
+        summary.update(ANALYSES[cfg.analysis](env, data["x"][-1], run_dir, bool(cfg.output.plots)))
     if cfg.output.video:
         from gpslab.envs.rendering import record_video
 
-        venv = make_env(cfg, render_mode="rgb_array", horizon=int(algo.u_bar.shape[0]))
+        venv = make_env(cfg, render_mode="rgb_array", horizon=int(summary.get("horizon")))
         summary["video_path"] = str(record_video(venv, algo, run_dir / "rollout.mp4", seed=seed,
                                                  steps=cfg.output.get("video_steps")))
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    log.info("final cost %.6g after %d iterations (%.2f s); outputs in %s",
-             summary["final_cost"], summary["iterations"], wall, run_dir)
+    log.info("final cost %.6g after %s iterations (%.2f s); outputs in %s",
+             summary["final_cost"], summary.get("iterations"), wall, run_dir)
     return summary
 
 
@@ -241,7 +278,11 @@ def main(cfg: DictConfig) -> float:
     """Console entry point (``gps-train``); returns the final cost (for Hydra sweepers)."""
     from hydra.core.hydra_config import HydraConfig
 
-    summary = run(cfg, HydraConfig.get().runtime.output_dir)
+    try:
+        summary = run(cfg, HydraConfig.get().runtime.output_dir)
+    except ConfigError as exc:  # one line naming the key and value, no traceback
+        print(f"gps-train: config error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
     return summary["final_cost"]
 
 

@@ -15,9 +15,11 @@ import pytest
 from scipy.optimize import minimize
 
 import gpslab  # noqa: F401
-from gpslab.algos import ILQR, ILQRDivergenceError, ilqr_core
+from gpslab import _lq_kernels
+from gpslab.algos import ILQR, ILQRDivergenceError
 from gpslab.costs import Cost, RunningDerivatives, TerminalDerivatives
 from gpslab.serialization import PolicyFileError
+from gpslab.simulator import as_simulator, counted, linearize, second_derivatives
 from gpslab.trajectory import Trajectory
 
 ENV_ID = "gpslab/Pendulum-track-state-v0"
@@ -178,7 +180,7 @@ def test_box_qp_kernel_against_scipy():
         H = M @ M.T + 0.1 * np.eye(m)
         g = rng.normal(size=m) * 3
         lo, hi = -rng.uniform(0.1, 1, m), rng.uniform(0.1, 1, m)
-        x, free, ok = ilqr_core.box_qp(H, g, lo, hi, np.zeros(m))
+        x, free, ok = _lq_kernels.box_qp(H, g, lo, hi, np.zeros(m))
         ref = minimize(lambda z, H=H, g=g: 0.5 * z @ H @ z + g @ z, np.zeros(m),
                        jac=lambda z, H=H, g=g: H @ z + g, bounds=list(zip(lo, hi, strict=True)),
                        method="L-BFGS-B", options=dict(ftol=1e-15, gtol=1e-12))
@@ -190,7 +192,7 @@ def test_box_qp_kernel_against_scipy():
 
 def test_regularized_inverse_clamps_negative_eigenvalues():
     Q = np.array([[2.0, 0.0], [0.0, -3.0]])
-    H, Hinv = ilqr_core.regularized_inverse(Q, 0.5)
+    H, Hinv = _lq_kernels.regularized_inverse(Q, 0.5)
     np.testing.assert_allclose(H, np.diag([2.5, 0.5]))
     np.testing.assert_allclose(Hinv @ H, np.eye(2), atol=1e-12)
 
@@ -201,16 +203,15 @@ def test_fd_and_analytic_jacobians_agree():
     rng = np.random.default_rng(1)
     x = np.column_stack([rng.uniform(-3, 3, 50), rng.uniform(-4, 4, 50)])
     u = rng.uniform(-4.5, 4.5, (50, 1))
-    fd = ILQR(env, derivatives="fd")
-    an = ILQR(env, derivatives="analytic")
-    n0 = fd.num_timesteps
-    A1, B1 = fd.dynamics_jacobians(x, u)
-    assert fd.num_timesteps - n0 == 50 * 2 * 3  # every perturbation row counts
-    A2, B2 = an.dynamics_jacobians(x, u)
+    sim = counted(as_simulator(env))
+    A1, B1 = linearize(sim, x, u, derivatives="fd")
+    assert sim.num_transitions == 50 * 2 * 3  # every perturbation row counts
+    A2, B2 = linearize(sim, x, u, derivatives="env")
+    assert sim.num_transitions == 50 * 2 * 3  # closed-form derivatives simulate nothing
     np.testing.assert_allclose(A1, A2, atol=1e-7)
     np.testing.assert_allclose(B1, B2, atol=1e-9)
-    H1 = ILQR(env, derivatives="fd", second_order=True).dynamics_hessians(x, u)
-    H2 = an.dynamics_hessians(x, u)
+    H1 = second_derivatives(sim, x, u, derivatives="fd")
+    H2 = second_derivatives(sim, x, u, derivatives="env")
     for a, b in zip(H1, H2, strict=True):
         np.testing.assert_allclose(a, b, atol=1e-5)
 
@@ -220,7 +221,6 @@ def test_fd_and_analytic_runs_reach_same_cost():
     a = ILQR(env, derivatives="analytic").learn()
     f = ILQR(env, derivatives="fd").learn()
     assert f.cost == pytest.approx(a.cost, rel=1e-4)
-    assert f.num_timesteps > a.num_timesteps  # FD perturbations are counted
 
 
 @pytest.mark.parametrize("integrator", ["semi_implicit", "rk4"])
@@ -228,15 +228,13 @@ def test_native_rollout_equals_step_state(integrator):
     env = make_env(cost="final_only", horizon=137, max_torque=5.0, integrator=integrator)
     native = ILQR(env, derivatives="fd", max_iter=8)
     plain = ILQR(env, derivatives="fd", max_iter=8, native=False)
-    assert native._native_step is not None and plain._native_step is None
+    assert native.uses_native and not plain.uses_native
     np.testing.assert_array_equal(native.x_init, plain.x_init)
     native.learn()
     plain.learn()
     np.testing.assert_allclose(native.u_bar, plain.u_bar, atol=1e-10)
     alphas = [h["alpha"] for h in native.history[1:]]
     assert alphas == [h["alpha"] for h in plain.history[1:]] and len(alphas) == 8
-    # the native line search evaluates the first alphas first, so it may spend fewer steps
-    assert native.num_timesteps <= plain.num_timesteps
 
 
 # -------------------------------------------------------------------------- experiments ----
@@ -277,13 +275,14 @@ def test_ddp_reaches_ilqr_cost(exp2_model):
 
 
 def test_compare_ddp_reports_both():
-    from gpslab.algos import compare_ddp
+    from gpslab.scripts.compare_ddp import compare_ddp
 
     res = compare_ddp(repeats=1)
     assert set(res) == {"ilqr", "ddp"}
     for r in res.values():
-        assert r["iterations"] >= 1 and r["wall_s"] > 0 and np.isfinite(r["cost"])
+        assert r["iterations"] >= 1 and np.isfinite(r["cost"])
         assert r["iterations_to_target"] is not None
+        assert r["iterations_to_target"] <= r["iterations"]
     assert res["ddp"]["cost"] == pytest.approx(res["ilqr"]["cost"], rel=0.01)
 
 
@@ -468,8 +467,7 @@ def test_save_load_round_trip_in_fresh_process(tmp_path, exp2_model):
     loaded = ILQR.load(path, env=exp2_env())
     for name in ("x_bar", "u_bar", "K", "k", "x_init", "u_init"):
         np.testing.assert_array_equal(getattr(loaded, name), getattr(exp2_model, name))
-    assert loaded.max_iter == exp2_model.max_iter and loaded.alphas.tolist() == \
-        exp2_model.alphas.tolist()
+    assert loaded.settings == exp2_model.settings
     loaded.learn()  # a loaded model can continue training
     assert loaded.cost <= exp2_model.cost * (1 + 1e-9)
 

@@ -78,6 +78,24 @@ def batch_solution(A, B, c, Q, R, Q_N, x0):
     return U.reshape(N, m), J
 
 
+def batch_cost_matrix(A, B, Q, R, Q_N):
+    """The matrix P of the optimal cost ``J*(x0) = x0^T P x0`` of the stacked problem, by
+    polarisation of :func:`batch_solution`'s optimal costs at e_i and e_i + e_j."""
+    N, n, _ = A.shape
+    c = np.zeros((N, n))
+
+    def J(x0):
+        return batch_solution(A, B, c, Q, R, Q_N, x0)[1]
+
+    E = np.eye(n)
+    d = np.array([J(E[i]) for i in range(n)])
+    P = np.diag(d)
+    for i in range(n):
+        for j in range(i + 1, n):
+            P[i, j] = P[j, i] = 0.5 * (J(E[i] + E[j]) - d[i] - d[j])
+    return P
+
+
 def simulate_cost(A, B, Q, R, Q_N, K, x0, k=None, c=None):
     """Roll out u_t = K_t x_t (+ k_t) on x' = A_t x + B_t u (+ c_t); return U and the cost."""
     N = K.shape[0]
@@ -297,7 +315,12 @@ def test_affine_matches_batch(time_varying):
     assert J == pytest.approx(J_ref, rel=1e-9)
     z0 = np.append(x0, 1.0)
     assert z0 @ sol.P_z[0] @ z0 == pytest.approx(J_ref, rel=1e-9)
-    assert np.allclose(sol.K_z[:, :, :n], sol.K) and np.allclose(sol.K_z[:, :, n], sol.k)
+    # the augmented gain acts on z = [x; 1]: rolling it out gives the optimal controls too
+    x, U_z = x0, []
+    for t in range(N):
+        U_z.append(sol.K_z[t] @ np.append(x, 1.0))
+        x = As[t] @ x + Bs[t] @ U_z[-1] + cs[t]
+    assert np.allclose(np.array(U_z), U_ref, rtol=1e-8, atol=1e-10)
     assert np.abs(sol.k).max() > 1e-3  # the offset c really changes the policy
 
 
@@ -317,6 +340,59 @@ def test_time_varying_matches_batch():
     ti = finite_horizon_lqr(A[0], B[0], Q[0], R[0], Q_N, N)
     tv = time_varying_lqr(rep(A[0], N), rep(B[0], N), Q[0], R[0], Q_N)
     assert np.allclose(ti.K, tv.K) and np.allclose(ti.P, tv.P)
+
+
+# ---------------------------------------------------------------------------------------------
+# The conversion to the iLQR / DDP convention (package docstring, "Conventions")
+# ---------------------------------------------------------------------------------------------
+def ddp_backward(A, B, H, g, H_N, g_N):
+    """The DDP backward pass written out, in the DDP convention (independent of gpslab).
+
+    Stage model ``1/2 dz^T H_t dz + g_t^T dz`` with ``dz = [dx; du]``, terminal
+    ``1/2 dx^T H_N dx + g_N^T dx``, dynamics ``dx' = A_t dx + B_t du``. Returns K (N, m, n),
+    k (N, m) of ``u = u_ref + k + K (x - x_ref)`` and V_xx (N+1, n, n).
+    """
+    N, n, m = B.shape
+    K, k, Vxx = np.empty((N, m, n)), np.empty((N, m)), np.empty((N + 1, n, n))
+    Vx, Vxx[N] = g_N, H_N
+    for t in range(N - 1, -1, -1):
+        F = np.hstack([A[t], B[t]])
+        Qzz, Qz = H[t] + F.T @ Vxx[t + 1] @ F, g[t] + F.T @ Vx
+        Qxx, Qux, Quu, Qx, Qu = Qzz[:n, :n], Qzz[n:, :n], Qzz[n:, n:], Qz[:n], Qz[n:]
+        K[t], k[t] = -np.linalg.solve(Quu, Qux), -np.linalg.solve(Quu, Qu)
+        Vx = Qx + K[t].T @ Quu @ k[t] + K[t].T @ Qu + Qux.T @ k[t]
+        V = Qxx + K[t].T @ Quu @ K[t] + K[t].T @ Qux + Qux.T @ K[t]
+        Vxx[t] = 0.5 * (V + V.T)
+    return K, k, Vxx
+
+
+def test_ddp_convention_conversion():
+    """K_ilqr = K_lqr (same sign), V_xx = 2 P for the thesis cost, k = K x_ref - u_ref."""
+    rng = np.random.default_rng(80)
+    n, m, N = 3, 2, 12
+    probs = [random_problem(rng, n, m) for _ in range(N)]
+    A, B, Q, R = (np.stack([p[i] for p in probs]) for i in range(4))
+    Q_N = 2.0 * np.eye(n)
+    sol = time_varying_lqr(A, B, Q, R, Q_N)
+    # DDP works on deviations from a reference: any trajectory of the system
+    u_ref = rng.normal(size=(N, m))
+    x_ref = [rng.normal(size=n)]
+    for t in range(N):
+        x_ref.append(A[t] @ x_ref[-1] + B[t] @ u_ref[t])
+    x_ref = np.array(x_ref)
+    z_ref = np.hstack([x_ref[:-1], u_ref])
+    x = rng.normal(size=(N, n))
+    # scale 2: 1/2 z^T (2 blkdiag(Q, R)) z is the thesis cost itself; scale 1: half of it
+    for scale in (2.0, 1.0):
+        H = scale * np.stack([scipy.linalg.block_diag(Q[t], R[t]) for t in range(N)])
+        K, k, Vxx = ddp_backward(A, B, H, np.einsum("tij,tj->ti", H, z_ref), scale * Q_N,
+                                 scale * Q_N @ x_ref[-1])
+        assert np.allclose(K, sol.K, rtol=1e-9, atol=1e-11)  # not -K: both carry the minus
+        assert np.allclose(Vxx, scale * sol.P, rtol=1e-9, atol=1e-11)
+        np.testing.assert_allclose(k, np.einsum("tij,tj->ti", sol.K, x_ref[:-1]) - u_ref,
+                                   atol=1e-9)
+        u_ddp = u_ref + k + np.einsum("tij,tj->ti", K, x - x_ref[:-1])
+        np.testing.assert_allclose(u_ddp, np.einsum("tij,tj->ti", sol.K, x), atol=1e-9)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -599,7 +675,9 @@ def test_finite_horizon_properties(n, m, N, seed):
     A, B, Q, R = random_problem(rng, n, m)
     Q_N = Q * rng.uniform(0, 3)
     sol = finite_horizon_lqr(A, B, Q, R, Q_N, N)
-    assert np.allclose(sol.P, np.swapaxes(sol.P, 1, 2))
+    # the whole matrix P[0] is the batch optimum's quadratic form (not only along one x0)
+    P_ref = batch_cost_matrix(rep(A, N), rep(B, N), rep(Q, N), rep(R, N), Q_N)
+    assert np.allclose(sol.P[0], P_ref, rtol=1e-7, atol=1e-9 * max(1.0, np.abs(P_ref).max()))
     scale = np.abs(sol.P).max(axis=(1, 2))
     assert np.all(np.linalg.eigvalsh(sol.P)[:, 0] >= -1e-10 * scale)
     x0 = rng.normal(size=n)
@@ -622,8 +700,12 @@ def test_infinite_horizon_properties(n, m, seed):
         residual = A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A) \
             + Q - P
         assert np.abs(residual).max() <= 1e-8 * max(1.0, np.abs(P).max())
-        assert np.max(np.abs(np.linalg.eigvals(A + B @ sol.K))) < 1.0
-        assert np.allclose(P, P.T) and np.linalg.eigvalsh(P)[0] > 0
+        Acl = A + B @ sol.K
+        assert np.max(np.abs(np.linalg.eigvals(Acl))) < 1.0
+        # P is the infinite-horizon cost of the closed loop u = K x, computed independently
+        P_K = scipy.linalg.solve_discrete_lyapunov(Acl.T, Q + sol.K.T @ R @ sol.K)
+        assert np.allclose(P, P_K, rtol=1e-7, atol=1e-9 * np.abs(P_K).max())
+        assert np.linalg.eigvalsh(P)[0] > 0
 
 
 def test_module_docstring_example_runs():

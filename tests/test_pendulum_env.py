@@ -141,6 +141,41 @@ def test_episode_return_equals_minus_trajectory_cost():
     assert np.allclose(sim.state_from_observation(obs), xs[-1], atol=1e-6)
 
 
+@pytest.mark.parametrize("env_id", IDS)
+def test_maps_between_observation_state_action_and_control(env_id):
+    env = gymnasium.make(env_id)
+    sim = env.unwrapped
+    assert sim.observation_is_state is False  # (cos, sin, thd) is not (th, thd)
+    obs, info = env.reset(options={"state": [2.5, -1.0]})
+    assert obs.shape == (3,) and info["state"].shape == (2,)
+    np.testing.assert_allclose(sim.state_from_observation(obs), info["state"], atol=1e-6)
+    a = np.random.default_rng(7).uniform(-10, 10, (5, 1))
+    u = sim.action_to_control(a)
+    np.testing.assert_array_equal(u, a)  # actions are torques already
+    assert u is not a
+    np.testing.assert_array_equal(sim.control_to_action(u), a)
+    np.testing.assert_array_equal(sim.control_to_action([[25.0], [-30.0]]), [[10.0], [-10.0]])
+    with pytest.raises(ValueError, match="action must have shape"):
+        sim.action_to_control(np.zeros(2))
+    with pytest.raises(ValueError, match="u must have shape"):
+        sim.control_to_action(1.0)
+
+
+def test_analytic_jacobians_simulate_no_transitions(monkeypatch):
+    sim = gymnasium.make(IDS[0]).unwrapped
+    assert sim.jacobian_transitions == 0
+    steps = []
+    physics_step = sim.physics.step
+    monkeypatch.setattr(sim.physics, "step", lambda x, u: steps.append(len(x)) or physics_step(x, u))
+    x = np.array([[0.3, -0.2], [2.0, 1.0]])
+    u = np.array([[1.0], [-2.0]])
+    sim.dynamics_jacobians(x, u)
+    sim.dynamics_hessians(x, u)
+    assert sum(steps) == sim.jacobian_transitions * len(x)
+    sim.step_state(x, u)  # the counter does see simulated transitions
+    assert sum(steps) == len(x)
+
+
 def test_reset_start_goal_and_options():
     env = gymnasium.make(IDS[0])
     obs, info = env.reset()

@@ -57,8 +57,10 @@ def test_env_id_from_file_cannot_import_a_module(saved, tmp_path, monkeypatch):
     with pytest.warns(UserWarning, match="not a gpslab env id"):
         model = ILQR.load(bad)
     assert "evilmod" not in sys.modules and not (tmp_path / "ran").exists()
-    assert model.env is None  # loaded without an env; predict still works on states
-    a, _ = model.predict(np.array([1.0, 0.0]))
+    assert model.env is None  # loaded without an env: observations cannot be mapped...
+    with pytest.raises(ValueError, match="no env"):
+        model.predict(np.array([0.0, 1.0, 0.0]))
+    a, _ = model.predict_state(np.array([1.0, 0.0]))  # ...but states can still be acted on
     assert np.all(np.abs(a) <= 5.0)
 
 

@@ -312,6 +312,102 @@ def test_info_reward_and_cost(env):
     np.testing.assert_allclose(der.l_uu, H[:, n:, n:], atol=1e-4)
 
 
+def test_full_state_observation_is_the_simulator_state():
+    from gymnasium.utils.env_checker import check_env
+
+    e = gym.make(ENV_ID, obs="full_state", horizon=5).unwrapped
+    check_env(e, skip_render_check=True)
+    assert e.observation_is_state and e.observation_space.shape == (e.state_dim,)
+    obs, info = e.reset(seed=0, options={"face": 2})
+    assert obs.dtype == np.float64 and e.observation_space.contains(obs)
+    np.testing.assert_array_equal(obs, e.get_state())
+    np.testing.assert_array_equal(info["state"], e.get_state())
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        obs, _, _, _, info = e.step(rng.uniform(-1, 1, e.action_dim))
+        np.testing.assert_array_equal(obs, e.get_state())
+        np.testing.assert_array_equal(info["state"], e.get_state())
+    before = e.get_state()
+    obs[:] = 0.0  # a copy: the env's state is untouched
+    np.testing.assert_array_equal(e.get_state(), before)
+    # the default "state" observation has the same size but is not the state
+    ref = SuperballEnv(horizon=5)
+    ref_obs, ref_info = ref.reset(seed=0, options={"face": 2})
+    assert ref_obs.shape == obs.shape and not np.allclose(ref_obs, ref_info["state"])
+    ref.close()
+    # state_from_observation round-trips, batched, as a float copy
+    batch = np.stack([obs, e.get_state()])
+    x = e.state_from_observation(batch)
+    np.testing.assert_array_equal(x, batch)
+    assert x is not batch and x.dtype == np.float64
+    np.testing.assert_array_equal(e.state_from_observation(obs.astype(np.float32)),
+                                  obs.astype(np.float32).astype(float))
+    with pytest.raises(ValueError, match=r"observation must have shape \(\.\.\., 84\).*\(83,\)"):
+        e.state_from_observation(obs[:-1])
+    e.close()
+
+
+@pytest.mark.parametrize("obs_mode", ["state", "sensors"])
+def test_state_from_observation_refuses_other_modes(obs_mode):
+    e = SuperballEnv(obs=obs_mode, horizon=5)
+    assert not e.observation_is_state
+    obs, info = e.reset(seed=1)
+    np.testing.assert_array_equal(info["state"], e.get_state())
+    with pytest.raises(ValueError, match=f"obs='{obs_mode}' observations are not the simulator "
+                                         "state and cannot be inverted") as err:
+        e.state_from_observation(obs)
+    assert "obs='full_state'" in str(err.value) and "info['state']" in str(err.value)
+    assert "get_state()" in str(err.value)
+    obs, _, _, _, info = e.step(_nominal_action(e))
+    np.testing.assert_array_equal(info["state"], e.get_state())
+    before = e.get_state()
+    info["state"][:] = 0.0  # a copy
+    np.testing.assert_array_equal(e.get_state(), before)
+    e.close()
+
+
+@pytest.mark.parametrize("action_mode", ["rest_length", "velocity"])
+def test_action_and_control_maps_invert_each_other(action_mode):
+    e = SuperballEnv(action_mode=action_mode, horizon=5)
+    a = np.random.default_rng(6).uniform(-1, 1, (7, e.action_dim))
+    np.testing.assert_allclose(e.control_to_action(e.action_to_control(a)), a, rtol=0,
+                               atol=1e-12)
+    np.testing.assert_array_equal(e.action_to_control(np.ones(e.action_dim)), e.action_high)
+    np.testing.assert_array_equal(e.action_to_control(-np.ones(e.action_dim)), e.action_low)
+    np.testing.assert_array_equal(e.control_to_action(e.action_high + 1.0), np.ones(e.action_dim))
+    with pytest.raises(ValueError, match="action must have shape"):
+        e.action_to_control(np.zeros(e.action_dim + 1))
+    with pytest.raises(ValueError, match="u must have shape"):
+        e.control_to_action(np.zeros((2, e.action_dim - 1)))
+    e.close()
+
+
+@pytest.mark.parametrize("params", [None, {"all_actuated": True}])
+def test_jacobian_transitions_counts_the_physics_steps_mujoco_takes(params):
+    e = SuperballEnv(params, frame_skip=2, horizon=5)
+    m = e.model
+    assert e.jacobian_transitions == 1 + (2 * m.nv + m.na) + m.nu + 1
+    assert e.jacobian_transitions == (110 if params is None else 122)
+    e.reset(options={"face": 2})
+    x = np.stack([e.get_state()] * 2)
+    # the second point drives the motors at their speed limit: mjd_transitionFD nudges those
+    # controls backwards instead of forwards, still one step each
+    u = np.stack([e.nominal_rest, e.action_high])
+    # MuJoCo calls the control callback once per forward pass, i.e. once per physics step of
+    # mj_step and of each of mjd_transitionFD's nominal and perturbed steps
+    calls = []
+    mujoco.set_mjcb_control(lambda model, data: calls.append(1))
+    try:
+        e.dynamics_jacobians(x, u)
+    finally:
+        mujoco.set_mjcb_control(None)
+    assert len(calls) == len(x) * e.frame_skip * e.jacobian_transitions
+    # the step timer of the Jacobian's MjData (reset per point) counts the last point's steps
+    assert e._jac_data.timer[mujoco.mjtTimer.mjTIMER_STEP].number == (
+        e.frame_skip * e.jacobian_transitions)
+    e.close()
+
+
 def test_horizon_truncates():
     e = SuperballEnv(horizon=3)
     e.reset(seed=0)

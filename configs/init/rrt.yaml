@@ -1,12 +1,12 @@
 # iLQR starts from the open-loop plan of OMPL's kinodynamic RRT (thesis 3.5.3).
-# The plan is deterministic given the run's seed (max_iterations is the budget; time_budget
-# is only a wall-clock safety cap). horizon: null lets the planner choose N (the env and the
-# algorithm then use the plan's length); an integer pads/truncates the plan to it.
-kind: rrt
-goal_tolerance: 0.1      # weighted-L1 radius of the goal region
-max_iterations: 20000    # tree extensions
-time_budget: 30.0        # s
-goal_bias: 0.05
-min_duration: 1          # steps a sampled control is held
-max_duration: 20
-horizon: null
+# Every option, with its default and meaning, is a field of
+# gpslab.algos.planners.RRTSettings, registered as init/rrt_settings together with
+# `kind: rrt`; this file only overrides, e.g. `init=rrt init.goal_tolerance=0.05`.
+# The defaults are the choices of 3.5.3 and need no override here:
+# - the plan is deterministic given the run's seed: max_iterations is the budget, time_budget
+#   only a wall-clock safety cap;
+# - horizon: null lets the planner choose N (the env and the algorithm then use the plan's
+#   length); an integer pads/truncates the plan to it.
+defaults:
+  - rrt_settings
+  - _self_

@@ -1,14 +1,14 @@
-# iLQR starts from the open-loop plan of OMPL's kinodynamic SST (thesis 3.5.3).
-# The plan is deterministic given the run's seed (max_iterations is the budget; time_budget
-# is only a wall-clock safety cap). horizon: null lets the planner choose N (the env and the
-# algorithm then use the plan's length); an integer pads/truncates the plan to it.
-kind: sst
-goal_tolerance: 0.1      # weighted-L1 radius of the goal region
-max_iterations: 20000    # tree extensions
-time_budget: 30.0        # s
-goal_bias: 0.05
-min_duration: 1          # steps a sampled control is held
-max_duration: 20
-horizon: null
-selection_radius: null     # SST best-near radius; null: 2 * goal_tolerance
-pruning_radius: null       # SST witness radius; null: goal_tolerance / 2
+# iLQR starts from the open-loop plan of kinodynamic SST (Stable Sparse-RRT, thesis 3.5.3),
+# run by gpslab's numpy backend (OMPL's SST cannot be constructed from Python).
+# Every option, with its default and meaning, is a field of
+# gpslab.algos.planners.SSTSettings, registered as init/sst_settings together with
+# `kind: sst`; this file only overrides, e.g. `init=sst init.max_iterations=5000`.
+# The defaults are the choices of 3.5.3 and need no override here:
+# - the plan is deterministic given the run's seed: max_iterations is the budget (SST spends
+#   all of it improving the plan's duration), time_budget only a wall-clock safety cap;
+# - horizon: null lets the planner choose N;
+# - selection_radius / pruning_radius: null resolve to 2 * and 1/2 * goal_tolerance, so that
+#   the witness balls are smaller than the goal region.
+defaults:
+  - sst_settings
+  - _self_

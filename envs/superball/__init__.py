@@ -3,19 +3,26 @@
 ``gymnasium.make("gpslab/SUPERball-MJCF-v0", **kwargs)`` makes :class:`SuperballEnv`; see
 ``docs/superball.md`` for the model, the env API and measured figures.
 
-- :class:`SuperballParams`, :class:`SuperballModel` (``model.py``): parameters, topology, the
-  MJCF built with ``mujoco.MjSpec`` (``export_xml``), cached resting poses.
-- :class:`SuperballEnv`, :class:`SuperballCost` (``env.py``): the env and its task cost; also
-  the gpslab simulator interface (``get_state``/``set_state``/``step_state``/``rollout``/
-  ``dynamics_jacobians``/``state_difference``).
+- :class:`SuperballParams`, :class:`SuperballModel` (``model.py``): parameters, the MJCF built
+  with ``mujoco.MjSpec`` (``export_xml``), cached resting poses; :class:`Topology` and
+  :func:`ideal_nodes` (``topology.py``): the six-bar's geometry and combinatorics.
+- :class:`SuperballEnv` (``env.py``): the env (observation modes, reset, step, rendering) and
+  the maps between observation and state and between action and control;
+  :class:`SuperballCost` (``cost.py``): its task cost. The gpslab simulator interface
+  (``get_state``/``set_state``/``step_state``/``rollout``/``dynamics_jacobians``/
+  ``state_difference``) is :class:`~gpslab.envs.superball.simulator.SuperballSimulatorMixin`
+  (``simulator.py``), mixed into the env.
+- ``rotations.py``: rotation-vector / quaternion helpers of the state chart and the poses.
 - :class:`ScriptedGait` (``gait.py``): the scripted rolling baseline.
 - :func:`record_video` (:mod:`gpslab.envs.rendering`, shared by all envs): mp4 of a rollout.
 """
 
 from gpslab.envs.rendering import record_video
-from gpslab.envs.superball.env import ACTION_MODES, OBS_MODES, SuperballCost, SuperballEnv
+from gpslab.envs.superball.cost import SuperballCost
+from gpslab.envs.superball.env import ACTION_MODES, OBS_MODES, SuperballEnv
 from gpslab.envs.superball.gait import ScriptedGait
-from gpslab.envs.superball.model import SuperballModel, SuperballParams, Topology, ideal_nodes
+from gpslab.envs.superball.model import SuperballModel, SuperballParams
+from gpslab.envs.superball.topology import Topology, ideal_nodes
 
 __all__ = [
     "ACTION_MODES",

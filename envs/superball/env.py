@@ -14,6 +14,11 @@ Dynamics, observation, reward and episode end at a glance:
   ``obs="sensors"`` (12 + m): what the robot senses: the 6 bar angles to the vertical (rad,
   from end 2i to end 2i+1), the 6 axial accelerations of the rod IMUs (m/s^2, gravity included,
   sampled in the last physics step) and the motor positions (m).
+  ``obs="full_state"`` (``state_dim``, float64): the simulator state ``x`` itself (below), i.e.
+  :meth:`get_state`. Only this mode's observation is the state (``observation_is_state``);
+  ``"state"`` has the same size (84) but is a different vector: rod ends, not rod poses.
+  :meth:`state_from_observation` maps ``"full_state"`` observations to states and refuses the
+  other modes; in every mode ``info["state"]`` (reset and step) carries the state.
 - **Reward** ``-cost.running(x_t, u_t, t)`` with :class:`SuperballCost`: the centroid velocity
   along ``heading`` in the state before the step, minus a small actuation cost.
 - **Episode**: never terminates; truncates after ``horizon`` steps, or at once (with
@@ -34,7 +39,12 @@ chained over the control period, mapped into the chart) agree. :meth:`state_diff
 chart difference with rotation vectors re-wrapped to the representative nearest ``x0``;
 :meth:`tangent_difference` gives MuJoCo's own tangent-space difference
 (``mj_differentiatePos``, body-frame rotations). Controls ``u`` for the simulator methods are in
-physical units: rest lengths (m) or rest-length velocities (m/s).
+physical units: rest lengths (m) or rest-length velocities (m/s); :meth:`action_to_control` and
+:meth:`control_to_action` map between them and the normalised actions of :meth:`step`.
+
+Modules: ``env`` (this one), ``cost`` (:class:`SuperballCost`), ``simulator`` (the state chart,
+rollouts and Jacobians, mixed into :class:`SuperballEnv`), ``model`` / ``topology`` /
+``rotations`` (the MuJoCo model, the six-bar's combinatorics, rotation helpers).
 """
 
 from __future__ import annotations
@@ -46,21 +56,16 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
-from mujoco import rollout as mj_rollout
 
-from gpslab.costs import Cost, RunningDerivatives
-from gpslab.envs.superball.model import SuperballModel, SuperballParams, _yaw_qpos
-from gpslab.envs.superball.rotations import (
-    quat_to_rotvec,
-    right_jacobian,
-    rotvec_to_quat,
-    wrap_rotvec_near,
-)
-from gpslab.validation import as_array, check_horizon, check_positive
+from gpslab.envs.superball.cost import SuperballCost
+from gpslab.envs.superball.model import SuperballModel, SuperballParams
+from gpslab.envs.superball.rotations import _yaw_qpos
+from gpslab.envs.superball.simulator import SuperballSimulatorMixin
+from gpslab.validation import check_horizon, check_positive
 
 __all__ = ["SuperballEnv", "SuperballCost", "OBS_MODES", "ACTION_MODES"]
 
-OBS_MODES = ("state", "sensors")
+OBS_MODES = ("state", "sensors", "full_state")
 ACTION_MODES = ("rest_length", "velocity")
 
 # MuJoCo resets the data (to the default pose) after any of these; each is an integration failure
@@ -71,72 +76,6 @@ _RESET_WARNINGS = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC,
 
 def _reset_count(d) -> int:
     return sum(int(d.warning[w].number) for w in _RESET_WARNINGS)
-_ROLLOUT_BUDGET = 1 << 15  # physics steps per mujoco.rollout call (bounds its output buffer)
-
-
-class SuperballCost(Cost):
-    """Running cost of rolling along a heading (reward = -cost).
-
-    ``l(x, u, t) = -w_v * h . v_c(x) + w_u * mean_j ((u_j - u_ref_j) / span_j)^2``
-
-    where ``v_c`` is the horizontal centroid velocity (m/s, the mean of the six rods' linear
-    velocities: equal masses), ``h`` the unit heading (2,), ``u_ref`` the nominal control (nominal
-    rest lengths, or zero velocity) and ``span`` the control range per cable. No terminal cost.
-    Derivatives are analytic (the cost is linear in x and quadratic in u).
-
-    Parameters
-    ----------
-    state_dim, action_dim : int
-    heading : (2,) unit vector
-    u_ref, u_span : (m,) arrays in control units
-    velocity_weight, ctrl_weight : float >= 0
-    vel_index : (6, 3) int, indices of the rods' linear velocities in x
-    """
-
-    def __init__(self, state_dim: int, action_dim: int, heading, u_ref, u_span,
-                 velocity_weight: float = 1.0, ctrl_weight: float = 0.1, vel_index=None):
-        self.state_dim = int(state_dim)
-        self.action_dim = int(action_dim)
-        self.heading = np.asarray(heading, dtype=float)
-        self.u_ref = np.asarray(u_ref, dtype=float)
-        self.u_span = np.asarray(u_span, dtype=float)
-        self.velocity_weight = float(velocity_weight)
-        self.ctrl_weight = float(ctrl_weight)
-        self.vel_index = np.asarray(vel_index)
-        # l is linear in x: gradient w.r.t. x is this constant vector
-        g = np.zeros(self.state_dim)
-        for i in range(6):
-            g[self.vel_index[i, :2]] -= self.velocity_weight * self.heading / 6.0
-        self._gx = g
-        self._wu = 2.0 * self.ctrl_weight / (self.action_dim * self.u_span**2)
-
-    def centroid_velocity(self, x: np.ndarray) -> np.ndarray:
-        """Centroid velocity (B, 3) in m/s from states (B, n)."""
-        x = np.atleast_2d(x)
-        return x[:, self.vel_index].mean(axis=1)
-
-    def running(self, x: np.ndarray, u: np.ndarray, t: np.ndarray | None = None) -> np.ndarray:
-        """(B, n), (B, m), (B,) -> (B,)."""
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        u = np.atleast_2d(np.asarray(u, dtype=float))
-        forward = x @ self._gx
-        du = (u - self.u_ref) / self.u_span
-        return forward + (self.ctrl_weight / self.action_dim) * np.sum(du * du, axis=1)
-
-    def forward_reward(self, x: np.ndarray) -> np.ndarray:
-        """Velocity term ``w_v h . v_c`` (B,) of the reward."""
-        return -(np.atleast_2d(x) @ self._gx)
-
-    def running_derivatives(self, x, u, t=None) -> RunningDerivatives:
-        """Analytic derivatives (see :class:`gpslab.costs.RunningDerivatives`)."""
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        u = np.atleast_2d(np.asarray(u, dtype=float))
-        B, n, m = x.shape[0], self.state_dim, self.action_dim
-        l = self.running(x, u, t)
-        l_x = np.broadcast_to(self._gx, (B, n)).copy()
-        l_u = self._wu * (u - self.u_ref)
-        l_uu = np.broadcast_to(np.diag(np.broadcast_to(self._wu, (m,))), (B, m, m)).copy()
-        return RunningDerivatives(l, l_x, l_u, np.zeros((B, n, n)), l_uu, np.zeros((B, m, n)))
 
 
 def _as_params(params) -> SuperballParams:
@@ -162,7 +101,7 @@ def _int_arg(name: str, value, low: int) -> int:
     return int(value)
 
 
-class SuperballEnv(gym.Env):
+class SuperballEnv(SuperballSimulatorMixin, gym.Env):
     """SUPERball rolling locomotion (see the module docstring for the full specification).
 
     Parameters
@@ -174,7 +113,8 @@ class SuperballEnv(gym.Env):
     frame_skip : int, optional
         Physics steps per ``step``, instead of ``control_period`` (giving both is an error).
     action_mode : ``"rest_length"`` (default) or ``"velocity"``.
-    obs : ``"state"`` (default) or ``"sensors"``.
+    obs : ``"state"`` (default), ``"sensors"`` or ``"full_state"`` (the simulator state; see the
+        module docstring).
     heading : float (rad, 0 = +x) or (2,) direction; the direction the reward asks to roll.
     horizon : int, steps per episode (default 300 = 30 s).
     velocity_weight, ctrl_cost_weight : float, the cost weights (see :class:`SuperballCost`).
@@ -183,6 +123,25 @@ class SuperballEnv(gym.Env):
     nthread : int, threads of the ``mujoco.rollout`` pool (default: CPU count, at most 8).
     xml_dir : path, optional; if given the MJCF (with the resting poses as keyframes) is
         written there on construction (see :meth:`export_xml`).
+
+    Attributes
+    ----------
+    state_dim, action_dim : int
+        n = 2 nv + na (84 for v1) and m (12, or 24 with ``all_actuated``).
+    observation_is_state : bool
+        True only for ``obs="full_state"``, whose observation is the simulator state.
+    jacobian_transitions : int
+        Cost of ONE point of :meth:`dynamics_jacobians` (default arguments: forward
+        differences) in control-period transitions' worth of physics steps:
+        ``1 + (2 nv + na) + nu + 1`` (110 for v1: nv = 36, na = 12, nu = 24). At each of the
+        ``frame_skip`` physics steps of the period, ``mjd_transitionFD`` steps once at the
+        nominal point, once per state perturbation (``2 nv + na``) and once per control
+        (``nu``; at a control limit it steps backwards instead of forwards, still once), and
+        the method then advances with one ``mj_step``. Checked against MuJoCo's source
+        (``mjd_stepFD`` in ``engine_derivative_fd.c``) and by counting: its control callback
+        (``mujoco.set_mjcb_control``) fires ``frame_skip * jacobian_transitions`` times per
+        point, as does the step timer of the Jacobian's ``MjData``
+        (``tests/test_superball.py``). ``centered=True`` costs about twice as many.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -249,6 +208,9 @@ class SuperballEnv(gym.Env):
         self._nv, self._na, self._nu = self.model.nv, self.model.na, self.model.nu
         self.state_dim = 2 * self._nv + self._na
         self.action_dim = m_act
+        self.observation_is_state = obs == "full_state"
+        # physics steps per Jacobian point, in control periods (see the class docstring)
+        self.jacobian_transitions = 1 + (2 * self._nv + self._na) + self._nu + 1
         self._nstate = mujoco.mj_stateSize(self.model, mujoco.mjtState.mjSTATE_FULLPHYSICS)
         if self._nstate != 1 + self.model.nq + self._nv + self._na:
             raise RuntimeError("unexpected mjSTATE_FULLPHYSICS layout")
@@ -280,7 +242,7 @@ class SuperballEnv(gym.Env):
 
         # spaces
         self.action_space = spaces.Box(-1.0, 1.0, shape=(m_act,), dtype=np.float32)
-        obs_dim = (72 if obs == "state" else 12) + m_act
+        obs_dim = {"state": 72 + m_act, "sensors": 12 + m_act, "full_state": self.state_dim}[obs]
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
 
         self._imu = self.sb.sensor_slices.get("imu")
@@ -380,24 +342,22 @@ class SuperballEnv(gym.Env):
 
     # ================================================================================ helpers
     def action_to_control(self, action: np.ndarray) -> np.ndarray:
-        """Normalised action (..., m) in [-1, 1] -> control in physical units (m or m/s)."""
+        """Normalised action (..., m) in [-1, 1] -> control in physical units (m or m/s).
+
+        Affine onto ``[action_low, action_high]``, not clipped (:meth:`step` clips the action,
+        the simulator methods the control)."""
         a = np.asarray(action, dtype=float)
+        if a.ndim == 0 or a.shape[-1] != self.action_dim:
+            raise ValueError(f"action must have shape (..., {self.action_dim}), got {a.shape}")
         return self.action_low + 0.5 * (a + 1.0) * (self.action_high - self.action_low)
 
     def control_to_action(self, u: np.ndarray) -> np.ndarray:
         """Control in physical units (..., m) -> normalised action in [-1, 1] (clipped)."""
         u = np.asarray(u, dtype=float)
+        if u.ndim == 0 or u.shape[-1] != self.action_dim:
+            raise ValueError(f"u must have shape (..., {self.action_dim}), got {u.shape}")
         a = 2.0 * (u - self.action_low) / (self.action_high - self.action_low) - 1.0
         return np.clip(a, -1.0, 1.0)
-
-    def _motor_velocity(self, u: np.ndarray, act: np.ndarray) -> np.ndarray:
-        """Motor velocities (B, m) in m/s held over a control period, from controls u (B, m)
-        (clipped to the limits) and motor positions act (B, m)."""
-        u = np.clip(u, self.action_low, self.action_high)
-        if self.action_mode == "velocity":
-            return u
-        vmax = self.params.motor_speed
-        return np.clip((u - act[:, : self.action_dim]) / self.dt, -vmax, vmax)
 
     def _set_raw(self, qpos, qvel, act) -> None:
         d = self.data
@@ -443,6 +403,8 @@ class SuperballEnv(gym.Env):
         return self._P, self._V, self._zax
 
     def _observation(self) -> np.ndarray:
+        if self.obs_mode == "full_state":
+            return self._x.copy()
         d = self.data
         act = d.act[: self.action_dim]
         if self.obs_mode == "state":
@@ -451,6 +413,25 @@ class SuperballEnv(gym.Env):
         angles = np.arccos(np.clip(self._zax[:, 2], -1.0, 1.0))
         axial = d.sensordata[self._imu].reshape(6, 3)[:, 2]
         return np.concatenate([angles, axial, act])
+
+    def state_from_observation(self, observation: np.ndarray) -> np.ndarray:
+        """Observations (..., state_dim) of ``obs="full_state"`` -> simulator states (..., n).
+
+        A float64 copy: that mode's observation is the state. The ``"state"`` and ``"sensors"``
+        observations are not, and cannot be inverted (rod ends relative to the centroid lose
+        the centroid's position and each rod's spin about its own axis; the sensors lose more),
+        so they raise ``ValueError`` instead of guessing.
+        """
+        if not self.observation_is_state:
+            raise ValueError(
+                f"obs={self.obs_mode!r} observations are not the simulator state and cannot be "
+                f"inverted to it; make the env with obs='full_state', or read the state from "
+                f"info['state'] (reset and step) or env.unwrapped.get_state()")
+        x = np.array(observation, dtype=float)
+        if x.ndim == 0 or x.shape[-1] != self.state_dim:
+            raise ValueError(f"observation must have shape (..., {self.state_dim}), got "
+                             f"{x.shape}")
+        return x
 
     def ground_triangle(self, nodes: np.ndarray | None = None) -> int:
         """Index (0-19) of the icosahedron face nearest the ground (its highest node lowest);
@@ -486,228 +467,3 @@ class SuperballEnv(gym.Env):
         qs, acts = self._rest_qpos, self._rest_act
         return self.sb.export_xml(path, keyframes={f"face{f}": (qs[f], acts[f])
                                                    for f in range(8)})
-
-    # ========================================================================= simulator API
-    def _chart_now(self) -> np.ndarray:
-        """The simulator state (n,) of ``self.data`` (per-rod MuJoCo calls: faster than numpy
-        on six quaternions)."""
-        d = self.data
-        x = np.empty(self.state_dim)
-        qpos = d.qpos
-        for i in range(6):
-            x[6 * i:6 * i + 3] = qpos[7 * i:7 * i + 3]
-            mujoco.mju_quat2Vel(x[6 * i + 3:6 * i + 6], qpos[7 * i + 3:7 * i + 7], 1.0)
-        x[36:36 + self._nv] = d.qvel
-        x[36 + self._nv:] = d.act
-        return x
-
-    def _chart(self, qpos, qvel, act) -> np.ndarray:
-        B = qpos.shape[0]
-        q = qpos.reshape(B, 6, 7)
-        pr = np.concatenate([q[..., :3], quat_to_rotvec(q[..., 3:])], axis=-1).reshape(B, 36)
-        return np.concatenate([pr, qvel, act], axis=1)
-
-    def _split(self, x):
-        B = x.shape[0]
-        pr = x[:, :36].reshape(B, 6, 6)
-        qpos = np.concatenate([pr[..., :3], rotvec_to_quat(pr[..., 3:])], axis=-1).reshape(B, 42)
-        return qpos, x[:, 36:36 + self._nv], x[:, 36 + self._nv:]
-
-    def mujoco_state(self, x: np.ndarray) -> np.ndarray:
-        """Simulator states (B, n) -> MuJoCo ``mjSTATE_FULLPHYSICS`` vectors (B, 1+nq+nv+na),
-        time 0."""
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        qpos, qvel, act = self._split(x)
-        return np.concatenate([np.zeros((x.shape[0], 1)), qpos, qvel, act], axis=1)
-
-    def state_from_mujoco(self, s: np.ndarray) -> np.ndarray:
-        """MuJoCo ``mjSTATE_FULLPHYSICS`` vectors (B, nstate) -> simulator states (B, n)."""
-        s = np.atleast_2d(s)
-        nq = self.model.nq
-        return self._chart(s[:, 1:1 + nq], s[:, 1 + nq:1 + nq + self._nv],
-                           s[:, 1 + nq + self._nv:])
-
-    def get_state(self) -> np.ndarray:
-        """Copy of the full simulator state (n,) (see the module docstring for the layout)."""
-        return self._x.copy()
-
-    def set_state(self, state: np.ndarray) -> None:
-        """Set the full simulator state from (n,)."""
-        x = as_array("state", state, shape=(self.state_dim,))
-        qpos, qvel, act = self._split(x[None])
-        self._set_raw(qpos[0], qvel[0], act[0])
-
-    def state_difference(self, x1: np.ndarray, x0: np.ndarray) -> np.ndarray:
-        """``x1 - x0`` in the state chart (..., n), rotation vectors of x1 re-wrapped to the
-        representative nearest x0's (so a rod turning through pi does not jump)."""
-        x1 = np.asarray(x1, dtype=float)
-        x0 = np.asarray(x0, dtype=float)
-        x0b = np.broadcast_to(x0, np.broadcast_shapes(x0.shape, x1.shape))
-        out = (x1 - x0b).copy()
-        lead = out.shape[:-1]
-        r1 = x1[..., :36].reshape(x1.shape[:-1] + (6, 6))[..., 3:]
-        r0 = x0b[..., :36].reshape(lead + (6, 6))[..., 3:]
-        dr = wrap_rotvec_near(r1, r0) - r0
-        o = out[..., :36].reshape(lead + (6, 6))
-        o[..., 3:] = dr
-        out[..., :36] = o.reshape(lead + (36,))
-        return out
-
-    def tangent_difference(self, x1: np.ndarray, x0: np.ndarray) -> np.ndarray:
-        """MuJoCo's tangent-space difference (B, 2nv+na): ``mj_differentiatePos`` of the
-        positions (body-frame rotation vectors), then velocity and act differences."""
-        x1 = np.atleast_2d(x1)
-        x0 = np.broadcast_to(np.atleast_2d(x0), x1.shape)
-        q1, _, _ = self._split(x1)
-        q0, _, _ = self._split(x0)
-        out = np.asarray(x1 - x0, dtype=float).copy()
-        dq = np.zeros(self._nv)
-        for b in range(x1.shape[0]):
-            mujoco.mj_differentiatePos(self.model, dq, 1.0, q0[b], q1[b])
-            out[b, :36] = dq
-        return out
-
-    def _pool(self):
-        if self._roller is None:
-            nt = self.nthread
-            self._roller = mj_rollout.Rollout(nthread=0 if nt == 1 else nt)
-            self._roll_data = [mujoco.MjData(self.model) for _ in range(nt)]
-        return self._roller
-
-    def _simulate(self, s0: np.ndarray, vel: np.ndarray) -> np.ndarray:
-        """Roll MuJoCo states s0 (B, nstate) through motor velocities vel (B, T, m), each held
-        for ``frame_skip`` steps; return the states at the control instants (B, T, nstate)."""
-        roller = self._pool()
-        B, T, _ = vel.shape
-        fs = self.frame_skip
-        out = np.empty((B, T, self._nstate))
-        tseg = max(1, min(T, _ROLLOUT_BUDGET // fs))
-        bseg = max(1, min(B, _ROLLOUT_BUDGET // (fs * tseg)))
-        models = [self.model] * bseg
-        h = float(self.model.opt.timestep)
-        for b0 in range(0, B, bseg):
-            b1 = min(B, b0 + bseg)
-            init = np.array(s0[b0:b1])
-            # The time slot carries a clock: MuJoCo silently resets a diverging state to the
-            # default pose (and its time to 0) inside mujoco.rollout, which shows up as a break
-            # in the clock. Such rows become NaN from the reset on (never a plausible-looking
-            # teleported state).
-            init[:, 0] = 1.0
-            dead = np.zeros(b1 - b0, dtype=bool)
-            for t0 in range(0, T, tseg):
-                t1 = min(T, t0 + tseg)
-                n = (t1 - t0) * fs
-                ctrl = np.zeros((b1 - b0, n, self._nu))
-                ctrl[:, :, : self.action_dim] = np.repeat(vel[b0:b1, t0:t1], fs, axis=1)
-                buf = np.empty((b1 - b0, n, self._nstate))
-                roller.rollout(models[: b1 - b0], self._roll_data, init, ctrl, skip_checks=True,
-                               nstep=n, initial_warmstart=None, state=buf, sensordata=None)
-                clock = init[:, :1] + h * np.arange(1, n + 1)[None]
-                broke = np.abs(buf[:, :, 0] - clock) > 1e-6
-                broke |= ~np.all(np.isfinite(buf), axis=2)
-                broke = np.logical_or.accumulate(broke | dead[:, None], axis=1)
-                buf[broke] = np.nan
-                dead = broke[:, -1]
-                out[b0:b1, t0:t1] = buf[:, fs - 1::fs]
-                init = np.ascontiguousarray(buf[:, -1])
-                init[dead] = s0[b0:b1][dead]  # keep the pool's inputs valid; outputs stay NaN
-                init[dead, 0] = 1.0
-        out[:, :, 0] = 0.0  # time is not part of the simulator state
-        return out
-
-    def step_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Batched transition over one control period: x (B, n), u (B, m) -> x' (B, n).
-
-        ``u`` in physical units (clipped to ``action_low/high`` as the env clips); runs on
-        ``mujoco.rollout`` (multi-threaded); the env's own state is untouched. A row whose
-        integration fails (MuJoCo's bad position/velocity/acceleration reset) comes back NaN,
-        so optimisers reject it instead of accepting a teleported state.
-        """
-        x = as_array("x", x, ndim=2, shape=(None, self.state_dim))
-        u = as_array("u", u, ndim=2, shape=(x.shape[0], self.action_dim))
-        return self.rollout(x, u[:, None, :])[:, 1]
-
-    def rollout(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Open-loop rollouts: x0 (B, n), controls u (B, T, m) -> states (B, T+1, n).
-
-        One ``mujoco.rollout`` call per memory-bounded chunk, on a thread pool kept for the
-        env's lifetime. In ``rest_length`` mode the bounded-speed motor positions depend only on
-        the controls, so the motor velocities for the whole horizon are computed up front.
-        """
-        x0 = as_array("x0", x0, ndim=2, shape=(None, self.state_dim))
-        u = as_array("u", u, ndim=3, shape=(x0.shape[0], None, self.action_dim))
-        B, T, m = u.shape
-        act = x0[:, 36 + self._nv: 36 + self._nv + m].copy()
-        vel = np.empty((B, T, m))
-        lo, hi = self.params.rest_length_range
-        for t in range(T):
-            vel[:, t] = self._motor_velocity(u[:, t], act)
-            act = np.clip(act + self.dt * vel[:, t], lo, hi)
-        s = self._simulate(self.mujoco_state(x0), vel)
-        out = np.empty((B, T + 1, self.state_dim))
-        out[:, 0] = x0
-        nq = self.model.nq
-        flat = s.reshape(B * T, -1)
-        out[:, 1:] = self._chart(flat[:, 1:1 + nq], flat[:, 1 + nq:1 + nq + self._nv],
-                                 flat[:, 1 + nq + self._nv:]).reshape(B, T, -1)
-        return out
-
-    def _chart_jacobian(self, x: np.ndarray) -> np.ndarray:
-        """(n, n) map from chart perturbations to MuJoCo tangent perturbations at x (n,)."""
-        M = np.eye(self.state_dim)
-        J = right_jacobian(x[:36].reshape(6, 6)[:, 3:])
-        for i in range(6):
-            M[6 * i + 3:6 * i + 6, 6 * i + 3:6 * i + 6] = J[i]
-        return M
-
-    def dynamics_jacobians(self, x: np.ndarray, u: np.ndarray, *, eps: float = 1e-6,
-                           centered: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Jacobians of :meth:`step_state` at B points: A (B, n, n), B (B, n, m).
-
-        MuJoCo's ``mjd_transitionFD`` at every physics step of the control period, chained
-        (``A = A_K ... A_1``, ``B = sum_k A_K ... A_{k+1} B_k``), composed with the motor map
-        (``rest_length`` mode: d vel / d u = 1 / control_period where the motor is not
-        saturated) and mapped from MuJoCo's tangent space into the state chart. Costs about
-        ``frame_skip * (2 nv + na + nu + 1)`` physics steps per point (one thread).
-        """
-        x = as_array("x", x, ndim=2, shape=(None, self.state_dim))
-        u = as_array("u", u, ndim=2, shape=(x.shape[0], self.action_dim))
-        n, m, nu = self.state_dim, self.action_dim, self._nu
-        if self._jac_data is None:
-            self._jac_data = mujoco.MjData(self.model)
-        d = self._jac_data
-        Ak = np.zeros((n, n))
-        Bk = np.zeros((n, nu))
-        A_out = np.empty((x.shape[0], n, n))
-        B_out = np.empty((x.shape[0], n, m))
-        vmax = self.params.motor_speed
-        act_cols = 2 * self._nv + np.arange(m)
-        for b in range(x.shape[0]):
-            qpos, qvel, act = self._split(x[b:b + 1])
-            mujoco.mj_resetData(self.model, d)
-            d.qpos[:], d.qvel[:], d.act[:] = qpos[0], qvel[0], act[0]
-            vel = self._motor_velocity(u[b:b + 1], act)[0]
-            d.ctrl[:m] = vel
-            A = np.eye(n)
-            Bt = np.zeros((n, nu))
-            for _ in range(self.frame_skip):
-                mujoco.mjd_transitionFD(self.model, d, eps, centered, Ak, Bk, None, None)
-                A = Ak @ A
-                Bt = Ak @ Bt + Bk
-                mujoco.mj_step(self.model, d)
-            Bc = Bt[:, :m]
-            uc = np.clip(u[b], self.action_low, self.action_high)
-            inside = (u[b] >= self.action_low) & (u[b] <= self.action_high)
-            if self.action_mode == "rest_length":
-                raw = (uc - act[0, :m]) / self.dt
-                g = ((np.abs(raw) < vmax) & inside) / self.dt
-                Bu = Bc * g
-                A[:, act_cols] -= Bc * ((np.abs(raw) < vmax) / self.dt)
-            else:
-                Bu = Bc * inside
-            x_out = self._chart(d.qpos[None], d.qvel[None], d.act[None])[0]
-            M_in = self._chart_jacobian(x[b])
-            M_out = self._chart_jacobian(x_out)
-            A_out[b] = np.linalg.solve(M_out, A @ M_in)
-            B_out[b] = np.linalg.solve(M_out, Bu)
-        return A_out, B_out

@@ -33,7 +33,6 @@ actuated (each belt face has 2 actuated cables and 1 passive). ``all_actuated=Tr
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import os
 from dataclasses import dataclass
 from functools import cached_property
@@ -41,8 +40,17 @@ from functools import cached_property
 import mujoco
 import numpy as np
 
+from gpslab.envs.superball.rotations import (
+    _quat_from_matrix,
+    _quat_mul,
+    _rotation_between,
+    _yaw_qpos,
+    quat_to_zaxis,
+)
+from gpslab.envs.superball.topology import Topology, ideal_nodes
 from gpslab.validation import check_positive
 
+# Topology and ideal_nodes live in topology.py; they are re-exported here, where they were first
 __all__ = ["SuperballParams", "Topology", "SuperballModel", "ideal_nodes"]
 
 _REST_CACHE: dict[SuperballParams, tuple[np.ndarray, np.ndarray]] = {}
@@ -146,131 +154,6 @@ class SuperballParams:
         """A copy with some fields changed (validated)."""
         return dataclasses.replace(self, **changes)
 
-
-def ideal_nodes(rod_length: float = 1.684, spacing: float | None = None) -> np.ndarray:
-    """Node (rod end) positions of the ideal six-bar, centred at the origin: (12, 3) in m.
-
-    Rod ``i`` runs from node ``2i`` to node ``2i + 1``; rods ``2k, 2k+1`` are parallel to axis
-    ``k`` and offset by ``+-spacing / 2`` along axis ``(k + 2) % 3``.
-    """
-    L = float(rod_length)
-    s = L / 2 if spacing is None else float(spacing)
-    P = np.zeros((12, 3))
-    for k in range(3):
-        off = (k + 2) % 3
-        for j, sgn in enumerate((1.0, -1.0)):
-            i = 2 * k + j
-            P[2 * i, k], P[2 * i + 1, k] = -L / 2, L / 2
-            P[2 * i, off] = P[2 * i + 1, off] = sgn * s / 2
-    return P
-
-
-@dataclass(frozen=True)
-class Topology:
-    """Combinatorics of the six-bar (index arrays; nodes are rod ends, see :func:`ideal_nodes`).
-
-    Attributes
-    ----------
-    rods : (6, 2) node indices of each rod.
-    cables : (24, 2) node indices of each cable.
-    triangles : (20, 3) node indices of the icosahedron faces; rows 0-7 are the closed faces
-        (three cables), rows 8-19 the open ones (two cables and a parallel-rod gap).
-    face_cables : (8, 3) cable indices of each closed face.
-    passive_faces : (2,) the two opposite all-passive closed faces.
-    belt_faces : (6,) the other closed faces, in rolling order around the belt axis.
-    belt_cycle : (12,) triangle indices of the belt strip (closed and open faces alternating),
-        each sharing an actuated cable with the next, in the positive sense about ``belt_axis``.
-    actuated : (24,) bool, which cables are actuated in SUPERball v1.
-    belt_axis : (3,) unit vector from passive face 1 to passive face 0 in the ideal geometry.
-    """
-
-    rods: np.ndarray
-    cables: np.ndarray
-    triangles: np.ndarray
-    face_cables: np.ndarray
-    passive_faces: np.ndarray
-    belt_faces: np.ndarray
-    belt_cycle: np.ndarray
-    actuated: np.ndarray
-    belt_axis: np.ndarray
-
-    @staticmethod
-    def build(nodes: np.ndarray) -> Topology:
-        """Derive the topology from ideal node positions (12, 3)."""
-        rods = np.arange(12).reshape(6, 2)
-        rod_of = np.repeat(np.arange(6), 2)
-        partner_rod = rod_of ^ 1  # rods 2k and 2k+1 are parallel
-        D = np.linalg.norm(nodes[:, None] - nodes[None], axis=-1)
-        cables = set()
-        for i in range(12):
-            cand = [j for j in range(12) if rod_of[j] not in (rod_of[i], partner_rod[i])]
-            for j in sorted(cand, key=lambda j: D[i, j])[:4]:
-                cables.add((min(i, j), max(i, j)))
-        cables = np.array(sorted(cables))
-        if len(cables) != 24:
-            raise RuntimeError(f"six-bar topology: expected 24 cables, found {len(cables)}")
-        gaps = set()
-        for i in range(12):  # the parallel partner's nearer end
-            j = min((j for j in range(12) if rod_of[j] == partner_rod[i]), key=lambda j: D[i, j])
-            gaps.add((min(i, j), max(i, j)))
-        cable_set = {tuple(c) for c in cables}
-        edges = cable_set | gaps
-        closed, open_ = [], []
-        for tri in itertools.combinations(range(12), 3):
-            es = [(tri[0], tri[1]), (tri[0], tri[2]), (tri[1], tri[2])]
-            if all(e in edges for e in es):
-                (closed if all(e in cable_set for e in es) else open_).append(tri)
-        if len(closed) != 8 or len(open_) != 12:
-            raise RuntimeError(f"six-bar topology: {len(closed)} closed / {len(open_)} open faces")
-        triangles = np.array(closed + open_)
-        cable_index = {tuple(c): k for k, c in enumerate(cables)}
-
-        def tri_cables(tri):
-            es = [(tri[0], tri[1]), (tri[0], tri[2]), (tri[1], tri[2])]
-            return [cable_index[e] for e in es if e in cable_index]
-
-        face_cables = np.array([tri_cables(t) for t in closed])
-        if sorted(face_cables.ravel().tolist()) != list(range(24)):
-            raise RuntimeError("six-bar topology: closed faces do not partition the cables")
-        # passive faces: the opposite pair whose centroid direction is nearest (1, 1, 1)
-        cent = nodes[triangles].mean(axis=1)
-        f0 = int(np.argmax(cent[:8] @ np.ones(3)))
-        f1 = int(np.argmin(np.linalg.norm(cent[:8] + cent[f0], axis=1)))
-        passive_faces = np.array([f0, f1])
-        axis = cent[f0] - cent[f1]
-        axis /= np.linalg.norm(axis)
-        cable_open = {}
-        for t in range(8, 20):
-            for c in tri_cables(triangles[t]):
-                cable_open[c] = t
-        cap_open = {cable_open[c] for f in passive_faces for c in face_cables[f]}
-        actuated = np.zeros(24, dtype=bool)
-        for f in range(8):
-            if f in passive_faces:
-                continue
-            for c in face_cables[f]:
-                actuated[c] = cable_open[c] not in cap_open
-        if actuated.sum() != 12:
-            raise RuntimeError(f"six-bar topology: {actuated.sum()} actuated belt cables, not 12")
-        # belt strip: triangles touching actuated cables, ordered by azimuth about the axis
-        strip = sorted({t for t in range(8, 20) for c in tri_cables(triangles[t]) if actuated[c]}
-                       | {f for f in range(8) if f not in passive_faces})
-        e1 = np.cross(axis, [1.0, 0.0, 0.0] if abs(axis[0]) < 0.9 else [0.0, 1.0, 0.0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(axis, e1)
-        az = np.array([np.arctan2(cent[t] @ e2, cent[t] @ e1) for t in strip])
-        belt_cycle = np.array(strip)[np.argsort(az)]
-        if len(belt_cycle) != 12:
-            raise RuntimeError("six-bar topology: belt strip is not 12 faces")
-        belt_faces = np.array([t for t in belt_cycle if t < 8])
-        return Topology(rods, cables, triangles, face_cables, passive_faces, belt_faces,
-                        belt_cycle, actuated, axis)
-
-    def triangle_cables(self, t: int) -> list[int]:
-        """Cable indices on the edges of triangle ``t`` (3 for closed, 2 for open faces)."""
-        tri = self.triangles[t]
-        es = {(min(a, b), max(a, b)) for a, b in itertools.combinations(tri, 2)}
-        return [k for k, c in enumerate(self.cables) if (int(c[0]), int(c[1])) in es]
 
 
 _AXIS_QUAT = {  # body frame z -> rod direction (world axis k)
@@ -528,8 +411,6 @@ class SuperballModel:
 
     def node_positions(self, qpos: np.ndarray) -> np.ndarray:
         """Node positions (..., 12, 3) in m from ``qpos`` (..., 42)."""
-        from gpslab.envs.superball.rotations import quat_to_zaxis
-
         q = np.asarray(qpos, dtype=float).reshape(qpos.shape[:-1] + (6, 7))
         c = q[..., :3]
         z = quat_to_zaxis(q[..., 3:])
@@ -616,52 +497,3 @@ class SuperballModel:
         with open(path, "w") as fh:
             fh.write(self.to_xml(keyframes))
         return path
-
-
-# -- small quaternion helpers (w, x, y, z) --------------------------------------------------------
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    q = np.zeros(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
-    return q
-
-
-def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotation matrix taking unit vector u to unit vector v (shortest arc)."""
-    q = _shortest_arc(u, v)
-    R = np.zeros(9)
-    mujoco.mju_quat2Mat(R, q)
-    return R.reshape(3, 3)
-
-
-def _shortest_arc(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    c = float(np.dot(u, v))
-    if c < -1.0 + 1e-12:  # opposite: any perpendicular axis
-        ax = np.cross(u, [1.0, 0.0, 0.0])
-        if np.linalg.norm(ax) < 1e-6:
-            ax = np.cross(u, [0.0, 1.0, 0.0])
-        ax /= np.linalg.norm(ax)
-        return np.array([0.0, *ax])
-    q = np.array([1.0 + c, *np.cross(u, v)])
-    return q / np.linalg.norm(q)
-
-
-def _yaw_qpos(qpos: np.ndarray, angle: float) -> np.ndarray:
-    """Turn a pose (42,) by ``angle`` rad about the vertical through its centroid, centroid
-    moved to x = y = 0."""
-    q = np.asarray(qpos, dtype=float).reshape(6, 7).copy()
-    c, s = np.cos(angle), np.sin(angle)
-    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    qz = np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
-    cen = q[:, :3].mean(axis=0)
-    cen[2] = 0.0
-    q[:, :3] = (q[:, :3] - cen) @ Rz.T
-    for i in range(6):
-        q[i, 3:] = _quat_mul(qz, q[i, 3:])
-    return q.ravel()

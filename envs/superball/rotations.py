@@ -1,13 +1,17 @@
-"""Batched rotation helpers for the SUPERball state chart (quaternions are MuJoCo's w, x, y, z).
+"""Rotation helpers of the SUPERball (quaternions are MuJoCo's w, x, y, z).
 
-The simulator state stores each rod's orientation as a rotation vector ``r`` (axis * angle, rad,
-``|r| <= pi``). MuJoCo perturbs a free joint's orientation in the body frame,
-``R(q) -> R(q) exp([w]x)``; the two are related by the right Jacobian of SO(3):
-``R(r + dr) = R(r) exp([J_r(r) dr]x)`` to first order.
+Batched helpers for the state chart: the simulator state stores each rod's orientation as a
+rotation vector ``r`` (axis * angle, rad, ``|r| <= pi``). MuJoCo perturbs a free joint's
+orientation in the body frame, ``R(q) -> R(q) exp([w]x)``; the two are related by the right
+Jacobian of SO(3): ``R(r + dr) = R(r) exp([J_r(r) dr]x)`` to first order.
+
+Single-pose helpers (the private ``_quat_*``, ``_rotation_between``, ``_yaw_qpos`` at the end)
+place the model on a face and turn resting poses about the vertical.
 """
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 __all__ = ["quat_to_rotvec", "rotvec_to_quat", "quat_to_zaxis", "right_jacobian",
@@ -80,3 +84,52 @@ def wrap_rotvec_near(r1: np.ndarray, r0: np.ndarray) -> np.ndarray:
         best = np.where(better, cand, best)
         best_d = np.where(better, dk, best_d)
     return best
+
+
+# -- small quaternion helpers (w, x, y, z) --------------------------------------------------------
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
+    return q
+
+
+def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotation matrix taking unit vector u to unit vector v (shortest arc)."""
+    q = _shortest_arc(u, v)
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, q)
+    return R.reshape(3, 3)
+
+
+def _shortest_arc(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    c = float(np.dot(u, v))
+    if c < -1.0 + 1e-12:  # opposite: any perpendicular axis
+        ax = np.cross(u, [1.0, 0.0, 0.0])
+        if np.linalg.norm(ax) < 1e-6:
+            ax = np.cross(u, [0.0, 1.0, 0.0])
+        ax /= np.linalg.norm(ax)
+        return np.array([0.0, *ax])
+    q = np.array([1.0 + c, *np.cross(u, v)])
+    return q / np.linalg.norm(q)
+
+
+def _yaw_qpos(qpos: np.ndarray, angle: float) -> np.ndarray:
+    """Turn a pose (42,) by ``angle`` rad about the vertical through its centroid, centroid
+    moved to x = y = 0."""
+    q = np.asarray(qpos, dtype=float).reshape(6, 7).copy()
+    c, s = np.cos(angle), np.sin(angle)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    qz = np.array([np.cos(angle / 2), 0.0, 0.0, np.sin(angle / 2)])
+    cen = q[:, :3].mean(axis=0)
+    cen[2] = 0.0
+    q[:, :3] = (q[:, :3] - cen) @ Rz.T
+    for i in range(6):
+        q[i, 3:] = _quat_mul(qz, q[i, 3:])
+    return q.ravel()

@@ -1,16 +1,15 @@
-"""Math kernels of iLQR / DDP: backward pass, box-constrained QP and compiled forward pass.
+"""Compiled kernels of the LQ backward pass: Q_uu regularisation, the box-constrained QP and
+the iLQR/DDP Riccati sweep (numba, ``@njit(cache=True)``: compiled once per machine).
 
-Plain functions on arrays, compiled with numba (``@njit(cache=True)``, so the compilation is
-paid once per machine, not per process), kept apart from the :class:`gpslab.algos.ILQR` class
-so they can be tested against references and benchmarked alone.
+Plain functions on arrays, kept apart from classes so they can be tested against the readable
+reference :func:`gpslab.backward.backward_pass_reference` and benchmarked alone. Callers use
+:func:`gpslab.backward.backward_pass`, which takes a :class:`gpslab.lq.LQApproximation`.
 
-Shapes follow the project convention: horizon T, state size n, control size m;
-``fx`` (T, n, n), ``fu`` (T, n, m), ``lx`` (T, n), ``lu`` (T, m), ``lxx`` (T, n, n),
-``luu`` (T, m, m), ``lux`` (T, m, n), gains ``K`` (T, m, n), feed-forward ``k`` (T, m).
-
-Equations are those of thesis chapter 3 (3.9-3.17) with the value-function update written for
-arbitrary (K, k) as in Tassa, Mansard & Todorov (2014), "Control-limited differential dynamic
-programming", so that it stays exact when the box-QP clamps some controls.
+Shapes: horizon T, state size n, control size m; ``fx`` (T, n, n), ``fu`` (T, n, m), ``lx``
+(T, n), ``lu`` (T, m), ``lxx`` (T, n, n), ``luu`` (T, m, m), ``lux`` (T, m, n), gains ``K``
+(T, m, n), feed-forward ``k`` (T, m). Equations are thesis 3.9-3.17 with the value update
+written for arbitrary (K, k) as in Tassa, Mansard & Todorov (2014), "Control-limited
+differential dynamic programming", so that it stays exact when the box QP clamps controls.
 """
 
 from __future__ import annotations
@@ -18,15 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = [
-    "MODE_BOXQP",
-    "MODE_CLAMP",
-    "backward_pass",
-    "box_qp",
-    "forward_pass_native",
-    "forward_pass_native_cost",
-    "regularized_inverse",
-]
+__all__ = ["MODE_BOXQP", "MODE_CLAMP", "backward_pass", "box_qp", "regularized_inverse"]
 
 MODE_BOXQP = 0  # box-constrained QP on du inside the backward pass (Tassa et al. 2014)
 MODE_CLAMP = 1  # unconstrained step; the forward pass clips the controls
@@ -429,128 +420,3 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
             for c in range(n):
                 K[t, i, c] = Kt[i, c]
     return K, k, dV, -1, n_clamped
-
-
-@njit(cache=True)
-def forward_pass_native(step, diff, has_diff, params, x0, x_bar, u_bar, K, k, alphas, low, high):
-    """Forward pass (thesis 3.18) for every step size at once through a native transition.
-
-    ``u_t = clip(u_bar_t + alpha k_t + K_t (x_t - x_bar_t), low, high)``, ``x_{t+1} = f(x_t, u_t)``
-    from ``x0`` (n,), for each alpha in ``alphas`` (A,). ``step`` and ``diff`` are C function
-    pointers (ctypes, e.g. ``numba.cfunc(...).ctypes``) with the signature
-    ``void f(const double* a, const double* b, const double* params, double* out)`` computing
-    ``out = f(a = x, b = u)`` and ``out = a - b`` in the tangent space; ``has_diff=False``
-    uses plain subtraction (``diff`` is then not called).
-
-    Returns ``X`` (A, T+1, n), ``U`` (A, T, m) and ``finite`` (A,) bool; a rollout that
-    produced a non-finite state is filled with NaN from there on and marked not finite.
-    """
-    A = alphas.shape[0]
-    T, m = u_bar.shape
-    n = x0.shape[0]
-    X = np.full((A, T + 1, n), np.nan)
-    U = np.full((A, T, m), np.nan)
-    finite = np.ones(A, dtype=np.bool_)
-    xt = np.empty(n)
-    xr = np.empty(n)
-    dx = np.empty(n)
-    ut = np.empty(m)
-    out = np.empty(n)
-    for a in range(A):
-        alpha = alphas[a]
-        xt[:] = x0
-        X[a, 0] = x0
-        for t in range(T):
-            if has_diff:
-                xr[:] = x_bar[t]
-                diff(xt.ctypes, xr.ctypes, params.ctypes, dx.ctypes)
-            else:
-                for i in range(n):
-                    dx[i] = xt[i] - x_bar[t, i]
-            for i in range(m):
-                s = u_bar[t, i] + alpha * k[t, i]
-                for j in range(n):
-                    s += K[t, i, j] * dx[j]
-                ut[i] = min(max(s, low[i]), high[i])
-            step(xt.ctypes, ut.ctypes, params.ctypes, out.ctypes)
-            ok = True
-            for i in range(n):
-                if not np.isfinite(out[i]):
-                    ok = False
-            if not ok:
-                finite[a] = False
-                break
-            for i in range(m):
-                U[a, t, i] = ut[i]
-            for i in range(n):
-                X[a, t + 1, i] = out[i]
-                xt[i] = out[i]
-    return X, U, finite
-
-
-@njit(cache=True)
-def forward_pass_native_cost(step, diff, has_diff, params, running, terminal, cost_params, x0,
-                             x_bar, u_bar, K, k, alphas, low, high):
-    """:func:`forward_pass_native` that also returns each rollout's total cost.
-
-    The loop body repeats :func:`forward_pass_native`'s on purpose: factoring it into
-    helpers that take the C function pointers as arguments was measured 1.4x slower on the
-    iLQR benchmark (numba does not inline across them).
-
-    ``running`` and ``terminal`` are C function pointers (:class:`gpslab.costs.NativeCost`)
-    with the signatures ``double running(const double* x, const double* u, int64 t, const
-    double* params)`` and ``double terminal(const double* x, const double* params)``, called
-    with ``cost_params``. The cost ``sum_t running(x_t, u_t, t) + terminal(x_T)`` is summed
-    in time order.
-
-    Returns ``X`` (A, T+1, n), ``U`` (A, T, m), ``finite`` (A,) bool and ``costs`` (A,), inf
-    where the rollout or its cost is not finite.
-    """
-    A = alphas.shape[0]
-    T, m = u_bar.shape
-    n = x0.shape[0]
-    X = np.full((A, T + 1, n), np.nan)
-    U = np.full((A, T, m), np.nan)
-    finite = np.ones(A, dtype=np.bool_)
-    costs = np.full(A, np.inf)
-    xt = np.empty(n)
-    xr = np.empty(n)
-    dx = np.empty(n)
-    ut = np.empty(m)
-    out = np.empty(n)
-    for a in range(A):
-        alpha = alphas[a]
-        xt[:] = x0
-        X[a, 0] = x0
-        run = 0.0
-        for t in range(T):
-            if has_diff:
-                xr[:] = x_bar[t]
-                diff(xt.ctypes, xr.ctypes, params.ctypes, dx.ctypes)
-            else:
-                for i in range(n):
-                    dx[i] = xt[i] - x_bar[t, i]
-            for i in range(m):
-                s = u_bar[t, i] + alpha * k[t, i]
-                for j in range(n):
-                    s += K[t, i, j] * dx[j]
-                ut[i] = min(max(s, low[i]), high[i])
-            run += running(xt.ctypes, ut.ctypes, t, cost_params.ctypes)
-            step(xt.ctypes, ut.ctypes, params.ctypes, out.ctypes)
-            ok = True
-            for i in range(n):
-                if not np.isfinite(out[i]):
-                    ok = False
-            if not ok:
-                finite[a] = False
-                break
-            for i in range(m):
-                U[a, t, i] = ut[i]
-            for i in range(n):
-                X[a, t + 1, i] = out[i]
-                xt[i] = out[i]
-        if finite[a]:
-            J = run + terminal(xt.ctypes, cost_params.ctypes)
-            if np.isfinite(J):
-                costs[a] = J
-    return X, U, finite, costs

@@ -1,0 +1,193 @@
+"""The time-varying feedback policy of an optimised trajectory: SB3's ``predict`` through the
+env's observation/action maps, closed-loop rollouts, and the pickle-free file layout.
+
+Used by :class:`gpslab.algos.ILQR` (and receding-horizon planners): the result of an
+optimisation is ``model.policy``, a zero-covariance :class:`gpslab.lq.LinearGaussianController`
+``u_t = u_bar_t + K_t (x_t (-) x_bar_t)``, held about the final state past the horizon.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from gpslab.lq import LinearGaussianController
+from gpslab.sampling import sample
+from gpslab.serialization import PolicyFileError
+from gpslab.validation import as_array
+
+__all__ = ["TimeVaryingPolicyMixin"]
+
+_ARRAYS = ("x_bar", "u_bar", "K", "k", "x_init", "u_init", "x0", "action_low", "action_high")
+
+
+def _time_indices(state, episode_start, B: int) -> np.ndarray:
+    """Time indices (B,) from SB3's ``state`` and ``episode_start`` (checked)."""
+    if state is None:
+        t = np.zeros(B, dtype=np.int64)
+    else:
+        raw = np.asarray(state).reshape(-1)
+        if raw.dtype.kind not in "iu" and not (raw.dtype.kind == "f"
+                                               and np.all(np.mod(raw, 1) == 0)):
+            raise ValueError(f"state must hold integer time indices, got {state!r}")
+        t = raw.astype(np.int64)
+        if t.shape[0] != B:
+            raise ValueError(f"state must hold one time index per observation ({B}), got "
+                             f"shape {np.shape(state)}")
+        if np.any(t < 0):
+            raise ValueError("state (time indices) must be >= 0")
+    if episode_start is not None:
+        es = np.asarray(episode_start, dtype=bool).reshape(-1)
+        if es.shape[0] == 1 and B > 1:
+            es = np.repeat(es, B)
+        if es.shape[0] != B:
+            raise ValueError(f"episode_start must hold one flag per observation ({B}), got "
+                             f"shape {np.shape(episode_start)}")
+        t[es] = 0
+    return t
+
+
+def _rows(name: str, value: np.ndarray) -> tuple[np.ndarray, bool]:
+    a = np.asarray(value, dtype=float)
+    single = a.ndim == 1
+    a2 = np.atleast_2d(a)
+    if a2.ndim != 2:
+        raise ValueError(f"{name} must have shape (d,) or (B, d), got {a.shape}")
+    if not np.all(np.isfinite(a2)):
+        raise ValueError(f"{name} contains non-finite entries (NaN or inf)")
+    return a2, single
+
+
+class TimeVaryingPolicyMixin:
+    """``predict`` / ``predict_state`` / ``rollout`` and file layout of a trajectory optimiser
+    (needs ``x_bar``, ``u_bar``, ``K``, ``k``, ``x_init``, ``u_init``, ``x0``, limits)."""
+
+    def _make_policy(self) -> None:
+        # arrays the optimiser made or _set_arrays checked: no need to check them again
+        self.policy = LinearGaussianController._trusted(
+            np.ascontiguousarray(self.K, dtype=float), np.zeros_like(self.k, dtype=float),
+            np.ascontiguousarray(self.x_bar, dtype=float),
+            np.ascontiguousarray(self.u_bar, dtype=float))
+
+    # -- acting ---------------------------------------------------------------------------------
+    def predict(self, observation: np.ndarray, state: np.ndarray | None = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's ``predict``: the feedback policy on the env's observations.
+
+        ``observation`` (obs_dim,) or (B, obs_dim) is mapped to simulator states by the env's
+        own map (:meth:`gpslab.algos.base.BaseAlgorithm.states_from_observations`), which
+        refuses observations that are not states (e.g. SUPERball's default ``obs="state"``:
+        make the env with ``obs="full_state"``, or call :meth:`predict_state` with
+        ``info["state"]``). ``state`` (B,) holds the time indices (None: 0) and comes back
+        incremented; ``episode_start`` (B,) resets the marked ones to 0. ``deterministic`` is
+        ignored (the policy is deterministic). Returns ``(action, state)``: actions in the env's
+        units (its ``control_to_action`` applied to the controls, which are inside the limits)
+        and dtype.
+        """
+        if getattr(self, "u_bar", None) is None:
+            raise ValueError("the model has no trajectory yet")
+        obs2, single = _rows("observation", observation)
+        x = self.states_from_observations(obs2)
+        if x.shape != (obs2.shape[0], self.state_dim):
+            raise ValueError(f"observation gives states of shape {x.shape}, expected "
+                             f"({obs2.shape[0]}, {self.state_dim})")
+        return self._act(x, state, episode_start, single)
+
+    def predict_state(self, x: np.ndarray, state: np.ndarray | None = None,
+                      episode_start: np.ndarray | None = None, deterministic: bool = True
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict` on simulator states x (n,) or (B, n) instead of observations (e.g.
+        ``info["state"]`` or ``env.unwrapped.get_state()``). Actions are in the env's units
+        when the model has an env, else in simulator control units."""
+        if getattr(self, "u_bar", None) is None:
+            raise ValueError("the model has no trajectory yet")
+        x2, single = _rows("x", x)
+        if x2.shape[1] != self.state_dim:
+            raise ValueError(f"x must have {self.state_dim} columns, got shape {x2.shape}")
+        return self._act(x2, state, episode_start, single)
+
+    def _act(self, x: np.ndarray, state, episode_start, single: bool):
+        t = _time_indices(state, episode_start, x.shape[0])
+        diff = self.sim.state_difference if self.sim is not None else None
+        u = np.clip(self.policy.mean(x, t, diff), self.action_low, self.action_high)
+        a = self._to_action_dtype(self.controls_to_actions(u))
+        return (a[0] if single else a), t + 1
+
+    def _to_action_dtype(self, a: np.ndarray) -> np.ndarray:
+        space = getattr(self.env, "action_space", None) if self.env is not None else None
+        dtype = getattr(space, "dtype", None)
+        if dtype is None or dtype == a.dtype or not np.issubdtype(dtype, np.floating):
+            return a
+        out = a.astype(dtype)
+        hi_lim = getattr(space, "high", np.inf)
+        lo_lim = getattr(space, "low", -np.inf)
+        # rounding to a coarser float must not step over a limit
+        hi, lo = out > hi_lim, out < lo_lim
+        if hi.any():
+            out[hi] = np.nextafter(out[hi], dtype.type(-np.inf))
+        if lo.any():
+            out[lo] = np.nextafter(out[lo], dtype.type(np.inf))
+        return out
+
+    def rollout(self, x0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Closed-loop rollout of the policy (on states) from ``x0`` (default x0) through the
+        simulator. Returns x (T+1, n), u (T, m); its transitions are counted."""
+        x0 = self.x0 if x0 is None else as_array("x0", x0, shape=(self.state_dim,))
+        run = sample(self.sim, self.policy, x0, cost=False)
+        return run.x[0, 0], run.u[0, 0]
+
+    # -- the contract gps-train uses ------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        return {"horizon": int(self.u_bar.shape[0]), "final_cost": float(self.cost),
+                "initial_cost": float(self.history[0]["cost"]) if self.history else None,
+                "iterations": len(self.history) - 1 if self.history else 0,
+                "converged": bool(self.converged), "stop_reason": self.stop_reason,
+                "env_steps": int(self.num_timesteps)}
+
+    def plot_data(self) -> dict[str, Any]:
+        return {"x": self.x_bar, "u": self.u_bar, "x_init": self.x_init, "u_init": self.u_init,
+                "costs": [h["cost"] for h in self.history]}
+
+    # -- persistence ----------------------------------------------------------------------------
+    def _get_arrays(self) -> dict[str, np.ndarray]:
+        return {k: getattr(self, k) for k in _ARRAYS}
+
+    def _extra_metadata(self) -> dict[str, Any]:
+        return {"cost": self.cost, "cost_init": self.cost_init, "converged": self.converged,
+                "stop_reason": self.stop_reason, "n_iter": self.n_iter, "init": self.init_kind,
+                "state_dim": self.state_dim, "action_dim": self.action_dim,
+                "history": self.history}
+
+    def _set_arrays(self, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+        res = metadata.get("results") or {}
+        missing = [k for k in _ARRAYS if k not in arrays]
+        if missing:
+            raise PolicyFileError(f"{type(self).__name__} file lacks arrays {missing}")
+        a = {k: np.ascontiguousarray(arrays[k], dtype=float) for k in _ARRAYS}
+        T, m = a["u_bar"].shape if a["u_bar"].ndim == 2 else (-1, -1)
+        n = a["x_bar"].shape[1] if a["x_bar"].ndim == 2 else -1
+        ok = (T > 0 and a["x_bar"].shape == (T + 1, n) and a["K"].shape == (T, m, n)
+              and a["k"].shape == (T, m) and a["x0"].shape == (n,)
+              and a["action_low"].shape == (m,) and a["action_high"].shape == (m,)
+              and all(np.all(np.isfinite(v)) for v in a.values()))
+        if not ok:
+            raise PolicyFileError(f"{type(self).__name__} file holds arrays of inconsistent "
+                                  "shapes or non-finite values")
+        if self.sim is not None and (self.state_dim, self.action_dim) != (n, m):
+            raise ValueError(f"env has state/action dims ({self.state_dim}, {self.action_dim}) "
+                             f"but the saved model has ({n}, {m})")
+        for k, v in a.items():  # an env's own limits win over the file's
+            if self.sim is None or k not in ("action_low", "action_high"):
+                setattr(self, k, v)
+        self.state_dim, self.action_dim, self.horizon = n, m, T
+        get = lambda key, default: res.get(key) if res.get(key) is not None else default  # noqa: E731
+        self.cost = float(get("cost", np.nan))
+        self.cost_init = float(get("cost_init", np.nan))
+        self.converged = bool(res.get("converged", False))
+        self.stop_reason = res.get("stop_reason")
+        self.n_iter = int(res.get("n_iter", 0))
+        self.init_kind = res.get("init", "zeros")
+        self.history = list(res.get("history") or [])
+        self._make_policy()

@@ -1,0 +1,164 @@
+"""Shared pieces of the LQR solvers: argument checks, the discrete Riccati backup, the
+affine augmentation ``z = [x; 1]`` (thesis 2.2.1) and the PBH stabilisability/detectability
+tests that the infinite-horizon solvers require.
+
+The backup :func:`_riccati` is the one copy used by every discrete finite-horizon problem
+(time-invariant, affine, LTV, trajectory tracking, iterative LQ).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpslab.validation import as_array, check_pd, check_psd
+
+__all__ = ["is_detectable", "is_stabilizable"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Argument checks
+# ---------------------------------------------------------------------------------------------
+def _square(name: str, value, n: int | None = None) -> np.ndarray:
+    M = as_array(name, value, ndim=2)
+    if M.shape[0] != M.shape[1] or (n is not None and M.shape[0] != n):
+        want = f"({n}, {n})" if n is not None else "square"
+        raise ValueError(f"{name} must have shape {want}, got {M.shape}")
+    return M
+
+
+def _system(A, B) -> tuple[np.ndarray, np.ndarray, int, int]:
+    A = _square("A", A)
+    n = A.shape[0]
+    B = as_array("B", B, shape=(n, None))
+    return A, B, n, B.shape[1]
+
+
+def _weights(Q, R, n: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    Q = check_psd("Q", as_array("Q", Q, shape=(n, n)))
+    R = check_pd("R", as_array("R", R, shape=(m, m)))
+    return Q, R
+
+
+def _sequence(name: str, value, N: int, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` of shape ``shape`` (constant) or ``(N, *shape)``; returned as (N, *shape)."""
+    arr = as_array(name, value)
+    if arr.shape == shape:
+        return np.broadcast_to(arr, (N, *shape)).copy()
+    if arr.shape == (N, *shape):
+        return arr
+    want = ", ".join(map(str, shape))
+    raise ValueError(f"{name} must have shape ({want}) or ({N}, {want}), got {arr.shape}")
+
+
+# ---------------------------------------------------------------------------------------------
+# The Riccati backup, shared by every discrete finite-horizon problem
+# ---------------------------------------------------------------------------------------------
+def _riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, Q_N: np.ndarray,
+             S: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Backward Riccati recursion of Algorithm 1 / 2.2.3, with an optional cross term.
+
+    Stage cost ``x^T Q_t x + u^T R_t u + 2 u^T S_t x``; A (N,n,n), B (N,n,m), Q (N,n,n),
+    R (N,m,m), S (N,m,n), Q_N (n,n). Returns K (N,m,n), P (N+1,n,n) in forward time order.
+    """
+    N, n, _ = A.shape
+    m = B.shape[2]
+    K = np.empty((N, m, n))
+    P = np.empty((N + 1, n, n))
+    P[N] = Q_N
+    for t in range(N - 1, -1, -1):  # the recursion is inherently sequential
+        Pn = P[t + 1]
+        BtP = B[t].T @ Pn
+        G = BtP @ A[t] if S is None else BtP @ A[t] + S[t]
+        try:
+            K[t] = -np.linalg.solve(R[t] + BtP @ B[t], G)
+        except np.linalg.LinAlgError as exc:
+            raise ValueError(f"R_t + B_t^T P_(t+1) B_t is singular at t={t}") from exc
+        Acl = A[t] + B[t] @ K[t]
+        # Joseph form (thesis line 4): a sum of PSD terms, so P stays PSD under round-off
+        Pt = Q[t] + K[t].T @ R[t] @ K[t] + Acl.T @ Pn @ Acl
+        if S is not None:
+            Pt += K[t].T @ S[t] + S[t].T @ K[t]
+        P[t] = 0.5 * (Pt + Pt.T)
+    return K, P
+
+
+def _augment(A: np.ndarray, B: np.ndarray, c: np.ndarray, Q: np.ndarray, Q_N: np.ndarray,
+             q: np.ndarray | None = None, q_N: np.ndarray | None = None):
+    """Augmented system of 2.2.1 for z = [x; 1]: A_z = [[A, c], [0, 1]], B_z = [[B], [0]].
+
+    Optional linear cost terms ``2 q_t^T x`` enter as the off-diagonal block of Q_z.
+    """
+    N, n, _ = A.shape
+    m = B.shape[2]
+    Az = np.zeros((N, n + 1, n + 1))
+    Az[:, :n, :n] = A
+    Az[:, :n, n] = c
+    Az[:, n, n] = 1.0
+    Bz = np.zeros((N, n + 1, m))
+    Bz[:, :n] = B
+    Qz = np.zeros((N, n + 1, n + 1))
+    Qz[:, :n, :n] = Q
+    QNz = np.zeros((n + 1, n + 1))
+    QNz[:n, :n] = Q_N
+    if q is not None:
+        Qz[:, :n, n] = Qz[:, n, :n] = q
+    if q_N is not None:
+        QNz[:n, n] = QNz[n, :n] = q_N
+    return Az, Bz, Qz, QNz
+
+
+# ---------------------------------------------------------------------------------------------
+# PBH tests (conditions of the infinite-horizon solvers, 2.1.2 / 2.1.4)
+# ---------------------------------------------------------------------------------------------
+def _pbh_bad_modes(A: np.ndarray, B: np.ndarray, continuous: bool, tol: float) -> np.ndarray:
+    """Eigenvalues of A that are unstable (|lambda| >= 1, or Re >= 0) and uncontrollable by B."""
+    n = A.shape[0]
+    lam = np.linalg.eigvals(A)
+    unstable = lam.real >= -tol if continuous else np.abs(lam) >= 1.0 - tol
+    lam = lam[unstable]
+    if lam.size == 0:
+        return lam
+    # PBH: rank [A - lambda I, B] < n, for all such eigenvalues in one batched SVD
+    M = np.concatenate([A[None] - lam[:, None, None] * np.eye(n), np.broadcast_to(
+        B.astype(complex), (lam.size, *B.shape))], axis=2)
+    smin = np.linalg.svd(M, compute_uv=False)[:, n - 1]
+    scale = max(1.0, float(np.linalg.norm(A, 2)), float(np.linalg.norm(B, 2)) if B.size else 0.0)
+    return lam[smin <= tol * scale]
+
+
+def is_stabilizable(A, B, *, continuous: bool = False, tol: float = 1e-8) -> bool:
+    """PBH test: every mode of A with |lambda| >= 1 (discrete) or Re lambda >= 0 (continuous)
+    is controllable from B. A (n, n), B (n, m); ``tol`` is relative to the size of (A, B)."""
+    A, B, _, _ = _system(A, B)
+    return _pbh_bad_modes(A, B, continuous, tol).size == 0
+
+
+def is_detectable(Q, A, *, continuous: bool = False, tol: float = 1e-8) -> bool:
+    """PBH test: every unstable mode of A is seen by the state cost Q (n, n) PSD.
+
+    Uses ``rank [A - lambda I; Q] = n`` (Q and its square root C, Q = C^T C, share a null
+    space), i.e. stabilisability of the dual pair (A^T, Q).
+    """
+    A = _square("A", A)
+    Q = check_psd("Q", as_array("Q", Q, shape=A.shape))
+    return _pbh_bad_modes(A.T, Q, continuous, tol).size == 0
+
+
+def _check_pbh(A, B, Q, continuous: bool) -> None:
+    """Raise ``ValueError`` unless (A, B) is stabilisable and (Q, A) detectable."""
+    region = "Re(lambda) >= 0" if continuous else "|lambda| >= 1"
+    bad = _pbh_bad_modes(A, B, continuous, 1e-8)
+    if bad.size:
+        raise ValueError(f"(A, B) is not stabilisable: eigenvalue(s) {np.round(bad, 6)} of A "
+                         f"with {region} are uncontrollable (PBH test)")
+    bad = _pbh_bad_modes(A.T, Q, continuous, 1e-8)
+    if bad.size:
+        raise ValueError(f"(Q, A) is not detectable: eigenvalue(s) {np.round(bad, 6)} of A "
+                         f"with {region} are not penalised by Q (PBH test)")
+
+
+def _check_infinite(A, B, Q, R, continuous: bool):
+    A, B, n, m = _system(A, B)
+    Q, R = _weights(Q, R, n, m)
+    _check_pbh(A, B, Q, continuous)
+    return A, B, Q, R
