@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from gpslab.costs import Cost
-from gpslab.validation import as_array, check_horizon, check_positive
+from gpslab.validation import as_array, check_horizon, check_positive, wrap_angle
 
 __all__ = ["RewardCost", "SimulatorAdapter"]
 
@@ -275,5 +275,5 @@ class SimulatorAdapter:
                                          np.asarray(x0, dtype=float)), dtype=float)
         d = np.asarray(x1, dtype=float) - np.asarray(x0, dtype=float)
         if self.angle_dims.size:
-            d[..., self.angle_dims] = (d[..., self.angle_dims] + np.pi) % (2 * np.pi) - np.pi
+            d[..., self.angle_dims] = wrap_angle(d[..., self.angle_dims])
         return d

@@ -44,13 +44,14 @@ median over ``--repeats`` later solves in the same process, run alternately gpsl
 crocoddyl so that machine noise hits both alike. crocoddyl runs single-threaded by default
 (``--crocoddyl-threads``; its fastest setting for this 1-DOF problem).
 
-Fair evaluation: both final control sequences are replayed through the gpslab env's
-``step_state`` from x0 and scored by the same ``env.cost.total``. Verification (printed;
-wrong dynamics raise before any solve, any failed check makes the exit status 1):
-crocoddyl's one-step transition equals ``step_state`` on random states and controls (this
-catches the crocoddyl 3.2.1 + pin 4.1.0 wrong-dynamics bug), crocoddyl's own rollout of its
-controls equals the gpslab replay to ~1e-9, and crocoddyl's cost of a trajectory equals
-``env.cost.total`` on it (running and terminal parts apart).
+Fair evaluation: both final control sequences are replayed from x0 by gpslab's one open-loop
+rollout (:func:`gpslab.trajectory.open_loop_states`, the sampler's replay through the env's
+transition) and scored by the same ``env.cost.total``. Verification (printed; wrong dynamics
+raise before any solve, any failed check makes the exit status 1): crocoddyl's one-step
+transition equals ``step_state`` on random states and controls (this catches the crocoddyl
+3.2.1 + pin 4.1.0 wrong-dynamics bug), crocoddyl's own rollout of its controls equals the
+gpslab replay to ~1e-9, and crocoddyl's cost of a trajectory equals ``env.cost.total`` on it
+(running and terminal parts apart).
 """
 
 from __future__ import annotations
@@ -66,13 +67,15 @@ from typing import Any
 
 import numpy as np
 
+from gpslab.trajectory import open_loop_states
+from gpslab.validation import wrap_angle
+
 __all__ = [
     "CrocoddylPendulum",
     "format_table",
     "main",
     "make_env",
     "profile_gpslab",
-    "replay",
     "run_benchmark",
     "solve_crocoddyl",
     "solve_gpslab",
@@ -89,10 +92,6 @@ COST_RTOL = 1e-9  # relative cost agreement
 COST_TARGET = 1.01  # gpslab's cost must be <= 1.01 x crocoddyl's
 
 
-def _wrap(a):
-    return (np.asarray(a, dtype=float) + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def make_env(horizon: int = DEFAULT_HORIZON, max_torque: float = DEFAULT_MAX_TORQUE):
     """Experiment 2's env: final-only track-state cost, start (pi/2, 0), goal (pi, 0)."""
     import gymnasium
@@ -100,18 +99,6 @@ def make_env(horizon: int = DEFAULT_HORIZON, max_torque: float = DEFAULT_MAX_TOR
     import gpslab  # noqa: F401  (registers the env ids)
 
     return gymnasium.make(ENV_ID, cost="final_only", horizon=horizon, max_torque=max_torque)
-
-
-def replay(env, us: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
-    """States (N+1, 2) of controls ``us`` (N, 1) stepped through ``env.unwrapped.step_state``."""
-    sim = env.unwrapped
-    x = np.array(sim.start if x0 is None else x0, dtype=float)
-    us = np.asarray(us, dtype=float).reshape(-1, 1)
-    xs = np.empty((us.shape[0] + 1, 2))
-    xs[0] = x
-    for t, u in enumerate(us):
-        xs[t + 1] = sim.step_state(xs[t], u)
-    return xs
 
 
 # ------------------------------------------------------------------------------ crocoddyl ----
@@ -247,36 +234,38 @@ def solve_crocoddyl(croc: CrocoddylPendulum, max_iter: int = DEFAULT_MAX_ITER) -
 
 # --------------------------------------------------------------------------------- gpslab ----
 def _ilqr_class():
-    from gpslab.algos import ilqr
+    from gpslab.algos import ILQR
 
-    return ilqr.ILQR
+    return ILQR
 
 
 def solve_gpslab(env, max_iter: int = DEFAULT_MAX_ITER) -> dict[str, Any]:
-    """gpslab ILQR (box-QP limits) from zero controls. Returns us (N, 1), cost, iterations, time."""
+    """gpslab ILQR (box-QP limits) from zero controls. Returns us (N, 1), cost, iterations, time.
+
+    The options are :class:`gpslab.algos.ILQRSettings` fields; the rest keep their defaults.
+    """
     ILQR = _ilqr_class()
     t0 = time.perf_counter()
     algo = ILQR(env, horizon=env.unwrapped.horizon, init="zeros", max_iter=max_iter,
                 control_limits="boxqp", verbose=0)
     algo.learn()
     wall = time.perf_counter() - t0
-    history = list(getattr(algo, "history", []) or [])
-    iterations = getattr(algo, "n_iter", None)
-    if iterations is None:
-        iterations = len(history)
     return {
         "us": np.asarray(algo.u_bar, dtype=float).reshape(-1, 1),
         "own_cost": float(algo.cost),
-        "iterations": int(iterations),
-        "converged": bool(getattr(algo, "converged", False)),
+        "iterations": int(algo.n_iter),
+        "converged": bool(algo.converged),
         "time_s": wall,
     }
 
 
 # --------------------------------------------------------------------------- verification ----
 def verify_crocoddyl(env, croc: CrocoddylPendulum, us_solution=None, *, n_points: int = 64,
-                     seed: int = 0) -> dict[str, float]:
+                     seed: int = 0, dynamics_only: bool = False) -> dict[str, float]:
     """Check that crocoddyl's problem is gpslab's problem. Returns the measured discrepancies.
+
+    With ``dynamics_only`` only the first two (the run's pre-check: it touches none of
+    gpslab's compiled rollouts, so gpslab's cold solve still pays for loading them).
 
     * ``step_max_err``: one-step transition, crocoddyl vs ``step_state``, on ``n_points``
       random states (|thd| <= 5) and controls within the limits (angle error wrapped).
@@ -293,7 +282,7 @@ def verify_crocoddyl(env, croc: CrocoddylPendulum, us_solution=None, *, n_points
     u = rng.uniform(-p.max_torque, p.max_torque, (n_points, 1))
     ref = sim.step_state(x, u)
     got = croc.step(x, u)
-    step_err = np.abs(np.stack([_wrap(got[:, 0] - ref[:, 0]), got[:, 1] - ref[:, 1]], 1))
+    step_err = np.abs(np.stack([wrap_angle(got[:, 0] - ref[:, 0]), got[:, 1] - ref[:, 1]], 1))
     acc_ref = (u[:, 0] - p.m * p.g * p.l * np.sin(x[:, 0])) / p.inertia
     acc_err = np.abs(croc.acceleration(x, u) - acc_ref)
 
@@ -302,14 +291,16 @@ def verify_crocoddyl(env, croc: CrocoddylPendulum, us_solution=None, *, n_points
         "step_max_err": float(step_err.max()),
         "accel_max_err": float(acc_err.max()),
     }
+    if dynamics_only:
+        return out
     us_roll = us_rand if us_solution is None else np.asarray(us_solution).reshape(-1, 1)
-    xg, xc = replay(env, us_roll), croc.rollout(us_roll)
-    out["rollout_max_err"] = float(max(np.abs(_wrap(xg[:, 0] - xc[:, 0])).max(),
+    xg, xc = open_loop_states(sim, sim.start, us_roll), croc.rollout(us_roll)
+    out["rollout_max_err"] = float(max(np.abs(wrap_angle(xg[:, 0] - xc[:, 0])).max(),
                                        np.abs(xg[:, 1] - xc[:, 1]).max()))
     out["rollout_max_speed"] = float(np.abs(xg[:, 1]).max())
 
     def cost_check(us, prefix):
-        xs = replay(env, us)
+        xs = open_loop_states(sim, sim.start, us)
         run_g = float(sim.cost.running(xs[:-1], us, np.arange(us.shape[0])).sum())
         term_g = float(sim.cost.terminal(xs[-1:])[0])
         total_g = float(sim.cost.total(xs, us))
@@ -336,8 +327,8 @@ def check_verification(v: dict[str, float]) -> list[str]:
 # ------------------------------------------------------------------------------ benchmark ----
 def _evaluate(env, us) -> dict[str, float]:
     sim = env.unwrapped
-    xs = replay(env, us)
-    e = _wrap(xs[-1, 0] - sim.goal[0])
+    xs = open_loop_states(sim, sim.start, us)
+    e = wrap_angle(xs[-1, 0] - sim.goal[0])
     return {
         "cost": float(sim.cost.total(xs, us)),
         "final_angle_err": float(e),
@@ -353,7 +344,7 @@ def run_benchmark(*, repeats: int = DEFAULT_REPEATS, horizon: int = DEFAULT_HORI
     """Solve the problem with both solvers; return results, timings and verification.
 
     ``repeats`` warm solves per solver follow one cold solve each. With
-    ``include_gpslab=False`` (or when ``gpslab.algos.ilqr`` cannot be imported) only the
+    ``include_gpslab=False`` (or when ``gpslab.algos.ILQR`` cannot be imported) only the
     crocoddyl side runs and ``results["gpslab"]`` is ``None`` with the reason in
     ``results["gpslab_error"]``.
     """
@@ -364,7 +355,7 @@ def run_benchmark(*, repeats: int = DEFAULT_REPEATS, horizon: int = DEFAULT_HORI
 
     # Dynamics first: with wrong dynamics (crocoddyl 3.2.1 + pin 4.1.0) nothing below means
     # anything.
-    pre = verify_crocoddyl(env, croc)
+    pre = verify_crocoddyl(env, croc, dynamics_only=True)
     bad = [k for k in ("step_max_err", "accel_max_err") if pre[k] > STATE_TOL]
     if bad:
         raise RuntimeError(f"crocoddyl's pendulum dynamics disagree with gpslab's ({bad}: "
@@ -376,7 +367,7 @@ def run_benchmark(*, repeats: int = DEFAULT_REPEATS, horizon: int = DEFAULT_HORI
         try:
             _ilqr_class()
         except ImportError as exc:
-            gp_error = f"gpslab.algos.ilqr.ILQR not importable: {exc}"
+            gp_error = f"gpslab.algos.ILQR not importable: {exc}"
     else:
         gp_error = "skipped (include_gpslab=False)"
     run_gp = gp_error is None

@@ -172,10 +172,9 @@ def _energy_passive(env, x_final: np.ndarray, run_dir: Path, plots: bool,
     energy = float(sim.physics.energy(np.asarray(x_final)[None])[0])
     period = sim.orbit_period(energy)
     steps = int(np.ceil(min(period, max_seconds) / sim.dt))
-    xs = [np.asarray(x_final, dtype=float)]
-    for _ in range(steps):  # sequential by nature; a few hundred scalar steps
-        xs.append(sim.step_state(xs[-1], [0.0]))
-    xs = np.array(xs)
+    from gpslab.sampling import open_loop
+
+    xs = open_loop(sim, np.asarray(x_final, dtype=float), np.zeros((steps, sim.action_dim))).x[0, 0]
     d = np.abs(sim.state_difference(xs, np.broadcast_to(sim.goal, xs.shape)))
     i = int(np.argmin(d[:, 0]))
     res = {"orbit_period_s": period, "passive_steps": steps,
@@ -242,6 +241,7 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         summary["plan_cost"] = float(env.unwrapped.cost.total(plan.x, plan.u))
         summary["planning_time_s"] = plan.info.get("planning_time_s")
         summary["plan_transitions"] = plan.info.get("transitions")
+        summary["total_transitions"] = summary["env_steps"] + int(plan.info.get("transitions") or 0)
         summary["plan_path"] = str(plan.save(run_dir / "plan.safetensors"))
     if cfg.output.save_policy:
         summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))

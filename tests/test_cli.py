@@ -23,9 +23,23 @@ def gps_train(*args, cwd=None, timeout=300):
 def test_every_experiment_composes(experiment):
     with initialize_config_module(config_module="gpslab.configs", version_base="1.3"):
         cfg = compose("train", overrides=[f"experiment={experiment}"])
-    assert cfg.algo.name == "ilqr"
-    assert cfg.env.kwargs.horizon == cfg.algo.horizon  # the episode follows the horizon
-    assert cfg.init.kind in ("zeros", "constant", "rrt", "sst")
+    # every experiment's nodes build what gps-train builds from them (a wrong key or value in a
+    # YAML file fails here, before anyone runs it)
+    from omegaconf import OmegaConf
+
+    from gpslab.scripts.train import ALGORITHMS, _resolve, build_settings, make_env
+
+    algo = OmegaConf.to_container(cfg.algo, resolve=True)
+    settings = build_settings(_resolve(ALGORITHMS[algo.pop("name")]), algo)
+    env = make_env(cfg)
+    assert env.unwrapped.horizon == settings.horizon  # the episode follows the horizon
+    init = OmegaConf.to_container(cfg.init, resolve=True)
+    if init["kind"] in ("rrt", "sst"):
+        from gpslab.algos.planners.settings import make_settings
+
+        make_settings(init.pop("kind"), init)
+    else:
+        assert init["kind"] in ("zeros", "constant")
 
 
 def test_default_run_writes_outputs_and_reaches_upright(tmp_path):

@@ -18,6 +18,8 @@ from gpslab.algos.lqr.discrete import infinite_horizon_lqr
 from gpslab.algos.lqr.results import IterativeLQResult, LinearizationWarning
 from gpslab.algos.lqr.riccati import _augment, _riccati, _sequence
 from gpslab.costs import Cost
+from gpslab.lq import LinearGaussianController
+from gpslab.sampling import open_loop, sample
 from gpslab.simulator import fd_jacobians
 from gpslab.validation import as_array, check_horizon, check_pd, check_positive, check_psd
 
@@ -48,6 +50,23 @@ def _resolve_dynamics(dynamics, state_difference) -> tuple[Callable, StateDiffer
 
 def _difference(diff: StateDifference | None, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a - b if diff is None else np.asarray(diff(a, b), dtype=float)
+
+
+class _StepSystem:
+    """A batched step function seen as a simulator without control limits, for the sampler."""
+
+    def __init__(self, step: Callable, diff: StateDifference | None, n: int, m: int):
+        self._fn = step
+        self.state_dim, self.action_dim = n, m
+        self.action_low, self.action_high = np.full(m, -np.inf), np.full(m, np.inf)
+        if diff is not None:
+            self.state_difference = lambda a, b: _difference(diff, a, b)
+
+    def step_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        out = np.asarray(self._fn(x, u), dtype=float)
+        if out.shape != x.shape:
+            raise ValueError(f"dynamics returned shape {out.shape} for states of shape {x.shape}")
+        return out
 
 
 def _step(step: Callable, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -280,16 +299,18 @@ def iterative_lq(dynamics, x0, u_init, cost: Cost, *, alpha: float = 0.5, max_it
     tol = check_positive("tol", tol, allow_zero=True)
     t_idx = np.arange(N)
 
+    system = _StepSystem(step, diff, n, m)
+
     def execute(x_ref, u_ref, K, k):
-        """Step (1): roll the policy out; sequential by nature."""
-        x = np.empty((N + 1, n))
-        x[0] = x0
-        u_new = np.empty((N, m))
-        for t in range(N):
-            dx = _difference(diff, x[t], x_ref[t]) if x_ref is not None else 0.0
-            u_new[t] = u_ref[t] + (k[t] + K[t] @ dx if K is not None else 0.0)
-            x[t + 1] = _step(step, x[t][None], u_new[t][None])[0]
-        return x, u_new
+        """Step (1): roll the policy out (the one sampler, :func:`gpslab.sampling.sample`)."""
+        if K is None:
+            run = open_loop(system, x0, u_ref)
+        else:
+            run = sample(system, LinearGaussianController(K, k, x_ref, u_ref), x0, cost=False,
+                         native=False)
+        if not run.finite[0, 0]:
+            raise ValueError("dynamics returned non-finite states")
+        return run.x[0, 0], run.u[0, 0]
 
     x, u = execute(None, u, None, None)
     costs = [float(cost.total(x, u))]

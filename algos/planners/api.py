@@ -67,7 +67,8 @@ def plan(env, planner: str = "rrt", *, start=None, goal=None, seed: int = 0,
         ``seed``, ``settings`` (the options that ran, as a dict), ``solved``,
         ``goal_distance``, ``iterations``, ``nodes``, ``terminated_by`` ("solved" |
         "iterations" | "time"), ``wall_time`` (s), ``planned_steps``, ``segments``,
-        ``replay_error`` and, when the env's cost horizon equals N, ``cost``.
+        ``replay_error``, ``transitions`` (every simulator transition the planner and its replay
+        evaluated) and, when the env's cost horizon equals N, ``cost``.
 
     Raises
     ------
@@ -110,6 +111,7 @@ def plan(env, planner: str = "rrt", *, start=None, goal=None, seed: int = 0,
     traj = _to_trajectory(prob, raw, planner=planner, backend=backend, seed=seed,
                           horizon=s.horizon, wall=wall)
     traj.info["settings"] = s.to_dict()
+    traj.info["transitions"] = int(prob.sim.num_transitions)  # tree growth and the replay
     return traj
 
 

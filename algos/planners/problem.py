@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpslab.algos.planners.settings import PlannerSettings
-from gpslab.simulator import Simulator, as_simulator
+from gpslab.simulator import Simulator, as_simulator, counted
 from gpslab.validation import as_array, wrap_angle
 
 __all__ = ["PlanningError"]
@@ -91,7 +91,7 @@ def _make_problem(env, settings: PlannerSettings, *, start, goal,
     ``settings`` is already validated on its own; what needs the simulator (dimensions, the
     state box, whether start and goal lie in it) is checked here.
     """
-    sim = as_simulator(env)
+    sim = counted(as_simulator(env))  # the plan's transitions are counted (info)
     n, m = int(sim.state_dim), int(sim.action_dim)
     if settings.angle_dims is None:
         angle = _detect_angles(sim, n)
