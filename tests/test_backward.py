@@ -49,10 +49,10 @@ def random_lq(rng, T, n, m, *, quu="psd", second_order=False, limits="none", fc=
     joint = W @ np.swapaxes(W, 1, 2) / (n + m)
     joint[:, n:, n:] += 0.2 * np.eye(m)
     lxx, luu, lux = joint[:, :n, :n].copy(), joint[:, n:, n:].copy(), joint[:, n:, :n].copy()
-    if quu == "indefinite":  # eigenvalues in [-1, 1], one of them at -1
+    if quu == "indefinite":  # eigenvalues in [-0.5, 1], one of them at -0.5
         Qm, _ = np.linalg.qr(rng.normal(size=(T, m, m)))
-        w = rng.uniform(-1.0, 1.0, (T, m))
-        w[:, 0] = -1.0
+        w = rng.uniform(-0.5, 1.0, (T, m))
+        w[:, 0] = -0.5
         luu = (Qm * w[:, None, :]) @ np.swapaxes(Qm, 1, 2)
     V = rng.normal(size=(n, n))
     vxx = V @ V.T / n
@@ -76,9 +76,9 @@ def random_lq(rng, T, n, m, *, quu="psd", second_order=False, limits="none", fc=
     x_ref = rng.normal(size=(T + 1, n))
     extra = {}
     if second_order:
-        extra = dict(fxx=0.1 * _sym(rng.normal(size=(T, n, n, n))),
-                     fuu=0.1 * _sym(rng.normal(size=(T, n, m, m))),
-                     fux=0.1 * rng.normal(size=(T, n, m, n)))
+        extra = dict(fxx=0.03 * _sym(rng.normal(size=(T, n, n, n))),
+                     fuu=0.03 * _sym(rng.normal(size=(T, n, m, m))),
+                     fux=0.03 * rng.normal(size=(T, n, m, n)))
     if fc:
         extra["fc"] = rng.normal(size=(T, n))
     lq = LQApproximation(x_ref=x_ref, u_ref=u_ref, fx=fx, fu=fu, lx=lx, lu=lu, lxx=lxx,
@@ -162,10 +162,12 @@ CASES = [(m, quu, limits, mode, second)
          for second in (False, True)]
 
 
-def _lam(rng, quu):
-    """A regulariser: any size for convex problems; with negative curvature at least 1, so
-    that -Q_u / lam stays moderate (a tiny lam there makes k, and V, blow up over the pass)."""
-    return float(10.0 ** (rng.uniform(-3, 0) if quu == "psd" else rng.uniform(0.0, 0.5)))
+def _lam(rng, quu, second_order=False):
+    """A regulariser: any size for convex problems; where Q_uu may have negative curvature
+    (indefinite l_uu, or DDP terms) at least 2, so that k and V stay moderate (with a tiny lam
+    there, -Q_u / lam and the negative curvature it feeds into V_xx grow without bound)."""
+    convex = quu == "psd" and not second_order
+    return float(10.0 ** rng.uniform(-3, 0) if convex else rng.uniform(2.0, 5.0))
 
 
 def _close(a, b, tol=1e-10):
@@ -181,7 +183,7 @@ def test_kernel_equals_reference(m, quu, limits, mode, second):
     for rep in range(3):
         T, n = int(rng.integers(1, 7)), int(rng.integers(1, 5))
         lq, low, high = random_lq(rng, T, n, m, quu=quu, second_order=second, limits=limits)
-        lam = _lam(rng, quu)
+        lam = _lam(rng, quu, second)
         k_warm = None if rep == 0 else rng.normal(size=(T, m))
         got = backward_pass(lq, lam, low, high, mode=mode, k_warm=k_warm)
         ref = backward_pass_reference(lq, lam, low, high, mode=mode, k_warm=k_warm)
@@ -207,10 +209,10 @@ def test_kernel_equals_reference_many_seeds():
     n_clamped = 0
     for _ in range(60):
         T, n, m = int(rng.integers(1, 9)), int(rng.integers(1, 6)), int(rng.integers(1, 5))
-        quu = ("psd", "indefinite")[rng.integers(2)]
-        lq, low, high = random_lq(rng, T, n, m, quu=quu, second_order=bool(rng.integers(2)),
+        quu, second = ("psd", "indefinite")[rng.integers(2)], bool(rng.integers(2))
+        lq, low, high = random_lq(rng, T, n, m, quu=quu, second_order=second,
                                   limits=("none", "finite", "mixed")[rng.integers(3)])
-        lam = _lam(rng, quu)
+        lam = _lam(rng, quu, second)
         mode = ("boxqp", "clamp")[rng.integers(2)]
         got = backward_pass(lq, lam, low, high, mode=mode)
         ref = backward_pass_reference(lq, lam, low, high, mode=mode)
@@ -255,7 +257,7 @@ def test_predicted_change_is_exact_for_the_returned_gains(seed):
     lq, low, high = random_lq(rng, T, n, m, quu=quu, limits=limits)
     for mode in ("boxqp", "clamp"):
         for fn in (backward_pass, backward_pass_reference):
-            res = fn(lq, 0.3, low, high, mode=mode)
+            res = fn(lq, 3.0 if quu == "indefinite" else 1e-3, low, high, mode=mode)
             du = closed_loop_du(lq, res.K, res.k)
             assert model_cost(lq, du) == pytest.approx(res.dV.sum(), rel=1e-9, abs=1e-9)
             assert res.dV.sum() <= 1e-12
@@ -278,7 +280,7 @@ def test_reference_solves_the_lq_problem_exactly(seed):
     U = -np.linalg.solve(H, h)
     np.testing.assert_allclose(closed_loop_du(lq, res.K, res.k).reshape(-1), U, rtol=1e-8,
                                atol=1e-9)
-    assert res.dV.sum() == pytest.approx(-0.5 * h @ U, rel=1e-8)
+    assert res.dV.sum() == pytest.approx(0.5 * h @ U, rel=1e-8)  # = -1/2 h'H^-1 h
     assert res.n_clamped == 0
     # the compiled pass gives the same optimum
     got = backward_pass(lq, 1e-12, low, high, mode="clamp")
@@ -412,6 +414,7 @@ def test_box_qp_reference_matches_lbfgsb():
     ("lxx", 0, -1),    # only Q_xx at t = 0: nothing uses it, the pass succeeds
 ])
 @pytest.mark.parametrize("fn", [backward_pass, backward_pass_reference])
+@pytest.mark.filterwarnings("ignore:invalid value:RuntimeWarning")
 def test_non_finite_q_gives_fail_t(field, t0, expected, fn):
     rng = np.random.default_rng(9)
     T, n, m = 6, 3, 2

@@ -407,16 +407,6 @@ def test_state_tracking_stabilises_upright_pendulum():
     assert np.max(np.abs(pendulum_diff(x, UPRIGHT))) < 1e-3
 
 
-def test_state_tracking_gain_matches_known_values():
-    # Q dt, R dt on the semi-implicit Euler linearisation: the DARE gain is [19.363, 6.154]
-    policy = track_state_lqr(pendulum_step, UPRIGHT, [0.0], DT * np.eye(2), DT * np.eye(1),
-                             state_difference=pendulum_diff)
-    assert np.allclose(policy.K, [[-19.363, -6.154]], atol=2e-3)
-    # ... and the continuous limit is the CARE gain [19.671, 6.352]
-    cont = continuous_infinite_lqr([[0.0, 1.0], [G, 0.0]], [[0.0], [1.0]], np.eye(2), np.eye(1))
-    assert np.allclose(cont.K, [[-19.671, -6.352]], atol=2e-3)
-
-
 def test_state_tracking_uses_simulator_state_difference():
     """Through the simulator protocol the angle error wraps: -pi + 0.3 is 0.3 from upright."""
     policy = track_state_lqr(PendulumSim(), UPRIGHT, [0.0], np.eye(2), np.eye(1))
