@@ -8,12 +8,15 @@ numba kernels.
 
 from __future__ import annotations
 
-__all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings", "RewardCost", "SimulatorAdapter"]
+__all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings", "MDGPS", "MDGPSSettings", "RewardCost",
+           "SimulatorAdapter"]
 
 _LAZY = {
     "ILQR": "gpslab.algos.ilqr",
     "ILQRDivergenceError": "gpslab.algos.ilqr",
     "ILQRSettings": "gpslab.algos.ilqr_settings",
+    "MDGPS": "gpslab.algos.mdgps.algorithm",
+    "MDGPSSettings": "gpslab.algos.mdgps.settings",
     "SimulatorAdapter": "gpslab.algos.adapters",
     "RewardCost": "gpslab.algos.adapters",
 }

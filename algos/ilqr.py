@@ -329,7 +329,7 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
             if lq is None:
                 lq = self._approximate(x_lin, self.u_bar)
             t_back = time.perf_counter()
-            K, k, dV, fail_t, n_clamped = self._backward(lq, self.lam, k_warm)
+            K, k, dV, fail_t, n_clamped, _ = self._backward(lq, self.lam, k_warm)
             t_fwd = time.perf_counter()
             entry: dict[str, Any] = dict(iteration=iteration, cost=J, lambda_=self.lam,
                                          alpha=0.0, grad_norm=float("nan"),
@@ -503,7 +503,7 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
             self.K, self.k = fresh
             return
         lq = lq if lq is not None else self._approximate(self.x_bar, self.u_bar)
-        K, k, _, fail_t, _ = self._backward(lq, lam, k_warm)
+        K, k, _, fail_t, _, _ = self._backward(lq, lam, k_warm)
         # the backward pass stops at non-finite Q; finite Q can still give inf gains
         if fail_t < 0 and np.isfinite(K.sum() + k.sum()):
             self.K, self.k = K, k

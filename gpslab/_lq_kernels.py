@@ -212,7 +212,7 @@ def box_qp(H, g, lower, upper, x0, max_iter=100, min_grad=1e-10, min_rel_improve
 
 @njit(cache=True)
 def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar, low, high,
-                  mode, k_warm, fxx, fuu, fux, second_order):
+                  mode, k_warm, fxx, fuu, fux, second_order, fc, has_fc):
     """Riccati-like backward pass of iLQR (thesis 3.9-3.17) or DDP (``second_order``).
 
     Parameters
@@ -242,6 +242,8 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
     n = fx.shape[1]
     m = fu.shape[2]
     K = np.zeros((T, m, n))
+    Quu_out = np.zeros((T, m, m))
+    Vxe = np.empty(n)  # V_x' + V_xx' fc_t: the value gradient where the affine dynamics land
     k = np.zeros((T, m))
     dV = np.zeros(2)
     Vx = vx_final.copy()
@@ -277,6 +279,12 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
         A = fx[t]
         B = fu[t]
         for i in range(n):
+            s = Vx[i]
+            if has_fc:
+                for q in range(n):
+                    s += Vxx[i, q] * fc[t, q]
+            Vxe[i] = s
+        for i in range(n):
             for j in range(n):
                 s = 0.0
                 for q in range(n):
@@ -290,7 +298,7 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
         for i in range(n):
             s = lx[t, i]
             for q in range(n):
-                s += A[q, i] * Vx[q]
+                s += A[q, i] * Vxe[q]
             Qx[i] = s
             for j in range(n):
                 s = lxx[t, i, j]
@@ -300,7 +308,7 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
         for i in range(m):
             s = lu[t, i]
             for q in range(n):
-                s += B[q, i] * Vx[q]
+                s += B[q, i] * Vxe[q]
             Qu[i] = s
             for j in range(m):
                 s = luu[t, i, j]
@@ -314,7 +322,7 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
                 Qux[i, j] = s
         if second_order:  # the V_x' f_.. terms of 3.11-3.13 kept by DDP
             for c in range(n):
-                v = Vx[c]
+                v = Vxe[c]
                 for i in range(n):
                     for j in range(n):
                         Qxx[i, j] += v * fxx[t, c, i, j]
@@ -338,8 +346,11 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
                 s = 0.5 * (Quu[i, j] + Quu[j, i])
                 Quu[i, j] = s
                 Quu[j, i] = s
+        for i in range(m):
+            for j in range(m):
+                Quu_out[t, i, j] = Quu[i, j]
         if not finite:
-            return K, k, dV, t, n_clamped
+            return K, k, dV, t, n_clamped, Quu_out
         _regularize(Quu, lam, H, Hinv)
         if mode == MODE_BOXQP and m == 1:  # the 1-D box QP is a clipped Newton step
             h = H[0, 0]
@@ -361,7 +372,7 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
             ok = _box_qp(H, Qu, lower, upper, k_warm[t], qx, free, grad, search, rhs, xc, idx,
                          L, y, 100, 1e-10, 1e-10, 0.6, 1e-22, 0.1)
             if not ok:
-                return K, k, dV, t, n_clamped
+                return K, k, dV, t, n_clamped, Quu_out
             for i in range(m):
                 kt[i] = qx[i]
                 if not free[i]:
@@ -369,7 +380,7 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
                 for j in range(n):
                     negQux[i, j] = -Qux[i, j]
             if not _chol_solve_free(H, free, negQux, Kt, idx, L, y):
-                return K, k, dV, t, n_clamped
+                return K, k, dV, t, n_clamped, Quu_out
         else:
             for i in range(m):
                 s = 0.0
@@ -419,4 +430,4 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
             k[t, i] = kt[i]
             for c in range(n):
                 K[t, i, c] = Kt[i, c]
-    return K, k, dV, -1, n_clamped
+    return K, k, dV, -1, n_clamped, Quu_out

@@ -37,6 +37,9 @@ class BackwardResult(NamedTuple):
         alpha is ``alpha dV[0] + alpha^2 dV[1]`` (3.15 summed, negative).
     fail_t : -1, or the time step where a non-finite Q appeared (the pass stopped there).
     n_clamped : (t, i) controls clamped by the box QP.
+    Quu (T, m, m) : the symmetrised Q_uu before regularisation (3.12); the KL-constrained
+        C-step of MDGPS needs it to be positive definite and uses its inverse as the
+        controller's covariance.
     """
 
     K: np.ndarray
@@ -44,6 +47,7 @@ class BackwardResult(NamedTuple):
     dV: np.ndarray
     fail_t: int
     n_clamped: int
+    Quu: np.ndarray
 
 
 _EMPTY = {}
@@ -59,6 +63,14 @@ def _second_order_arrays(lq: LQApproximation):
     return _EMPTY[key]
 
 
+def _no_defect(lq: LQApproximation) -> np.ndarray:
+    n = lq.x_ref.shape[1]
+    key = ("fc", n)
+    if key not in _EMPTY:
+        _EMPTY[key] = np.zeros((0, n))
+    return _EMPTY[key]
+
+
 def backward_pass(lq: LQApproximation, lam: float, low: np.ndarray, high: np.ndarray, *,
                   mode: str = "boxqp", k_warm: np.ndarray | None = None) -> BackwardResult:
     """Compiled backward pass along ``lq`` (see the module docstring).
@@ -66,11 +78,16 @@ def backward_pass(lq: LQApproximation, lam: float, low: np.ndarray, high: np.nda
     ``lam`` > 0 the regulariser; ``low``/``high`` (m,) control limits (box bounds on du are
     ``low - u_ref_t <= du <= high - u_ref_t``; infinite limits are fine); ``mode`` "boxqp" or
     "clamp"; ``k_warm`` (T, m) warm start of the box QP (the previous iteration's k).
-    The DDP terms are used when ``lq`` has them.
+    The DDP terms are used when ``lq`` has them, and the defect ``lq.fc`` (affine dynamics
+    ``dx' = fx dx + fu du + fc``, e.g. dynamics fitted from samples) when it is not None.
     """
     u_ref = lq.u_ref
     second = lq.fxx is not None
     fxx, fuu, fux = (lq.fxx, lq.fuu, lq.fux) if second else _second_order_arrays(lq)
+    fc = lq.fc
+    has_fc = fc is not None
+    if not has_fc:
+        fc = _no_defect(lq)
     if k_warm is None:
         k_warm = np.zeros(u_ref.shape)
     elif type(k_warm) is not np.ndarray or not k_warm.flags.c_contiguous:
@@ -79,10 +96,10 @@ def backward_pass(lq: LQApproximation, lam: float, low: np.ndarray, high: np.nda
         low = np.ascontiguousarray(low, dtype=float)
     if type(high) is not np.ndarray or not high.flags.c_contiguous:
         high = np.ascontiguousarray(high, dtype=float)
-    K, k, dV, fail_t, n_clamped = kernels.backward_pass(
+    K, k, dV, fail_t, n_clamped, Quu = kernels.backward_pass(
         lq.fx, lq.fu, lq.lx, lq.lu, lq.lxx, lq.luu, lq.lux, lq.vx, lq.vxx, float(lam), u_ref,
-        low, high, MODES[mode], k_warm, fxx, fuu, fux, second)
-    return BackwardResult(K, k, dV, fail_t, n_clamped)
+        low, high, MODES[mode], k_warm, fxx, fuu, fux, second, fc, has_fc)
+    return BackwardResult(K, k, dV, fail_t, n_clamped, Quu)
 
 
 # ------------------------------------------------------------------------------- reference ----
@@ -139,12 +156,15 @@ def backward_pass_reference(lq: LQApproximation, lam: float, low: np.ndarray, hi
     T, n, m = lq.horizon, lq.state_dim, lq.action_dim
     K = np.zeros((T, m, n))
     k = np.zeros((T, m))
+    Quu_all = np.zeros((T, m, m))
     dV = np.zeros(2)
     n_clamped = 0
     Vx, Vxx = lq.vx.copy(), lq.vxx.copy()  # V at t = T: the terminal cost's expansion
     kw = np.zeros((T, m)) if k_warm is None else k_warm
     for t in range(T - 1, -1, -1):
         A, B = lq.fx[t], lq.fu[t]
+        if lq.fc is not None:  # affine dynamics: V' expanded where dx' = A dx + B du + fc lands
+            Vx = Vx + Vxx @ lq.fc[t]
         Qx = lq.lx[t] + A.T @ Vx  # (3.9)
         Qu = lq.lu[t] + B.T @ Vx  # (3.10)
         Qxx = lq.lxx[t] + A.T @ Vxx @ A  # (3.11)
@@ -154,10 +174,11 @@ def backward_pass_reference(lq: LQApproximation, lam: float, low: np.ndarray, hi
             Qxx = Qxx + np.einsum("c,cij->ij", Vx, lq.fxx[t])
             Quu = Quu + np.einsum("c,cij->ij", Vx, lq.fuu[t])
             Qux = Qux + np.einsum("c,cij->ij", Vx, lq.fux[t])
+        Quu = 0.5 * (Quu + Quu.T)
+        Quu_all[t] = Quu
         if not (np.all(np.isfinite(Qu)) and np.all(np.isfinite(Quu))
                 and np.all(np.isfinite(Qux))):
-            return BackwardResult(K, k, dV, t, n_clamped)
-        Quu = 0.5 * (Quu + Quu.T)
+            return BackwardResult(K, k, dV, t, n_clamped, Quu_all)
         H = _regularized(Quu, lam)  # (3.3)
         if mode == "boxqp":
             # (3.14) under limits: k = argmin 1/2 du'H du + Qu'du on the box; K on free dims
@@ -175,4 +196,4 @@ def backward_pass_reference(lq: LQApproximation, lam: float, low: np.ndarray, hi
         Vxx = Qxx + Kt.T @ Quu @ Kt + Kt.T @ Qux + Qux.T @ Kt  # (3.17)
         Vxx = 0.5 * (Vxx + Vxx.T)
         K[t], k[t] = Kt, kt
-    return BackwardResult(K, k, dV, -1, n_clamped)
+    return BackwardResult(K, k, dV, -1, n_clamped, Quu_all)

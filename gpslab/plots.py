@@ -20,7 +20,7 @@ import numpy as np  # noqa: E402
 
 from gpslab.validation import wrap_angle  # noqa: E402
 
-__all__ = ["break_at_wrap", "control_plot", "cost_plot", "phase_plot"]
+__all__ = ["break_at_wrap", "control_plot", "cost_plot", "learning_curve_plot", "phase_plot"]
 
 
 def break_at_wrap(theta: np.ndarray, theta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -141,6 +141,30 @@ def cost_plot(costs: Sequence[float], *, ax=None, path: str | os.PathLike | None
     ax.set_xlabel(xlabel)
     ax.set_ylabel("cost J")
     ax.grid(alpha=0.3, which="both")
+    if title:
+        ax.set_title(title)
+    return _finish(fig, path, own)
+
+
+def learning_curve_plot(transitions: Sequence[float], success: Sequence[float],
+                        cost: Sequence[float] | None = None, *, ax=None,
+                        path: str | os.PathLike | None = None, title: str | None = None,
+                        label: str = "held-out success") -> Path | None:
+    """Success rate (left axis, 0-1) and optionally a cost (right axis, log scale when
+    positive) against simulator transitions (x axis), one point per training iteration."""
+    fig, ax, own = _figure(ax, path)
+    ax.plot(transitions, success, "o-", color="C0", label=label)
+    ax.set_xlabel("simulator transitions")
+    ax.set_ylabel("success rate", color="C0")
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    if cost is not None:
+        ax2 = ax.twinx()
+        c = np.asarray(cost, dtype=float)
+        ax2.plot(transitions, c, "s--", color="C1", label="cost")
+        ax2.set_ylabel("mean cost", color="C1")
+        if np.all(c > 0):
+            ax2.set_yscale("log")
     if title:
         ax.set_title(title)
     return _finish(fig, path, own)

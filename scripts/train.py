@@ -40,6 +40,7 @@ log = logging.getLogger("gps-train")
 #: ``learn(progress_bar=)``, ``save``, ``predict``, ``summary()`` and ``plot_data()``.
 ALGORITHMS = {
     "ilqr": "gpslab.algos.ilqr:ILQR",
+    "mdgps": "gpslab.algos.mdgps:MDGPS",
 }
 
 #: ``init.kind`` values that run a kinodynamic planner
@@ -112,6 +113,22 @@ def build_init(cfg: DictConfig, env) -> tuple[dict[str, Any], int | None]:
                  traj.info["planning_time_s"])
         return {"init": traj}, traj.horizon
     raise ConfigError(f"init.kind must be one of ['zeros', 'constant', 'rrt', 'sst'], got {kind!r}")
+
+
+def build_conditions(cfg: DictConfig, env) -> np.ndarray:
+    """The training conditions (C, n) of an experiment's top-level ``conditions`` list."""
+    raw = cfg.get("conditions")
+    if raw is None:
+        raise ConfigError("conditions must be given for algo=mdgps (a list of initial states)")
+    try:
+        x0s = np.asarray(OmegaConf.to_container(raw, resolve=True), dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"conditions must be a list of states (numbers): {exc}") from None
+    n = int(env.unwrapped.state_dim)
+    if x0s.ndim != 2 or x0s.shape[1] != n or not np.all(np.isfinite(x0s)):
+        raise ConfigError(f"conditions must be a list of finite states of length {n}, got "
+                          f"shape {x0s.shape}")
+    return x0s
 
 
 def task_metrics(env, x: np.ndarray, u: np.ndarray) -> dict[str, float]:
@@ -209,26 +226,46 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     settings = build_settings(algo_cls, algo_cfg)  # checked before any env or planner work
     seed = int(cfg.seed)
     env = make_env(cfg)
-    init_kwargs, plan_horizon = build_init(cfg, env)
-    if "init_value" in init_kwargs:
-        settings = build_settings(algo_cls, {**settings.to_dict(),
-                                             "init_value": init_kwargs.pop("init_value")})
-    if plan_horizon is not None and plan_horizon != settings.horizon:
-        # the planner chose N: the episode (and time-varying cost weights) follow it
-        settings = settings.replace(horizon=plan_horizon)
-        env = make_env(cfg, horizon=plan_horizon)
+    curve = None
+    if name == "mdgps":
+        init_kwargs = {"conditions": build_conditions(cfg, env),
+                       "checkpoint": run_dir / "checkpoint.safetensors"}
+        if cfg.get("evaluation") is not None:
+            from gpslab.scripts.evaluation import Evaluation, LearningCurve
+
+            try:
+                ev = Evaluation.from_dict(OmegaConf.to_container(cfg.evaluation, resolve=True))
+            except (TypeError, ValueError) as exc:
+                raise ConfigError(str(exc)) from None
+            curve = LearningCurve(make_env(cfg), ev)
+    else:
+        init_kwargs, plan_horizon = build_init(cfg, env)
+        if "init_value" in init_kwargs:
+            settings = build_settings(algo_cls, {**settings.to_dict(),
+                                                 "init_value": init_kwargs.pop("init_value")})
+        if plan_horizon is not None and plan_horizon != settings.horizon:
+            # the planner chose N: the episode (and time-varying cost weights) follow it
+            settings = settings.replace(horizon=plan_horizon)
+            env = make_env(cfg, horizon=plan_horizon)
     run_dir.mkdir(parents=True, exist_ok=True)
-    algo = algo_cls(env, settings=settings, seed=seed, verbose=int(cfg.verbose),
-                    log_dir=str(run_dir), **init_kwargs)
+    try:
+        algo = algo_cls(env, settings=settings, seed=seed, verbose=int(cfg.verbose),
+                        log_dir=str(run_dir), **init_kwargs)
+    except ValueError as exc:  # a value only the env can judge (e.g. a condition's shape)
+        raise ConfigError(str(exc)) from None
 
     t0 = time.perf_counter()
-    algo.learn(progress_bar=bool(cfg.progress_bar))
+    algo.learn(progress_bar=bool(cfg.progress_bar), callback=curve)
     wall = time.perf_counter() - t0
 
     summary: dict[str, Any] = {"experiment": cfg.get("name"), "env_id": cfg.env.id, "algo": name,
                                "seed": seed}
     summary.update(algo.summary())
     summary["wall_time_s"] = round(wall, 4)
+    if name == "mdgps":
+        from gpslab.scripts.mdgps_report import mdgps_report
+
+        summary.update(mdgps_report(cfg, env, algo, curve, run_dir, bool(cfg.output.plots)))
     data = algo.plot_data()
     if "x" in data:
         summary.update(task_metrics(env, data["x"], data["u"]))

@@ -3,10 +3,12 @@
 - The compiled kernel (``backward_pass``) equals the numpy reference
   (``backward_pass_reference``) to 1e-10 on seeded random problems: m = 1 and m > 1, PSD and
   indefinite Q_uu, no / finite / mixed (one-sided, partly infinite) limits with controls
-  clamped, "boxqp" and "clamp", with and without the DDP terms, with a warm start.
+  clamped, "boxqp" and "clamp", with and without the DDP terms and a dynamics defect fc,
+  with a warm start (K, k, dV, Q_uu, fail_t, n_clamped).
 - Independent references for the reference itself: the brute-force (stacked least-squares)
-  solution of the whole finite-horizon LQ problem and of every tail problem, python-free
-  Riccati (``finite_horizon_lqr``) with its documented convention, a forward evaluation of
+  solution of the whole finite-horizon LQ problem and of every tail problem (also with a
+  defect fc), the Riccati recursion of ``finite_horizon_lqr`` with its documented convention,
+  hand-computed one-step problems, a forward evaluation of
   the quadratic model (the predicted change dV is exact at alpha = 1 for whatever gains the
   pass returns), scipy's L-BFGS-B for the box QP.
 - Non-finite data stops the pass at the step where Q first becomes non-finite.
@@ -192,6 +194,7 @@ def test_kernel_equals_reference(m, quu, limits, mode, second):
         _close(got.K, ref.K)
         _close(got.k, ref.k)
         _close(got.dV, ref.dV)
+        _close(got.Quu, ref.Quu)
         assert got.K.shape == (T, m, n) and got.k.shape == (T, m) and got.dV.shape == (2,)
         clamped += got.n_clamped
         if mode == "boxqp":  # the step keeps the controls inside the limits
@@ -211,7 +214,8 @@ def test_kernel_equals_reference_many_seeds():
         T, n, m = int(rng.integers(1, 9)), int(rng.integers(1, 6)), int(rng.integers(1, 5))
         quu, second = ("psd", "indefinite")[rng.integers(2)], bool(rng.integers(2))
         lq, low, high = random_lq(rng, T, n, m, quu=quu, second_order=second,
-                                  limits=("none", "finite", "mixed")[rng.integers(3)])
+                                  limits=("none", "finite", "mixed")[rng.integers(3)],
+                                  fc=bool(rng.integers(2)))
         lam = _lam(rng, quu, second)
         mode = ("boxqp", "clamp")[rng.integers(2)]
         got = backward_pass(lq, lam, low, high, mode=mode)
@@ -220,6 +224,7 @@ def test_kernel_equals_reference_many_seeds():
         _close(got.K, ref.K)
         _close(got.k, ref.k)
         _close(got.dV, ref.dV)
+        _close(got.Quu, ref.Quu)
         n_clamped += got.n_clamped
     assert n_clamped > 10
 
@@ -312,15 +317,25 @@ def test_reference_matches_finite_horizon_lqr():
         assert np.all(res.dV == 0.0)
 
 
-@pytest.mark.xfail(strict=True, reason="backward_pass and backward_pass_reference ignore the "
-                   "dynamics defect lq.fc (dx_{t+1} = fx dx + fu du + fc, gpslab.lq): with fc != 0 "
-                   "the gains are those of the problem with fc = 0; no caller sets fc yet")
-def test_backward_pass_accounts_for_the_dynamics_defect():
-    rng = np.random.default_rng(5)
-    lq, low, high = random_lq(rng, 4, 3, 2, fc=True)
-    res = backward_pass(lq, 1e-12, low, high, mode="clamp")
-    H, h, _ = stacked_tail(lq, 0, fc=lq.fc)
-    np.testing.assert_allclose(res.k[0], -np.linalg.solve(H, h)[:2], rtol=1e-6, atol=1e-8)
+@pytest.mark.parametrize("seed", range(4))
+def test_affine_dynamics_defect_is_accounted_for(seed):
+    """With a defect fc (dx' = fx dx + fu du + fc, e.g. fitted dynamics) k_t and K_t are still
+    the optimal first control of every tail problem and its derivative in dx_t (stacked least
+    squares with the drift), on both passes."""
+    rng = np.random.default_rng(200 + seed)
+    T, n, m = int(rng.integers(1, 7)), int(rng.integers(1, 5)), int(rng.integers(1, 4))
+    lq, low, high = random_lq(rng, T, n, m, fc=True)
+    for fn in (backward_pass_reference, backward_pass):
+        res = fn(lq, 1e-12, low, high, mode="clamp")
+        for s in range(T):
+            H, h, G = stacked_tail(lq, s, fc=lq.fc)
+            np.testing.assert_allclose(res.k[s], -np.linalg.solve(H, h)[:m], rtol=1e-8,
+                                       atol=1e-9)
+            np.testing.assert_allclose(res.K[s], -np.linalg.solve(H, G)[:m], rtol=1e-8,
+                                       atol=1e-9)
+    # the drift matters: without it the feed-forward terms differ
+    plain = backward_pass(lq.replace(fc=None), 1e-12, low, high, mode="clamp")
+    assert not np.allclose(plain.k, res.k)
 
 
 def test_regularisation_clamps_negative_curvature():
@@ -342,6 +357,7 @@ def test_regularisation_clamps_negative_curvature():
             k = res.k[0]
             np.testing.assert_allclose(res.dV, [k @ [1, 2], 0.5 * (3 * k[0]**2 - 4 * k[1]**2)],
                                        rtol=1e-14)
+            np.testing.assert_array_equal(res.Quu[0], [[3.0, 0.0], [0.0, -4.0]])  # unregularised
 
 
 def test_one_dimensional_box_step_is_clipped_newton_step():
@@ -411,6 +427,7 @@ def test_box_qp_reference_matches_lbfgsb():
     ("lx", 4, 3),      # V_x at t0 -> Q_u at t0 - 1
     ("fx", 2, 2),      # Q_ux = l_ux + fu' V_xx fx at t0
     ("vxx", None, 5),  # terminal Hessian -> Q_uu at T - 1
+    ("fc", 2, 2),      # V_x + V_xx fc at t0 -> Q_u at t0
     ("lxx", 0, -1),    # only Q_xx at t = 0: nothing uses it, the pass succeeds
 ])
 @pytest.mark.parametrize("fn", [backward_pass, backward_pass_reference])
@@ -418,7 +435,7 @@ def test_box_qp_reference_matches_lbfgsb():
 def test_non_finite_q_gives_fail_t(field, t0, expected, fn):
     rng = np.random.default_rng(9)
     T, n, m = 6, 3, 2
-    lq, low, high = random_lq(rng, T, n, m, limits="finite")
+    lq, low, high = random_lq(rng, T, n, m, limits="finite", fc=True)
     bad = getattr(lq, field).copy()
     if t0 is None:
         bad[0, 0] = np.nan

@@ -151,9 +151,10 @@ class PendulumEnv(gymnasium.Env):
         return np.clip(u, self.action_low, self.action_high)
 
     def observation(self, x: np.ndarray | None = None) -> np.ndarray:
-        """Observation [cos th, sin th, thd] (float32) of state x (default: the current one)."""
+        """Observation [cos th, sin th, thd] (float32) of state x (n,) or states (B, n) (default:
+        the current state): (3,) or (B, 3)."""
         x = self._x if x is None else np.asarray(x, dtype=float)
-        return np.array([np.cos(x[0]), np.sin(x[0]), x[1]], dtype=np.float32)
+        return np.stack([np.cos(x[..., 0]), np.sin(x[..., 0]), x[..., 1]], axis=-1).astype(np.float32)
 
     # -- Gymnasium API -------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

@@ -1,4 +1,4 @@
-"""Drive an environment gpslab did not define with iLQR: :class:`SimulatorAdapter`.
+"""Drive an environment gpslab did not define: :class:`SimulatorAdapter`.
 
 gpslab's optimisers consume the :class:`gpslab.simulator.Simulator` protocol (state get/set, a
 batched one-step transition, a cost). :class:`SimulatorAdapter` builds it from pieces the
@@ -17,11 +17,14 @@ user supplies for any Gymnasium env:
     wrapped as :class:`RewardCost` with ``cost = -reward`` and finite-difference
     derivatives; ``terminal_reward(x (B, n)) -> (B,)`` optional.
 
-Cost of the non-batched paths: every transition is one Python call into the env (about
-10-30 us for a classic-control env). One iLQR iteration needs ``T * 2 (n + m)``
-transitions for the finite-difference Jacobians plus ``len(alphas) * T`` for the batched
-line search, e.g. 1,600 env steps for Pendulum-v1 with T = 100: tens of milliseconds per
-iteration instead of well under one with a batched or compiled step.
+Cost of the non-batched paths: every transition is one Python call into the env. Measured on
+the reference machine (``python -m gpslab.scripts.bench_mpc``): about 60 us per transition for
+Gymnasium's ``Pendulum-v1`` through this adapter (set_state, the env's ``step``, get_state), and
+about 105 us through dm_control's Python step. One iLQR iteration needs ``T * 2 (n + m)``
+transitions for the finite-difference Jacobians plus up to ``len(alphas) * T`` for the batched
+line search, e.g. 1,600 for Pendulum-v1 with T = 100: about 0.1 s per iteration, against
+milliseconds with a batched step. For an env whose physics is MuJoCo use
+:class:`gpslab.algos.adapters.MujocoAdapter` instead (batched through ``mujoco.rollout``).
 
 Example (Gymnasium's own ``Pendulum-v1``: its physics run by its own ``step``)::
 
@@ -153,7 +156,12 @@ class SimulatorAdapter:
 
     The adapter calls only the supplied functions; with the env's own ``step`` it restores
     the env's state after every batch, so :meth:`step_state` leaves the env as it was.
+
+    ``adapter_id``: the registered recipe that built it
+    (:func:`gpslab.algos.adapters.make_adapter`), or None.
     """
+
+    adapter_id: str | None = None
 
     def __init__(self, env: Any = None, *, get_state: Callable, set_state: Callable,
                  step: Callable | None = None, step_batch: Callable | None = None,

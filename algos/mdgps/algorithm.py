@@ -1,0 +1,416 @@
+"""Mirror Descent Guided Policy Search (Montgomery & Levine 2016) with unknown dynamics
+(Levine & Abbeel 2014): thesis chapter 4, Algorithm 3.
+
+One iteration (:meth:`MDGPS.iteration`) reads like the paper::
+
+    samples  = sample(local controllers or the network, every condition)      # Alg. 3 line 2
+    dynamics = fit_dynamics(samples, GMM prior)                               # line 3
+    p_bar    = linearise(network, samples)                 # MDGPS's reference for the C-step
+    step     = adjust(step, predicted vs actual improvement)      # Montgomery & Levine's rule
+    controllers = c_step(dynamics, cost, p_bar, epsilon = kl_step * step)     # line 4
+    network  = s_step(controllers' means at the sampled states, precisions)   # line 5
+
+The network acts on the env's observations, the local controllers on the full simulator
+state. ``predict`` runs the network alone (no controller, no planner, no model).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpslab.algos.base import BaseAlgorithm
+from gpslab.algos.mdgps import dynamics as dyn
+from gpslab.algos.mdgps.init import initial_controllers
+from gpslab.algos.mdgps.settings import MDGPSSettings
+from gpslab.algos.mdgps.traj_opt import TrajInfo, c_step, expected_cost, in_frame, kl_per_step
+from gpslab.lq import LinearGaussianController, LQApproximation
+from gpslab.sampling import sample
+from gpslab.serialization import PolicyFileError
+from gpslab.validation import as_array
+
+__all__ = ["MDGPS"]
+
+
+def _observe(sim, X: np.ndarray) -> np.ndarray:
+    """The env's observations of states X (..., n), by its ``observation`` map (batched)."""
+    if getattr(sim, "observation_is_state", False):
+        return np.asarray(X, dtype=float)
+    fn = getattr(sim, "observation", None)
+    if not callable(fn):
+        raise ValueError(f"{type(sim).__name__} has no observation(x) map from states to "
+                         "observations; the network cannot be trained on it")
+    X = np.asarray(X, dtype=float)
+    flat = X.reshape(-1, X.shape[-1])
+    out = np.asarray(fn(flat), dtype=float)
+    if out.ndim != 2 or out.shape[0] != flat.shape[0]:  # a per-state map
+        out = np.stack([np.asarray(fn(x), dtype=float) for x in flat])
+    return out.reshape(X.shape[:-1] + (out.shape[-1],))
+
+
+class MDGPS(BaseAlgorithm):
+    """MDGPS: a neural-network policy trained from local linear-Gaussian controllers.
+
+    Parameters
+    ----------
+    env : gymnasium.Env | str | Simulator
+        The env (its ``unwrapped`` implements :class:`gpslab.simulator.Simulator`; its
+        ``observation(x)`` maps states to the network's input).
+    conditions : (C, n) array or int
+        Initial states of the local controllers; an int C takes C env resets with seeds
+        ``seed, seed + 1, ...``.
+    settings : MDGPSSettings, optional; ``**options`` override its fields (documented there).
+    seed : int, optional
+        Seeds sampling noise, the GMM fits, the network's initialisation and minibatches: the
+        same seed, env and settings give the same run.
+    verbose, tensorboard_log, log_dir, env_kwargs : see :class:`gpslab.algos.base.BaseAlgorithm`.
+    checkpoint : path, optional
+        Written (atomically, pickle-free) after every iteration.
+    """
+
+    settings_class = MDGPSSettings
+
+    def __init__(self, env: Any, conditions: Any = 1, *, settings: MDGPSSettings | None = None,
+                 env_kwargs: dict | None = None, seed: int | None = None, verbose: int = 0,
+                 tensorboard_log: str | os.PathLike | None = None,
+                 log_dir: str | os.PathLike | None = None,
+                 checkpoint: str | os.PathLike | None = None, _init_setup_model: bool = True,
+                 **options: Any):
+        base = settings.to_dict() if settings is not None else {}
+        self.settings = s = MDGPSSettings.from_dict(base, **options)
+        super().__init__(env, env_kwargs=env_kwargs, seed=seed, verbose=verbose,
+                         tensorboard_log=tensorboard_log, log_dir=log_dir)
+        self.checkpoint = None if checkpoint is None else Path(checkpoint)
+        self.policy = None
+        self.history: list[dict[str, Any]] = []
+        self.iteration_count = 0
+        sim = self.sim
+        if sim is None:
+            return
+        self.state_dim, self.action_dim = int(sim.state_dim), int(sim.action_dim)
+        self.action_low = np.asarray(sim.action_low, dtype=float).reshape(self.action_dim)
+        self.action_high = np.asarray(sim.action_high, dtype=float).reshape(self.action_dim)
+        self.horizon = s.horizon or getattr(sim, "horizon", None)
+        if self.horizon is None:
+            raise ValueError("horizon must be given: the env has no 'horizon' attribute")
+        self.x0s = self._conditions(conditions)
+        obs = _observe(sim, self.x0s[:1])
+        self.obs_dim = int(obs.shape[-1])
+        if _init_setup_model:
+            self._setup_model()
+
+    def _conditions(self, conditions: Any) -> np.ndarray:
+        n = self.state_dim
+        if isinstance(conditions, (int, np.integer)) and not isinstance(conditions, bool):
+            if conditions < 1:
+                raise ValueError(f"conditions must be >= 1, got {conditions!r}")
+            x0s = []
+            for c in range(int(conditions)):
+                if self.env is not None:
+                    self.env.reset(seed=None if self.seed is None else self.seed + c)
+                x0s.append(self.sim.get_state())
+            return np.array(x0s)
+        return np.ascontiguousarray(as_array("conditions", conditions, ndim=2, shape=(None, n)))
+
+    def _setup_model(self) -> None:
+        from gpslab.algos.mdgps.policy import GaussianMLPPolicy
+
+        s, C, T, m = self.settings, self.x0s.shape[0], self.horizon, self.action_dim
+        self.policy = GaussianMLPPolicy(self.obs_dim, m, hidden=s.hidden,
+                                        activation=s.activation, seed=self.seed,
+                                        action_low=self.action_low,
+                                        action_high=self.action_high)
+        ctrls, spent, self.init_info = initial_controllers(self.sim.sim, self.x0s, T, s,
+                                                           seed=self.seed)
+        self.sim.record(spent)  # the initial controllers' planners and iLQR runs
+        self.init_transitions = spent
+        self.controllers: list[LinearGaussianController] = ctrls
+        self.eta = np.ones(C)
+        self.step_mult = np.ones(C)
+        self.dual = np.ones((C, T))
+        self._prev: list[tuple[TrajInfo, LinearGaussianController] | None] = [None] * C
+        self._dyn_prior = dyn.GMMPrior(max_clusters=s.max_clusters,
+                                       min_samples_per_cluster=s.min_samples_per_cluster,
+                                       max_samples=s.max_samples * C,
+                                       strength=s.prior_strength, seed=self.seed)
+        self._pol_prior = dyn.GMMPrior(max_clusters=s.max_clusters,
+                                       min_samples_per_cluster=s.min_samples_per_cluster,
+                                       max_samples=s.max_samples * C,
+                                       strength=s.prior_strength,
+                                       seed=None if self.seed is None else self.seed + 1)
+
+    # -- pieces of an iteration -----------------------------------------------------------------
+    def _sample(self, rng: np.random.Generator):
+        s, T = self.settings, self.horizon
+        S = s.samples_per_condition
+        if s.on_policy and self.iteration_count > 0:
+            pol, sim = self.policy, self.sim
+
+            def act(x: np.ndarray, t: int) -> np.ndarray:
+                return pol.sample(_observe(sim, x), rng)
+
+            return sample(self.sim, act, self.x0s, n_samples=S, horizon=T, step_costs=True)
+        return sample(self.sim, self.controllers, self.x0s, n_samples=S, noise=True, seed=rng,
+                      step_costs=True)
+
+    def _traj_info(self, Xc: np.ndarray, Uc: np.ndarray, dynamics) -> TrajInfo:
+        """Reference, cost expansion and start distribution of one condition's samples."""
+        x_ref, u_ref = Xc.mean(axis=0), Uc.mean(axis=0)
+        T, n = u_ref.shape[0], x_ref.shape[1]
+        cost = self.sim.cost
+        rd = cost.running_derivatives(x_ref[:-1], u_ref, np.arange(T))
+        td = cost.terminal_derivatives(x_ref[-1:])
+        lq = LQApproximation(x_ref=x_ref, u_ref=u_ref, fx=np.zeros((T, n, n)),
+                             fu=np.zeros((T, n, u_ref.shape[1])), lx=rd.l_x, lu=rd.l_u,
+                             lxx=rd.l_xx, luu=rd.l_uu, lux=rd.l_ux, vx=td.l_x[0],
+                             vxx=td.l_xx[0], l=rd.l, l_final=float(td.l[0]))
+        X0 = Xc[:, 0]
+        x0_cov = np.cov(X0.T, bias=True).reshape(n, n) + 1e-6 * np.eye(n)
+        return TrajInfo(dynamics.Fm, dynamics.fv, dynamics.dyn_cov, x_ref, u_ref, lq,
+                        X0.mean(axis=0), x0_cov)
+
+    def _linearize_policy(self, Xc: np.ndarray, info: TrajInfo) -> LinearGaussianController:
+        """The network's linear-Gaussian approximation about the condition's samples."""
+        T, m = self.horizon, self.action_dim
+        U_pol = self.policy.act(_observe(self.sim, Xc[:, :T]).reshape(-1, self.obs_dim))
+        U_pol = U_pol.reshape(Xc.shape[0], T, m)
+        # u ~ K x + k_abs in the continuous chart, i.e. u = K (x - x_ref) + (K x_ref + k_abs)
+        K, k_abs, cov = dyn.fit_policy_linearization(Xc[:, :T], U_pol, self.policy.var,
+                                                     prior=self._pol_prior)
+        k = k_abs + np.einsum("tmn,tn->tm", K, info.x_ref[:T])
+        return LinearGaussianController(K, k, info.x_ref, np.zeros((T, m)), cov)
+
+    def _adjust_step(self, c: int, info: TrajInfo, pol: LinearGaussianController) -> None:
+        """Montgomery & Levine's step rule: compare the improvement the previous model predicted
+        for the new global policy with the one the new model sees (Laplace estimates)."""
+        prev = self._prev[c]
+        if prev is None:
+            return
+        prev_info, prev_pol = prev
+        prev_obj = expected_cost(prev_info, *in_frame(prev_pol, prev_info))
+        pred_obj = expected_cost(prev_info, *in_frame(pol, prev_info))
+        new_obj = expected_cost(info, *in_frame(pol, info))
+        predicted, actual = prev_obj - pred_obj, prev_obj - new_obj
+        mult = predicted / (2.0 * max(1e-4, predicted - actual))
+        mult = float(np.clip(mult, 0.1, 5.0)) if np.isfinite(mult) else 0.1
+        s = self.settings
+        self.step_mult[c] = float(np.clip(mult * self.step_mult[c], s.min_step_mult,
+                                          s.max_step_mult))
+
+    def _s_step(self, X: np.ndarray, weights: np.ndarray | None, rng: np.random.Generator
+                ) -> dict:
+        """Fit the network to the controllers' means at the sampled states (Alg. 3 line 5),
+        each point weighted by its controller's precision."""
+        s, T, m = self.settings, self.horizon, self.action_dim
+        C, S = X.shape[:2]
+        obs = _observe(self.sim, X[:, :, :T])  # (C, S, T, obs)
+        targets = np.empty((C, S, T, m))
+        prec = np.empty((C, S, T, m, m))
+        diff = self.sim.state_difference
+        for c, ctrl in enumerate(self.controllers):
+            for j in range(S):
+                targets[c, j] = ctrl.mean(X[c, j, :T], np.arange(T), diff)
+            prec[c] = ctrl.inv_cov[None]
+        w = None if weights is None else np.broadcast_to(weights[:, None, :], (C, S, T))
+        return self.policy.fit(obs.reshape(-1, self.obs_dim), targets.reshape(-1, m),
+                               prec.reshape(-1, m, m), iterations=s.policy_iterations,
+                               batch_size=s.batch_size, lr=s.lr, weight_decay=s.weight_decay,
+                               seed=int(rng.integers(2**31)),
+                               weights=None if w is None else w.reshape(-1))
+
+    def iteration(self, rng: np.random.Generator) -> dict[str, Any]:
+        """One MDGPS iteration (module docstring); returns its log entry."""
+        s, C, T = self.settings, self.x0s.shape[0], self.horizon
+        times: dict[str, float] = {}
+        t0 = time.perf_counter()
+        run = self._sample(rng)  # line 2
+        n0 = run.x.shape[1]
+        X = np.stack([dyn.unwrap(run.x[c], self.sim.state_difference, self.x0s[c])
+                      for c in range(C)])
+        U = run.u
+        if not np.all(run.finite):
+            raise RuntimeError(f"iteration {self.iteration_count}: non-finite samples in "
+                               f"conditions {np.flatnonzero(~run.finite.all(axis=1)).tolist()}")
+        times["sampling_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()  # line 3: dynamics from samples, never the simulator's
+        tuples = np.concatenate([X[:, :, :-1], U, X[:, :, 1:]], axis=-1)
+        self._dyn_prior.update(tuples.reshape(-1, tuples.shape[-1]), n_trajectories=C * n0)
+        infos = [self._traj_info(X[c], U[c], dyn.fit_dynamics(X[c], U[c], prior=self._dyn_prior))
+                 for c in range(C)]
+        times["dynamics_s"] = time.perf_counter() - t0
+
+        entry: dict[str, Any] = {"iteration": self.iteration_count,
+                                 "cost": run.cost.mean(axis=1).tolist(),
+                                 "cost_mean": float(run.cost.mean())}
+        t0 = time.perf_counter()
+        if s.variant == "mdgps" and self.iteration_count == 0:
+            self._s_step(X, None, rng)  # catch the network up with the initial controllers
+        refs = []
+        if s.variant == "mdgps":
+            pol_pts = np.concatenate([X[:, :, :T], self.policy.act(
+                _observe(self.sim, X[:, :, :T]).reshape(-1, self.obs_dim)).reshape(
+                C, n0, T, -1)], axis=-1)
+            self._pol_prior.update(pol_pts.reshape(-1, pol_pts.shape[-1]), n_trajectories=C * n0)
+            for c in range(C):
+                pol = self._linearize_policy(X[c], infos[c])
+                self._adjust_step(c, infos[c], pol)
+                self._prev[c] = (infos[c], pol)
+                refs.append(pol)
+        else:
+            refs = list(self.controllers)
+        new, kls, etas = [], [], []
+        for c in range(C):  # line 4: the C-step, one condition at a time
+            res = c_step(infos[c], in_frame(refs[c], infos[c], self.sim.state_difference),
+                         s.kl_step * self.step_mult[c], eta=self.eta[c], condition=c)
+            new.append(res.controller)
+            self.eta[c] = res.eta
+            kls.append(res.kl)
+            etas.append(res.eta)
+        self.controllers = new
+        times["c_step_s"] = time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        if s.variant == "mdgps":  # line 5: the S-step
+            fit = self._s_step(X, self.dual if s.dual_variables else None, rng)
+            entry["policy_loss"] = float(fit["loss"])
+            if s.dual_variables:  # line 6: lambda_{i,t} += alpha KL(p_i pi_theta || p_i)
+                for c in range(C):
+                    pol = self._linearize_policy(X[c], infos[c])
+                    kl_t = kl_per_step(infos[c], in_frame(new[c], infos[c]),
+                                       in_frame(pol, infos[c]))
+                    self.dual[c] += s.dual_alpha * kl_t
+        times["s_step_s"] = time.perf_counter() - t0
+        entry.update(kl=kls, eta=etas, step_mult=self.step_mult.tolist(),
+                     num_timesteps=int(self.num_timesteps), **times)
+        self.iteration_count += 1
+        return entry
+
+    # -- training ---------------------------------------------------------------------------------
+    def learn(self, total_timesteps: int | None = None, callback: Any = None,
+              progress_bar: bool = False, log_interval: int = 1) -> MDGPS:
+        """Run ``settings.iterations`` iterations (or stop after the one that reaches
+        ``total_timesteps`` transitions). ``callback``: SB3's kinds; ``on_step()`` once per
+        iteration, False stops. Returns self."""
+        if self.sim is None:
+            raise ValueError("this model has no environment; pass env= to load() to train it")
+        rng = np.random.default_rng(self.seed)
+        callback = self._init_callback(callback, progress_bar, total=self.settings.iterations)
+        callback.on_training_start(locals(), globals())
+        start = time.perf_counter()
+        for _ in range(self.settings.iterations):
+            entry = self.iteration(rng)
+            entry["wall_s"] = time.perf_counter() - start
+            self.history.append(entry)
+            self._log(entry, log_interval)
+            if self.checkpoint is not None:
+                self.save(self.checkpoint)
+            callback.update_locals({"iteration": entry["iteration"], "entry": entry})
+            if not callback.on_step():
+                break
+            if total_timesteps is not None and self.num_timesteps >= total_timesteps:
+                break
+        self.train_time_s = time.perf_counter() - start
+        callback.on_training_end()
+        return self
+
+    def _log(self, entry: dict, log_interval: int) -> None:
+        if not self._logging:
+            return
+        lg = self.logger
+        lg.record("train/cost", entry["cost_mean"])
+        lg.record("train/kl", float(np.mean(entry["kl"])))
+        lg.record("train/eta", float(np.mean(entry["eta"])))
+        lg.record("train/step_mult", float(np.mean(entry["step_mult"])))
+        if "policy_loss" in entry:
+            lg.record("train/policy_loss", entry["policy_loss"])
+        for key in ("sampling_s", "dynamics_s", "c_step_s", "s_step_s"):
+            lg.record(f"time/{key}", entry[key])
+        lg.record("time/total_timesteps", int(self.num_timesteps))
+        if (entry["iteration"] + 1) % log_interval == 0:
+            lg.dump(step=self.num_timesteps)
+
+    # -- policy -----------------------------------------------------------------------------------
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        """The network alone: actions for observations (obs_dim,) or (B, obs_dim).
+
+        Deterministic: the mean (clipped to the control limits, mapped to the env's actions);
+        otherwise a sample of the policy's Gaussian. ``state`` is returned unchanged (the
+        policy is memoryless)."""
+        if self.policy is None:
+            raise ValueError("the model has no policy yet")
+        obs = np.asarray(observation, dtype=float)
+        single = obs.ndim == 1
+        obs2 = np.atleast_2d(obs)
+        if obs2.ndim != 2 or obs2.shape[1] != self.obs_dim:
+            raise ValueError(f"observation must have shape ({self.obs_dim},) or (B, "
+                             f"{self.obs_dim}), got {obs.shape}")
+        if not np.all(np.isfinite(obs2)):
+            raise ValueError("observation contains non-finite entries (NaN or inf)")
+        u = self.policy.act(obs2) if deterministic else self.policy.sample(obs2, self.rng)
+        u = np.clip(u, self.action_low, self.action_high)
+        a = self.controls_to_actions(u)
+        space = getattr(self.env, "action_space", None) if self.env is not None else None
+        if getattr(space, "dtype", None) is not None and np.issubdtype(space.dtype, np.floating):
+            a = np.clip(a.astype(space.dtype), space.low, space.high)
+        return (a[0] if single else a), state
+
+    def summary(self) -> dict[str, Any]:
+        last = self.history[-1] if self.history else {}
+        return {"iterations": len(self.history), "final_cost": last.get("cost_mean"),
+                "initial_cost": self.history[0]["cost_mean"] if self.history else None,
+                "env_steps": int(self.num_timesteps),
+                "init_transitions": int(getattr(self, "init_transitions", 0)),
+                "horizon": int(self.horizon)}
+
+    # -- persistence ------------------------------------------------------------------------------
+    def _get_arrays(self) -> dict[str, np.ndarray]:
+        out = self.policy.to_arrays("policy.")
+        out.update({"x0s": self.x0s, "action_low": self.action_low,
+                    "action_high": self.action_high})
+        return out
+
+    def _extra_metadata(self) -> dict[str, Any]:
+        return {"policy": self.policy.config(), "obs_dim": self.obs_dim,
+                "state_dim": self.state_dim, "action_dim": self.action_dim,
+                "horizon": self.horizon, "history": self.history,
+                "iteration_count": self.iteration_count}
+
+    def _set_arrays(self, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+        from gpslab.algos.mdgps.policy import GaussianMLPPolicy
+
+        res = metadata.get("results") or {}
+        for key in ("x0s", "action_low", "action_high"):
+            if key not in arrays:
+                raise PolicyFileError(f"MDGPS file lacks array {key!r}")
+        try:
+            self.policy = GaussianMLPPolicy.from_arrays(res.get("policy") or {}, arrays,
+                                                        "policy.")
+        except (TypeError, ValueError, KeyError) as exc:
+            raise PolicyFileError(f"MDGPS file: the policy does not load: {exc}") from exc
+        self.obs_dim = int(res.get("obs_dim", self.policy.obs_dim))
+        m = int(res.get("action_dim", arrays["action_low"].shape[0]))
+        if self.sim is not None and m != self.action_dim:
+            raise ValueError(f"env has {self.action_dim} controls, the saved policy {m}")
+        if self.sim is None:
+            self.action_dim = m
+            self.state_dim = int(res.get("state_dim", arrays["x0s"].shape[1]))
+            self.action_low = np.asarray(arrays["action_low"], dtype=float)
+            self.action_high = np.asarray(arrays["action_high"], dtype=float)
+        self.x0s = np.asarray(arrays["x0s"], dtype=float)
+        self.horizon = int(res.get("horizon", 1))
+        self.history = list(res.get("history") or [])
+        self.iteration_count = int(res.get("iteration_count", len(self.history)))
+
+    @classmethod
+    def load(cls, path, env: Any = None, **kwargs) -> MDGPS:
+        """Read a file written by :meth:`save` (weights via safetensors, settings and
+        normalisation as JSON; no code from the file runs). Without ``env`` the saved gpslab env
+        is re-made when possible; the policy predicts either way."""
+        return super().load(path, env=env, **kwargs)
+

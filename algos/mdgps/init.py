@@ -1,0 +1,71 @@
+"""Initial local controllers of MDGPS, one per condition.
+
+- ``"modelfree"``: no model at all, cbfinn/gps's ``init_lqr`` without one: zero gains, a
+  constant mean control ``init_value`` and exploration noise of variance ``init_var``;
+- ``"ilqr"``: iLQR on the simulator from each condition (zero or constant initial controls),
+  its controller ``u = u_bar + K (x - x_bar)`` with the same exploration noise;
+- ``"rrt"`` / ``"sst"``: the thesis setting (4.4.1): a kinodynamic plan from each condition
+  (padded or cut to the horizon) initialises iLQR.
+
+Every transition the planners and iLQR spend is counted and returned (MDGPS adds it to its
+``num_timesteps``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpslab.lq import LinearGaussianController
+
+__all__ = ["initial_controllers"]
+
+
+def _noise(T: int, m: int, var: float) -> np.ndarray:
+    return np.broadcast_to(var * np.eye(m), (T, m, m)).copy()
+
+
+def initial_controllers(sim, x0s: np.ndarray, T: int, settings, *, seed: int | None = None
+                        ) -> tuple[list[LinearGaussianController], int, list[dict]]:
+    """Controllers for the conditions ``x0s`` (C, n) over T steps.
+
+    ``sim`` is the raw simulator (each iLQR or planner counts its own transitions through its
+    own counted wrapper). Returns the controllers, the transitions spent and one info dict per
+    condition (cost, iterations, plan length).
+    """
+    s = settings
+    C, n = x0s.shape
+    m = int(sim.action_dim)
+    low = np.asarray(sim.action_low, dtype=float)
+    high = np.asarray(sim.action_high, dtype=float)
+    cov = _noise(T, m, s.init_var)
+    if s.init == "modelfree":
+        u = np.clip(np.full((T, m), s.init_value), low, high)
+        ctrls = [LinearGaussianController(np.zeros((T, m, n)), np.zeros((T, m)),
+                                          np.repeat(x0[None], T + 1, axis=0), u, cov)
+                 for x0 in x0s]
+        return ctrls, 0, [{} for _ in range(C)]
+    from gpslab.algos.ilqr import ILQR
+
+    ctrls, spent, infos = [], 0, []
+    for c, x0 in enumerate(x0s):
+        info: dict = {}
+        init, extra = ("zeros", {}) if s.init_value == 0 else \
+            ("constant", {"init_value": s.init_value})
+        if s.init in ("rrt", "sst"):
+            from gpslab.algos.planners import plan
+
+            sim.set_state(x0)
+            traj = plan(sim, s.init, start=x0, seed=(0 if seed is None else seed) + c,
+                        horizon=T, max_iterations=s.planner_iterations, allow_approximate=True)
+            spent += int(traj.info.get("transitions", 0))
+            info.update(plan_steps=int(traj.info.get("planned_steps", T)),
+                        plan_solved=bool(traj.info.get("solved", False)))
+            init, extra = traj, {}
+        model = ILQR(sim, horizon=T, init=init, x0=x0, max_iter=s.init_ilqr_iterations,
+                     seed=seed, **extra).learn()
+        spent += int(model.num_timesteps)
+        info.update(ilqr_cost=float(model.cost), ilqr_iterations=int(model.n_iter))
+        ctrls.append(LinearGaussianController(model.K, np.zeros((T, m)), model.x_bar,
+                                              model.u_bar, cov))
+        infos.append(info)
+    return ctrls, spent, infos

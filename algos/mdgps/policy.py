@@ -1,0 +1,546 @@
+"""The global policy of MDGPS and its S-step: a PyTorch MLP fitted to the local controllers.
+
+The policy is ``pi_theta(u | o) = N(mu_theta(o), diag(var))``: an MLP ``mu_theta`` on normalised
+observations ``z = (o - obs_mean) / obs_std``, in simulator control units, with a
+state-independent diagonal variance ``var``. The network acts on the env's *observation* ``o``;
+the local controllers act on the full simulator state ``x`` (the algorithm pairs them: at each
+sampled state it hands this module the observation there and the controller's action mean and
+precision).
+
+=====================================================  ============================================
+What                                                   Where
+=====================================================  ============================================
+S-step, Montgomery & Levine 2016, Algorithm 3 line 5:  :meth:`GaussianMLPPolicy.fit`
+``min_theta sum_{i,t} E_{p_i}[KL(pi_theta || p_i)]``;
+its mean part is the precision-weighted regression
+``(1/N) sum_n w_n (mu(o_n) - u_n)' P_n (mu(o_n) - u_n)``
+(Levine et al. 2016, JMLR, sec. 4.2 / appendix)
+the weighted loss itself                               :func:`weighted_quadratic_loss`
+its covariance part: the best *diagonal* covariance    :func:`policy_variance`
+``var_j = 1 / (mean_n P_n)_jj``
+linearisation input ``d mu / d o`` (for K, k of the    :meth:`GaussianMLPPolicy.jacobian`
+policy about the samples)
+=====================================================  ============================================
+
+Choices (all documented where they act):
+
+- **dtype**: float64 everywhere (parameters, normalisation, inputs, outputs). The networks are
+  small, so the cost over float32 is small, and the jacobian agrees with finite differences and
+  files round-trip exactly.
+- **Regulariser**: ``(weight_decay / 2) sum_l ||W_l||_F^2`` on the weight matrices (not the
+  biases) in normalised-observation coordinates: coupled L2 (torch ``Adam(weight_decay=...)`` on
+  the weights' parameter group, the convention of cbfinn/gps's ``weight_decay`` with TF's
+  ``l2_loss``; not AdamW's decoupled decay). The fitted minimiser therefore is a ridge regression
+  for ``hidden=()``, which the tests check against numpy.
+- **Observation normalisation** (``obs_mean``, ``obs_std``, population std) is computed on the
+  first fit and kept afterwards, so a warm-started network sees its inputs in the same
+  coordinates. ``fit(..., renormalize=True)`` recomputes it and rewrites the first layer so that
+  the network's function is unchanged by the switch. Dimensions that are constant in the data
+  (std <= 1e-8 (1 + |mean|)) get std 1: they enter as an offset, never amplified.
+- **Minibatches**: epochs of a random permutation (every point once per epoch; the last,
+  incomplete batch of an epoch is dropped); a new Adam optimiser per fit; weights warm-start.
+- **Randomness**: only through ``seed`` arguments (a local ``numpy.random.Generator`` feeding a
+  ``torch.Generator``); the global numpy and torch RNG states are never read or written.
+  ``fit(seed=None)`` draws its seed from the policy's own generator (seeded at construction), so
+  a whole run is reproducible from the constructor's seed.
+- **Threads**: torch's global thread count is left alone, except during ``fit(threads=k)``,
+  which sets it for the fit and restores it afterwards.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from gpslab.validation import as_array, check_positive, check_psd
+
+__all__ = ["ACTIVATIONS", "GaussianMLPPolicy", "policy_variance", "weighted_quadratic_loss"]
+
+#: name -> torch module class of the hidden-layer nonlinearity
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "softplus": nn.Softplus, "silu": nn.SiLU,
+    "gelu": nn.GELU,
+}
+
+_DTYPE = torch.float64
+_NP_DTYPE = np.dtype(np.float64)
+_CONFIG_KEYS = {"obs_dim", "act_dim", "hidden", "activation", "action_low", "action_high", "dtype",
+                "normalized"}
+_HISTORY_POINTS = 20  # full-data loss evaluations per fit (plus the initial one)
+
+
+# -- math kernels --------------------------------------------------------------------------------
+def weighted_quadratic_loss(mu: torch.Tensor, u: torch.Tensor, wP: torch.Tensor) -> torch.Tensor:
+    """``mean_n (mu_n - u_n)' wP_n (mu_n - u_n)``: the S-step's data term.
+
+    mu, u: (B, m) policy means and targets (control units); wP: (B, m, m) the targets'
+    precisions already multiplied by the sample weights (1 / control units^2). Returns a scalar.
+    """
+    d = mu - u
+    return (torch.matmul(wP, d.unsqueeze(-1)).squeeze(-1) * d).sum(-1).mean()
+
+
+def policy_variance(precision: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """The policy variance MDGPS uses: ``var = 1 / diag(mean_n P_n)``, shape (m,).
+
+    It minimises ``mean_n KL(N(mu, diag(var)) || N(mu_n, P_n^-1))`` over diagonal covariances
+    (the term ``tr(Pbar S) - log det S`` with ``Pbar = mean_n P_n``). ``precision`` (N, m, m) in
+    1 / control units^2, trusted (checked by the caller); ``weights`` (N,) >= 0 make it the
+    weighted mean ``sum w_n P_n / sum w_n`` (None: the plain mean, computed as ``np.mean``).
+    Raises ``ValueError`` naming ``precision`` when an action dimension has zero mean precision.
+    """
+    Pbar = np.mean(precision, axis=0) if weights is None else np.average(precision, axis=0,
+                                                                          weights=weights)
+    diag = np.diagonal(Pbar).copy()
+    if np.any(diag <= 0.0):
+        raise ValueError(f"precision has zero mean precision on action dimension(s) "
+                         f"{np.flatnonzero(diag <= 0.0).tolist()}: the policy variance would be "
+                         "infinite")
+    return 1.0 / diag
+
+
+# -- argument checks -----------------------------------------------------------------------------
+def _check_int(name: str, value, *, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_seed(name: str, value) -> int | None:
+    return None if value is None else _check_int(name, value, minimum=0)
+
+
+def _check_hidden(hidden) -> tuple[int, ...]:
+    if isinstance(hidden, (str, bytes)) or not isinstance(hidden, Sequence):
+        raise ValueError(f"hidden must be a sequence of layer widths, got {hidden!r}")
+    return tuple(_check_int(f"hidden[{i}]", h, minimum=1) for i, h in enumerate(hidden))
+
+
+def _check_activation(activation) -> str:
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+    return activation
+
+
+def _check_limits(low, high, m: int) -> tuple[np.ndarray, np.ndarray]:
+    out = []
+    for name, value, default in (("action_low", low, -np.inf), ("action_high", high, np.inf)):
+        if value is None:
+            out.append(np.full(m, default))
+            continue
+        a = np.asarray(value, dtype=float)
+        if a.ndim == 0:
+            a = np.full(m, float(a))
+        if a.shape != (m,):
+            raise ValueError(f"{name} must have shape ({m},), got {a.shape}")
+        if np.any(np.isnan(a)):
+            raise ValueError(f"{name} contains NaN")
+        out.append(a.copy())
+    if np.any(out[0] > out[1]):
+        raise ValueError(f"action_low must be <= action_high, got {out[0]} and {out[1]}")
+    return out[0], out[1]
+
+
+def _limits_to_json(a: np.ndarray) -> list[float | None] | None:
+    """Limits as JSON: None when unbounded everywhere, else a list with None for +-inf."""
+    if not np.any(np.isfinite(a)):
+        return None
+    return [float(v) if np.isfinite(v) else None for v in a]
+
+
+def _limits_from_json(name: str, value, m: int, default: float):
+    if value is None:
+        return None
+    if not isinstance(value, list) or len(value) != m or not all(
+            v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in value):
+        raise ValueError(f"config[{name!r}] must be None or a list of {m} numbers/None, got "
+                         f"{value!r}")
+    return [default if v is None else float(v) for v in value]
+
+
+# -- the network ---------------------------------------------------------------------------------
+class _Net(nn.Module):
+    """``mu(o) = body((o - obs_mean) / obs_std)``; float64."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...], activation: str,
+                 gen: torch.Generator):
+        super().__init__()
+        sizes = [obs_dim, *hidden, act_dim]
+        layers: list[nn.Module] = []
+        for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+            # skip_init: nn.Linear's own initialisation would draw from torch's global RNG
+            lin = nn.utils.skip_init(nn.Linear, fan_in, fan_out, dtype=_DTYPE)
+            bound = 1.0 / math.sqrt(fan_in)  # torch's default range, drawn from our generator
+            with torch.no_grad():
+                lin.weight.uniform_(-bound, bound, generator=gen)
+                lin.bias.uniform_(-bound, bound, generator=gen)
+            layers.append(lin)
+            if i < len(sizes) - 2:
+                layers.append(ACTIVATIONS[activation]())
+        self.body = nn.Sequential(*layers)
+        self.register_buffer("obs_mean", torch.zeros(obs_dim, dtype=_DTYPE))
+        self.register_buffer("obs_std", torch.ones(obs_dim, dtype=_DTYPE))
+
+    def linears(self) -> list[nn.Linear]:
+        return [m for m in self.body if isinstance(m, nn.Linear)]
+
+    def forward(self, o: torch.Tensor) -> torch.Tensor:
+        return self.body((o - self.obs_mean) / self.obs_std)
+
+
+def _adam(net: _Net, lr: float, weight_decay: float) -> torch.optim.Adam:
+    """Adam with coupled L2 (grad += weight_decay W) on the weight matrices only."""
+    groups = [{"params": [lin.weight for lin in net.linears()], "weight_decay": weight_decay},
+              {"params": [lin.bias for lin in net.linears()], "weight_decay": 0.0}]
+    try:  # the fused CPU kernel (torch >= 2.4) halves the optimiser's share of a step
+        return torch.optim.Adam(groups, lr=lr, fused=True)
+    except (RuntimeError, ValueError, TypeError):
+        return torch.optim.Adam(groups, lr=lr)
+
+
+def _torch_generator(rng: np.random.Generator) -> torch.Generator:
+    return torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
+
+
+class GaussianMLPPolicy:
+    """``pi(u | o) = N(mu_theta(o), diag(var))``: an MLP on normalised observations; u in
+    simulator control units.
+
+    Parameters
+    ----------
+    obs_dim, act_dim:
+        Observation size (the env's observation) and control size m.
+    hidden:
+        Hidden-layer widths; ``()`` gives a linear (affine) policy.
+    activation:
+        Hidden nonlinearity, a key of :data:`ACTIVATIONS`.
+    seed:
+        Seeds the initial weights and the minibatch order of fits called without a seed.
+    action_low, action_high:
+        Optional (act_dim,) control limits (or scalars); used only to clip what :meth:`act` and
+        :meth:`sample` return. The fit, :meth:`mean` and :meth:`jacobian` are unclipped.
+
+    Attributes
+    ----------
+    var: (m,) policy variance, control units^2; ones until the first fit.
+    normalized: whether the observation normalisation has been computed (by a fit).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> o = rng.normal(size=(200, 3)); u = o @ np.array([[1.0], [-2.0], [0.5]])
+    >>> pi = GaussianMLPPolicy(3, 1, hidden=(), seed=0)
+    >>> info = pi.fit(o, u, np.ones((200, 1, 1)), iterations=3000, batch_size=200, lr=1e-2,
+    ...               weight_decay=0.0, seed=0)
+    >>> bool(np.allclose(pi.act(o[:3]), u[:3], atol=1e-3)), pi.var
+    (True, array([1.]))
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, *, hidden: Sequence[int] = (64, 64),
+                 activation: str = "relu", seed: int | None = None, action_low=None,
+                 action_high=None):
+        self.obs_dim = _check_int("obs_dim", obs_dim, minimum=1)
+        self.act_dim = _check_int("act_dim", act_dim, minimum=1)
+        self.hidden = _check_hidden(hidden)
+        self.activation = _check_activation(activation)
+        self.action_low, self.action_high = _check_limits(action_low, action_high, self.act_dim)
+        self._rng = np.random.default_rng(_check_seed("seed", seed))
+        self._net = _Net(self.obs_dim, self.act_dim, self.hidden, self.activation,
+                         _torch_generator(self._rng))
+        self.var = np.ones(self.act_dim)
+        self.normalized = False
+
+    def __repr__(self) -> str:
+        return (f"GaussianMLPPolicy(obs_dim={self.obs_dim}, act_dim={self.act_dim}, "
+                f"hidden={self.hidden}, activation={self.activation!r})")
+
+    @property
+    def obs_mean(self) -> np.ndarray:
+        """(obs_dim,) observation offset of the normalisation (observation units); a copy."""
+        return self._net.obs_mean.numpy().copy()
+
+    @property
+    def obs_std(self) -> np.ndarray:
+        """(obs_dim,) observation scale of the normalisation (observation units); a copy."""
+        return self._net.obs_std.numpy().copy()
+
+    # -- S-step ----------------------------------------------------------------------------------
+    def fit(self, obs: np.ndarray, u_target: np.ndarray, precision: np.ndarray, *,
+            iterations: int = 2000, batch_size: int = 25, lr: float = 1e-3,
+            weight_decay: float = 5e-3, seed: int | None = None,
+            weights: np.ndarray | None = None, renormalize: bool = False,
+            threads: int | None = None) -> dict[str, Any]:
+        """Precision-weighted regression of the mean onto the controllers (the S-step).
+
+        Minimises, by minibatch Adam from the current weights,
+        ``(1/N) sum_n w_n (mu(o_n) - u_n)' P_n (mu(o_n) - u_n) + (weight_decay/2) sum_l ||W_l||^2``
+        (weights W_l of every layer, biases not decayed, in normalised-observation coordinates),
+        then sets ``var = 1 / diag(mean_n P_n)`` (:func:`policy_variance`; weighted mean when
+        ``weights`` is given).
+
+        Parameters
+        ----------
+        obs: (N, obs_dim) observations at the sampled states.
+        u_target: (N, m) the local controllers' action means there (control units).
+        precision: (N, m, m) the controllers' inverse covariances (1 / control units^2),
+            symmetric positive semi-definite.
+        iterations: Adam steps (>= 0; 0 only updates normalisation and ``var``).
+        batch_size: points per step (>= 1; capped at N).
+        lr: Adam step size (> 0). weight_decay: L2 factor (>= 0), as torch's Adam defines it.
+        seed: minibatch order; None draws one from the policy's own generator.
+        weights: (N,) sample weights >= 0, not all zero (None: ones).
+        renormalize: recompute the observation normalisation from ``obs`` even when it exists
+            (the first layer is rewritten so that the network's function is unchanged).
+        threads: torch intra-op threads during this fit (restored afterwards); None: leave as is.
+
+        Returns
+        -------
+        dict with ``loss`` (final full-data weighted loss, the data term without the weight
+        penalty), ``loss_initial``, ``loss_history`` (full-data loss at ``history_iterations``,
+        about 20 points from 0 to ``iterations``), ``iterations``, ``batch_size`` (effective),
+        ``n_samples``, ``wall_s``.
+        """
+        obs = as_array("obs", obs, ndim=2)
+        N = obs.shape[0]
+        if N < 1:
+            raise ValueError("obs must hold at least one observation, got shape (0, ...)")
+        if obs.shape[1] != self.obs_dim:
+            raise ValueError(f"obs must have shape (N, {self.obs_dim}), got {obs.shape}")
+        m = self.act_dim
+        u_target = as_array("u_target", u_target, shape=(N, m))
+        precision = as_array("precision", precision, shape=(N, m, m))
+        precision = check_psd("precision", precision)
+        precision = 0.5 * (precision + np.swapaxes(precision, -1, -2))
+        if weights is not None:
+            weights = as_array("weights", weights, shape=(N,))
+            if np.any(weights < 0) or not np.sum(weights) > 0:
+                raise ValueError("weights must be >= 0 and not all zero")
+        iterations = _check_int("iterations", iterations, minimum=0)
+        batch_size = _check_int("batch_size", batch_size, minimum=1)
+        lr = check_positive("lr", lr)
+        weight_decay = check_positive("weight_decay", weight_decay, allow_zero=True)
+        seed = _check_seed("seed", seed)
+        if threads is not None:
+            threads = _check_int("threads", threads, minimum=1)
+        if not isinstance(renormalize, (bool, np.bool_)):
+            raise ValueError(f"renormalize must be a bool, got {renormalize!r}")
+        var = policy_variance(precision, weights)  # before any change: raises on zero precision
+
+        start = time.perf_counter()
+        rng = self._rng if seed is None else np.random.default_rng(seed)
+        gen = _torch_generator(rng)
+        previous_threads = torch.get_num_threads()
+        if threads is not None:
+            torch.set_num_threads(threads)
+        try:
+            if not self.normalized or renormalize:
+                self._set_normalisation(obs, preserve=self.normalized)
+            info = self._adam(obs, u_target, precision, weights, iterations,
+                              min(batch_size, N), lr, weight_decay, gen)
+        finally:
+            if threads is not None:
+                torch.set_num_threads(previous_threads)
+        self.var = var
+        info.update(iterations=iterations, batch_size=min(batch_size, N), n_samples=N,
+                    wall_s=time.perf_counter() - start)
+        return info
+
+    def _set_normalisation(self, obs: np.ndarray, *, preserve: bool) -> None:
+        mean = obs.mean(axis=0)
+        std = obs.std(axis=0)
+        std = np.where(std > 1e-8 * (1.0 + np.abs(mean)), std, 1.0)
+        net = self._net
+        new_mean, new_std = torch.from_numpy(mean), torch.from_numpy(std)
+        with torch.no_grad():
+            if preserve:
+                # W z_old + b with z_old = (s1 z_new + m1 - m0) / s0
+                first = net.linears()[0]
+                b_shift = first.weight @ ((new_mean - net.obs_mean) / net.obs_std)
+                first.weight.mul_((new_std / net.obs_std).unsqueeze(0))
+                first.bias.add_(b_shift)
+            net.obs_mean.copy_(new_mean)
+            net.obs_std.copy_(new_std)
+        self.normalized = True
+
+    def _adam(self, obs, u_target, precision, weights, iterations: int, B: int, lr: float,
+              weight_decay: float, gen: torch.Generator) -> dict[str, Any]:
+        net = self._net
+        N = obs.shape[0]
+        O = torch.from_numpy(np.ascontiguousarray(obs))
+        U = torch.from_numpy(np.ascontiguousarray(u_target))
+        wP = torch.from_numpy(np.ascontiguousarray(
+            precision if weights is None else weights[:, None, None] * precision))
+        checkpoints = sorted(set(np.linspace(0, iterations, _HISTORY_POINTS + 1).round()
+                                 .astype(int).tolist()))
+        history: list[float] = []
+
+        def full_loss() -> float:
+            with torch.no_grad():
+                return float(weighted_quadratic_loss(net(O), U, wP))
+
+        with torch.enable_grad():
+            opt = _adam(net, lr, weight_decay)
+            pos = N  # forces a permutation on the first step
+            for it in range(iterations + 1):
+                if it == checkpoints[len(history)]:
+                    history.append(full_loss())
+                if it == iterations:
+                    break
+                if pos + B > N:
+                    perm = torch.randperm(N, generator=gen)
+                    Ob, Ub, wPb = O[perm], U[perm], wP[perm]
+                    pos = 0
+                sl = slice(pos, pos + B)
+                pos += B
+                loss = weighted_quadratic_loss(net(Ob[sl]), Ub[sl], wPb[sl])
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+        return {"loss": history[-1], "loss_initial": history[0], "loss_history": history,
+                "history_iterations": checkpoints}
+
+    # -- acting ----------------------------------------------------------------------------------
+    def _rows(self, name: str, obs) -> tuple[torch.Tensor, bool]:
+        a = as_array(name, obs)
+        single = a.ndim == 1
+        if a.ndim not in (1, 2) or a.shape[-1] != self.obs_dim:
+            raise ValueError(f"{name} must have shape ({self.obs_dim},) or (B, {self.obs_dim}), "
+                             f"got {a.shape}")
+        return torch.from_numpy(np.ascontiguousarray(a.reshape(-1, self.obs_dim))), single
+
+    def mean(self, obs: np.ndarray) -> np.ndarray:
+        """Unclipped mean ``mu(o)``: (B, m) for obs (B, obs_dim), (m,) for (obs_dim,); float64,
+        control units (the quantity the fit and :meth:`jacobian` refer to)."""
+        o, single = self._rows("obs", obs)
+        with torch.no_grad():
+            mu = self._net(o).numpy()
+        return mu[0] if single else mu
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Mean actions, clipped to the limits if any: (B, m) for obs (B, obs_dim), (m,) for
+        (obs_dim,); numpy float64, control units."""
+        return np.clip(self.mean(obs), self.action_low, self.action_high)
+
+    def sample(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Draw ``u = mu(o) + sqrt(var) * eps``, ``eps ~ N(0, I)`` from ``rng``, clipped to the
+        limits if any (the control a bounded actuator applies). Shapes as :meth:`act`."""
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+        mu = self.mean(obs)
+        u = mu + np.sqrt(self.var) * rng.standard_normal(mu.shape)
+        return np.clip(u, self.action_low, self.action_high)
+
+    def jacobian(self, obs: np.ndarray) -> np.ndarray:
+        """``d mu / d o`` of the unclipped mean, by torch autograd (batched with ``torch.func``):
+        (B, m, obs_dim) for obs (B, obs_dim), (m, obs_dim) for (obs_dim,); control units per
+        observation unit (the normalisation is included)."""
+        o, single = self._rows("obs", obs)
+        J = torch.func.vmap(torch.func.jacrev(self._net))(o).detach().numpy()
+        return J[0] if single else J
+
+    # -- files -----------------------------------------------------------------------------------
+    def _expected_shapes(self, prefix: str) -> dict[str, tuple[int, ...]]:
+        shapes: dict[str, tuple[int, ...]] = {}
+        sizes = [self.obs_dim, *self.hidden, self.act_dim]
+        for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+            shapes[f"{prefix}layers.{i}.weight"] = (fan_out, fan_in)
+            shapes[f"{prefix}layers.{i}.bias"] = (fan_out,)
+        shapes[f"{prefix}obs_mean"] = (self.obs_dim,)
+        shapes[f"{prefix}obs_std"] = (self.obs_dim,)
+        shapes[f"{prefix}var"] = (self.act_dim,)
+        return shapes
+
+    def to_arrays(self, prefix: str = "policy.") -> dict[str, np.ndarray]:
+        """The numeric state as float64 arrays (copies): ``{prefix}layers.{i}.weight``
+        (out, in), ``{prefix}layers.{i}.bias`` (out,), ``{prefix}obs_mean`` / ``obs_std``
+        (obs_dim,), ``{prefix}var`` (m,). With :meth:`config`, all :meth:`from_arrays` needs."""
+        out: dict[str, np.ndarray] = {}
+        for i, lin in enumerate(self._net.linears()):
+            out[f"{prefix}layers.{i}.weight"] = lin.weight.detach().numpy().copy()
+            out[f"{prefix}layers.{i}.bias"] = lin.bias.detach().numpy().copy()
+        out[f"{prefix}obs_mean"] = self.obs_mean
+        out[f"{prefix}obs_std"] = self.obs_std
+        out[f"{prefix}var"] = np.array(self.var, dtype=_NP_DTYPE)
+        return out
+
+    def config(self) -> dict[str, Any]:
+        """JSON-serialisable structure: obs_dim, act_dim, hidden, activation, action_low /
+        action_high (None, or lists with None for an unbounded entry), dtype, normalized."""
+        return {"obs_dim": self.obs_dim, "act_dim": self.act_dim, "hidden": list(self.hidden),
+                "activation": self.activation,
+                "action_low": _limits_to_json(self.action_low),
+                "action_high": _limits_to_json(self.action_high),
+                "dtype": _NP_DTYPE.name, "normalized": bool(self.normalized)}
+
+    @classmethod
+    def from_arrays(cls, config: dict[str, Any], arrays: dict[str, np.ndarray],
+                    prefix: str = "policy.") -> GaussianMLPPolicy:
+        """Inverse of :meth:`config` + :meth:`to_arrays`.
+
+        Checks the config (keys, types, dtype ``float64``) and every tensor under ``prefix``:
+        present, dtype float64, shape implied by the config, finite, ``obs_std`` and ``var``
+        > 0, and no unexpected tensor under ``prefix`` (tensors with other prefixes are
+        ignored: a file may hold other objects). Raises ``ValueError`` naming the config key or
+        the tensor otherwise, so a tampered file does not load.
+        """
+        if not isinstance(config, dict):
+            raise ValueError(f"config must be a dict, got {type(config).__name__}")
+        missing = sorted({"obs_dim", "act_dim", "hidden", "activation"} - set(config))
+        if missing:
+            raise ValueError(f"config lacks {missing}")
+        unknown = sorted(set(config) - _CONFIG_KEYS)
+        if unknown:
+            raise ValueError(f"config has unknown keys {unknown}")
+        if config.get("dtype", _NP_DTYPE.name) != _NP_DTYPE.name:
+            raise ValueError(f"config['dtype'] must be {_NP_DTYPE.name!r}, got {config['dtype']!r}")
+        normalized = config.get("normalized", True)
+        if not isinstance(normalized, bool):
+            raise ValueError(f"config['normalized'] must be a bool, got {normalized!r}")
+        _check_int("config['obs_dim']", config["obs_dim"], minimum=1)
+        act_dim = _check_int("config['act_dim']", config["act_dim"], minimum=1)
+        hidden = config["hidden"]
+        if not isinstance(hidden, list):
+            raise ValueError(f"config['hidden'] must be a list of widths, got {hidden!r}")
+        policy = cls(config["obs_dim"], act_dim, hidden=hidden,
+                     activation=config["activation"], seed=0,
+                     action_low=_limits_from_json("action_low", config.get("action_low"),
+                                                  act_dim, -np.inf),
+                     action_high=_limits_from_json("action_high", config.get("action_high"),
+                                                   act_dim, np.inf))
+        shapes = policy._expected_shapes(prefix)
+        extra = sorted(k for k in arrays if k.startswith(prefix) and k not in shapes)
+        if extra:
+            raise ValueError(f"unexpected tensor(s) {extra} for a policy of config {config}")
+        checked: dict[str, np.ndarray] = {}
+        for name, shape in shapes.items():
+            if name not in arrays:
+                raise ValueError(f"missing tensor {name!r}")
+            a = arrays[name]
+            if not isinstance(a, np.ndarray):
+                raise ValueError(f"tensor {name!r} must be a numpy array, got {type(a).__name__}")
+            if a.dtype != _NP_DTYPE:
+                raise ValueError(f"tensor {name!r} has dtype {a.dtype}, expected {_NP_DTYPE}")
+            if a.shape != shape:
+                raise ValueError(f"tensor {name!r} has shape {a.shape}, expected {shape}")
+            if not np.all(np.isfinite(a)):
+                raise ValueError(f"tensor {name!r} contains non-finite entries")
+            checked[name] = np.array(a, dtype=_NP_DTYPE)  # a private, writable copy
+        for key in ("obs_std", "var"):
+            if np.any(checked[prefix + key] <= 0):
+                raise ValueError(f"tensor {prefix + key!r} must be > 0")
+        with torch.no_grad():
+            for i, lin in enumerate(policy._net.linears()):
+                lin.weight.copy_(torch.from_numpy(checked[f"{prefix}layers.{i}.weight"]))
+                lin.bias.copy_(torch.from_numpy(checked[f"{prefix}layers.{i}.bias"]))
+            policy._net.obs_mean.copy_(torch.from_numpy(checked[prefix + "obs_mean"]))
+            policy._net.obs_std.copy_(torch.from_numpy(checked[prefix + "obs_std"]))
+        policy.var = checked[prefix + "var"]
+        policy.normalized = normalized
+        return policy

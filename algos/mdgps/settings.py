@@ -1,0 +1,131 @@
+"""Settings of :class:`gpslab.algos.MDGPS`: every option's default, type and range, once.
+
+Light on purpose (no torch, no scikit-learn): the Hydra configs import it to register the
+defaults as ``algo/mdgps_settings``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
+
+__all__ = ["INITS", "MDGPSSettings", "VARIANTS", "register_configs"]
+
+#: initial controllers: iLQR per condition (its transitions counted), the same from a
+#: planner's plan, or model-free (a constant control with exploration noise, no model)
+INITS = ("ilqr", "rrt", "sst", "modelfree")
+#: "mdgps": C-step against the global policy's linearisation, then the S-step (the default);
+#: "trajopt": trajectory optimisation only, C-step against the previous controller, no network
+VARIANTS = ("mdgps", "trajopt")
+
+
+@dataclasses.dataclass(frozen=True)
+class MDGPSSettings(Settings):
+    """Options of MDGPS (thesis ch. 4; Montgomery & Levine 2016; Levine & Abbeel 2014).
+
+    Attributes
+    ----------
+    horizon : int or None
+        Steps T per sample; None: the env's ``horizon``.
+    iterations : int >= 1
+        MDGPS iterations (sample -> fit dynamics -> linearise policy -> C-step -> S-step).
+    samples_per_condition : int >= 1
+        Rollouts per condition and iteration (cbfinn/gps: 5 for the pendulum-sized tasks).
+    variant : "mdgps" | "trajopt"
+    on_policy : bool
+        Sample from the network (with its variance) after iteration 0 instead of from the
+        local controllers (off-policy, the default).
+    kl_step : float > 0
+        epsilon, the KL bound of the C-step as a mean per time step, before the step multiplier.
+    min_step_mult, max_step_mult : float > 0
+        Bounds of the per-condition step multiplier adapted by Montgomery & Levine's rule.
+    init : "ilqr" | "rrt" | "sst" | "modelfree"
+        Initial controllers (see :data:`INITS`).
+    init_var : float > 0
+        Variance (control units^2) of the initial controllers' exploration noise.
+    init_value : float
+        Mean control of the model-free initial controller and the constant initialisation of
+        iLQR (0: zeros).
+    init_ilqr_iterations : int >= 1
+        iLQR iterations for ``init="ilqr"`` / planner inits.
+    planner_iterations : int >= 1
+        Tree extensions of the planner for ``init="rrt"`` / ``"sst"``.
+    max_clusters, min_samples_per_cluster, max_samples : int >= 1
+        The GMM dynamics prior: at most max_clusters components, at least that many samples
+        per component, the last max_samples trajectories per condition kept (thesis 4.2).
+    prior_strength : float > 0
+        Weight of the NIW prior in the dynamics and policy fits.
+    hidden : list of int
+        Hidden layer widths of the policy MLP.
+    activation : "relu" | "tanh"
+    policy_iterations, batch_size : int >= 1
+        Adam steps and minibatch size of each S-step.
+    lr, weight_decay : float
+        Adam's learning rate (> 0) and weight decay (>= 0).
+    dual_variables : bool
+        Algorithm 3's dual-variable scheme (the S-step weights each (condition, t) by
+        ``lambda_{i,t}``, incremented by ``dual_alpha * KL`` after every S-step) instead of MDGPS's
+        uniform weights.
+    dual_alpha : float > 0
+    """
+
+    horizon: Any = None
+    iterations: Any = 10
+    samples_per_condition: Any = 5
+    variant: Any = "mdgps"
+    on_policy: Any = False
+    kl_step: Any = 1.0
+    min_step_mult: Any = 0.01
+    max_step_mult: Any = 10.0
+    init: Any = "ilqr"
+    init_var: Any = 1.0
+    init_value: Any = 0.0
+    init_ilqr_iterations: Any = 20
+    planner_iterations: Any = 20000
+    max_clusters: Any = 20
+    min_samples_per_cluster: Any = 20
+    max_samples: Any = 20
+    prior_strength: Any = 1.0
+    hidden: Any = (64, 64)
+    activation: Any = "relu"
+    policy_iterations: Any = 2000
+    batch_size: Any = 25
+    lr: Any = 1e-3
+    weight_decay: Any = 5e-3
+    dual_variables: Any = False
+    dual_alpha: Any = 0.1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        put = object.__setattr__
+        put(self, "horizon", check_int("horizon", self.horizon, 1, optional=True))
+        for name in ("iterations", "samples_per_condition", "init_ilqr_iterations",
+                     "planner_iterations", "max_clusters", "min_samples_per_cluster",
+                     "max_samples", "policy_iterations", "batch_size"):
+            put(self, name, check_int(name, getattr(self, name), 1))
+        put(self, "variant", check_choice("variant", self.variant, VARIANTS))
+        put(self, "init", check_choice("init", self.init, INITS))
+        for name in ("on_policy", "dual_variables"):
+            put(self, name, check_bool(name, getattr(self, name)))
+        for name in ("kl_step", "min_step_mult", "max_step_mult", "init_var", "prior_strength",
+                     "lr", "dual_alpha"):
+            put(self, name, check_float(name, getattr(self, name), low=0.0, low_open=True))
+        if self.min_step_mult > self.max_step_mult:
+            raise ValueError(f"min_step_mult ({self.min_step_mult!r}) must not exceed "
+                             f"max_step_mult ({self.max_step_mult!r})")
+        put(self, "init_value", check_float("init_value", self.init_value))
+        put(self, "weight_decay", check_float("weight_decay", self.weight_decay, low=0.0))
+        h = self.hidden
+        if isinstance(h, (str, bytes)) or not hasattr(h, "__iter__"):
+            raise ValueError(f"hidden must be a list of layer widths, got {h!r}")
+        put(self, "hidden", tuple(check_int(f"hidden[{i}]", v, 1) for i, v in enumerate(h)))
+        put(self, "activation", check_choice("activation", self.activation, ("relu", "tanh")))
+        if self.variant == "trajopt" and self.on_policy:
+            raise ValueError("on_policy=True needs the network: variant='trajopt' has none")
+
+
+def register_configs() -> None:
+    """Register ``algo/mdgps_settings`` (the defaults above plus ``name: mdgps``) with Hydra."""
+    register("algo", "mdgps_settings", MDGPSSettings, name="mdgps")

@@ -1,0 +1,116 @@
+"""Evaluation of trained policies on held-out starts: the success rate the MDGPS (and, next,
+PPO) experiments report, and the learning curve recorded during training.
+
+Held-out starts are drawn uniformly between ``low`` and ``high`` with their own seed, never
+the training conditions. A start succeeds when the policy alone, through ``predict`` and the
+env's own ``step``, ends within ``angle_tol`` (wrapped) and ``speed_tol`` of the goal.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = ["Evaluation", "LearningCurve", "evaluate", "held_out_starts", "policy_rollouts"]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Held-out evaluation settings (the experiment's ``evaluation`` node)."""
+
+    starts: int = 20
+    low: tuple = (1.170796, 0.0)
+    high: tuple = (1.970796, 0.0)
+    seed: int = 20261215
+    angle_tol: float = 0.1
+    speed_tol: float = 0.5
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None) -> Evaluation:
+        d = dict(d or {})
+        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"unknown key(s) {unknown} in evaluation; valid keys: "
+                             f"{sorted(cls.__dataclass_fields__)}")
+        ev = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+        if not isinstance(ev.starts, int) or isinstance(ev.starts, bool) or ev.starts < 1:
+            raise ValueError(f"evaluation.starts must be an integer >= 1, got {ev.starts!r}")
+        if np.shape(ev.low) != np.shape(ev.high) or np.any(np.asarray(ev.low) > np.asarray(ev.high)):
+            raise ValueError(f"evaluation.low must be <= evaluation.high elementwise, got "
+                             f"{ev.low!r} and {ev.high!r}")
+        for name in ("angle_tol", "speed_tol"):
+            v = getattr(ev, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                raise ValueError(f"evaluation.{name} must be a number > 0, got {v!r}")
+        return ev
+
+
+def held_out_starts(ev: Evaluation) -> np.ndarray:
+    """(starts, n) states drawn uniformly in [low, high] from ``ev.seed``."""
+    rng = np.random.default_rng(ev.seed)
+    low, high = np.asarray(ev.low, dtype=float), np.asarray(ev.high, dtype=float)
+    return low + (high - low) * rng.random((ev.starts, low.shape[0]))
+
+
+def policy_rollouts(env, model, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The policy alone through ``model.predict`` and ``env.step`` from each start: states
+    (N, T+1, n) and controls (N, T, m) (the actions mapped by the env's ``action_to_control``)."""
+    sim = env.unwrapped
+    to_control = getattr(sim, "action_to_control", None)
+    xs, us = [], []
+    for x0 in starts:
+        obs, _ = env.reset(options={"state": np.asarray(x0, dtype=float)})
+        X, U, state, start = [sim.get_state()], [], None, np.ones((1,), dtype=bool)
+        while True:
+            action, state = model.predict(obs, state=state, episode_start=start)
+            start = np.zeros((1,), dtype=bool)
+            obs, _, terminated, truncated, _ = env.step(action)
+            X.append(sim.get_state())
+            a = np.asarray(action, dtype=float).reshape(-1)
+            U.append(np.asarray(to_control(a), dtype=float) if callable(to_control) else a)
+            if terminated or truncated:
+                break
+        xs.append(X)
+        us.append(U)
+    return np.array(xs), np.array(us)
+
+
+def evaluate(env, model, ev: Evaluation, starts: np.ndarray | None = None) -> dict[str, Any]:
+    """Success rate, per-start final errors and mean cost of the policy on held-out starts."""
+    sim = env.unwrapped
+    starts = held_out_starts(ev) if starts is None else starts
+    X, U = policy_rollouts(env, model, starts)
+    goal = np.asarray(sim.goal, dtype=float)
+    err = np.abs(sim.state_difference(X[:, -1], np.broadcast_to(goal, X[:, -1].shape)))
+    ok = (err[:, 0] < ev.angle_tol) & (err[:, 1] < ev.speed_tol)
+    cost = np.asarray(sim.cost.total(X, U), dtype=float)
+    return {"success_rate": float(ok.mean()), "successes": int(ok.sum()), "starts": len(ok),
+            "final_angle_error": err[:, 0].tolist(), "final_speed_error": err[:, 1].tolist(),
+            "mean_cost": float(cost.mean()), "x": X, "u": U}
+
+
+@dataclass
+class LearningCurve:
+    """A callable callback (SB3's ``f(locals, globals) -> bool``) that evaluates the model on
+    the held-out starts after every iteration: ``rows`` of (iteration, transitions, success
+    rate, mean held-out cost, mean training-sample cost)."""
+
+    env: Any
+    ev: Evaluation
+    rows: list = field(default_factory=list)
+
+    def __post_init__(self):
+        self.starts = held_out_starts(self.ev)
+
+    def __call__(self, locals_: dict, globals_: dict) -> bool:
+        model = locals_["self"]
+        entry = locals_["entry"]
+        res = evaluate(self.env, model, self.ev, self.starts)
+        self.rows.append({"iteration": int(entry["iteration"]),
+                          "transitions": int(model.num_timesteps),
+                          "success_rate": res["success_rate"], "held_out_cost": res["mean_cost"],
+                          "sample_cost": float(entry["cost_mean"])})
+        entry["held_out_success"] = res["success_rate"]
+        return True
