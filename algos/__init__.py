@@ -1,15 +1,16 @@
-"""Algorithms of gpslab: the LQR family (``gpslab.algos.lqr``), iLQR/DDP, planners, MDGPS.
+"""Algorithms of gpslab: the LQR family (``gpslab.algos.lqr``), iLQR/DDP, receding-horizon
+iLQR (MPC), planners, MDGPS.
 
-``ILQR``, ``ILQRSettings``, ``ILQRDivergenceError``, ``SimulatorAdapter`` and ``RewardCost`` are
-imported lazily
+``ILQR``, ``ILQRSettings``, ``ILQRDivergenceError``, ``MPC``, ``MPCSettings``,
+``SimulatorAdapter``, ``MujocoAdapter`` and ``RewardCost`` are imported lazily
 (on first attribute access) so that ``import gpslab.algos`` stays cheap and does not compile
 numba kernels.
 """
 
 from __future__ import annotations
 
-__all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings", "MDGPS", "MDGPSSettings", "RewardCost",
-           "SimulatorAdapter"]
+__all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings", "MDGPS", "MDGPSSettings", "MPC",
+           "MPCSettings", "MujocoAdapter", "RewardCost", "SimulatorAdapter"]
 
 _LAZY = {
     "ILQR": "gpslab.algos.ilqr",
@@ -17,7 +18,10 @@ _LAZY = {
     "ILQRSettings": "gpslab.algos.ilqr_settings",
     "MDGPS": "gpslab.algos.mdgps.algorithm",
     "MDGPSSettings": "gpslab.algos.mdgps.settings",
+    "MPC": "gpslab.algos.mpc",
+    "MPCSettings": "gpslab.algos.mpc_settings",
     "SimulatorAdapter": "gpslab.algos.adapters",
+    "MujocoAdapter": "gpslab.algos.adapters",
     "RewardCost": "gpslab.algos.adapters",
 }
 

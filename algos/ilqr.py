@@ -213,6 +213,13 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
         self.K, self.k = np.zeros((T, m, n)), np.zeros((T, m))
         self._make_policy()
 
+    def restart(self, x0: np.ndarray, u: np.ndarray) -> ILQR:
+        """Make the rollout of controls ``u`` (T, m) from state ``x0`` (n,) the nominal
+        trajectory (a receding-horizon planner's shifted plan, :class:`gpslab.algos.MPC`);
+        :meth:`learn` then iterates from it. The rollout is counted."""
+        self._setup_model(u, x0)
+        return self
+
     def _native_pair(self):
         """The sampler's compiled rollouts (:class:`gpslab.sampling.NativeRollouts`), the
         cost's compiled form made from its current weights; False without a native step."""
@@ -281,7 +288,7 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
     # -- training ---------------------------------------------------------------------------------
     def learn(self, total_timesteps: int | None = None, callback: Any = None,
               progress_bar: bool = False, log_interval: int = 1,
-              reset_num_timesteps: bool = True) -> ILQR:
+              reset_num_timesteps: bool = True, deadline: float | None = None) -> ILQR:
         """Iterate until convergence, ``max_iter``, or ``total_timesteps`` transitions.
 
         ``total_timesteps``: budget of simulator transitions (``num_timesteps``); the run stops
@@ -290,8 +297,9 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
         once per iteration and False stops. ``progress_bar``: a bar over iterations.
         ``log_interval``: dump the logger every that many iterations. ``reset_num_timesteps``:
         reset the count and ``history`` (a second ``learn`` always continues from the current
-        trajectory). Returns self; raises :class:`ILQRDivergenceError` when non-finite values
-        leave no way on.
+        trajectory). ``deadline``: a ``time.perf_counter()`` value after which no further
+        iteration starts (``stop_reason="deadline"``; a planner's time budget). Returns self;
+        raises :class:`ILQRDivergenceError` when non-finite values leave no way on.
         """
         if self.sim is None:
             raise ValueError("this model has no environment; pass env= to load() to train it")
@@ -413,6 +421,9 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
                 break
             if total_timesteps is not None and self.num_timesteps >= total_timesteps:
                 self.stop_reason = "total_timesteps"
+                break
+            if deadline is not None and time.perf_counter() >= deadline:
+                self.stop_reason = "deadline"
                 break
         self.n_iter = iteration
         self._final_gains(lq if fresh is not None else None, fresh, k_warm)

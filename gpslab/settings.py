@@ -19,6 +19,8 @@ import math
 from collections.abc import Sequence
 from typing import Any, TypeVar
 
+import numpy as np
+
 __all__ = [
     "Settings",
     "check_bool",
@@ -78,13 +80,15 @@ def check_float(name: str, value: Any, *, low: float | None = None, high: float 
 
 def check_bool(name: str, value: Any) -> bool:
     """``value`` if it is a bool (numpy bools too); ``ValueError`` naming ``name`` otherwise."""
-    if isinstance(value, bool) or type(value).__name__ == "bool_":
+    if isinstance(value, (bool, np.bool_)):
         return bool(value)
     raise ValueError(f"{name} must be true or false, got {value!r}")
 
 
 def check_choice(name: str, value: Any, choices: Sequence[Any]) -> Any:
     """``value`` if it is one of ``choices``; ``ValueError`` listing them otherwise."""
+    if isinstance(value, np.bool_):
+        value = bool(value)
     if isinstance(value, bool) and not any(isinstance(c, bool) for c in choices):
         raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
     for c in choices:

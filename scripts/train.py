@@ -78,7 +78,11 @@ def make_env(cfg: DictConfig, **overrides):
     try:
         return gymnasium.make(cfg.env.id, **kwargs)
     except (TypeError, ValueError) as exc:  # an unknown kwarg or a bad value
-        raise ConfigError(f"env.kwargs rejected by {cfg.env.id}: {exc}") from None
+        msg = str(exc)
+        key = next((k for k in sorted(kwargs, key=len, reverse=True) if msg.startswith(f"{k} ")),
+                   None)
+        where = f"env.kwargs.{key}" if key else "env.kwargs"
+        raise ConfigError(f"{where} rejected by {cfg.env.id}: {msg}") from None
 
 
 def build_init(cfg: DictConfig, env) -> tuple[dict[str, Any], int | None]:

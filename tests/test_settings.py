@@ -161,9 +161,6 @@ def test_check_helpers_name_the_argument():
             fn(*args, **kw)
 
 
-@pytest.mark.xfail(strict=True, reason="check_bool's docstring accepts numpy bools, but it "
-                   "tests type(value).__name__ == 'bool_', which is 'bool' under numpy >= 2 "
-                   "(np.True_ is numpy.bool), so ILQRSettings(second_order=np.True_) raises")
 def test_check_bool_accepts_numpy_bools():
     assert check_bool("b", np.False_) is False
     assert ILQRSettings(second_order=np.True_).second_order is True
@@ -216,9 +213,6 @@ def test_gps_train_bad_value_exits_2_with_one_line(tmp_path, override, needles):
     assert not (run_dir / "policy.safetensors").exists()
 
 
-@pytest.mark.xfail(strict=True, reason="gps-train reports a bad env kwarg as 'env.kwargs "
-                   "rejected by <id>: dt must be ...', naming the kwarg but not the dotted key "
-                   "env.kwargs.dt the user typed (algo.* errors name algo.<key>)")
 def test_gps_train_env_kwarg_error_names_the_dotted_key(tmp_path):
     res = subprocess.run([sys.executable, "-m", "gpslab.scripts.train",
                           f"hydra.run.dir={tmp_path / 'run'}", "env.kwargs.dt=-0.01"],

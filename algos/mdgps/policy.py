@@ -43,8 +43,8 @@ Choices (all documented where they act):
   ``torch.Generator``); the global numpy and torch RNG states are never read or written.
   ``fit(seed=None)`` draws its seed from the policy's own generator (seeded at construction), so
   a whole run is reproducible from the constructor's seed.
-- **Threads**: torch's global thread count is left alone, except during ``fit(threads=k)``,
-  which sets it for the fit and restores it afterwards.
+- **Threads**: torch's global thread count is left alone at import and by everything but
+  ``fit(threads=k)`` (default 1), which sets it for the duration of the fit and restores it.
 """
 
 from __future__ import annotations
@@ -276,7 +276,7 @@ class GaussianMLPPolicy:
             iterations: int = 2000, batch_size: int = 25, lr: float = 1e-3,
             weight_decay: float = 5e-3, seed: int | None = None,
             weights: np.ndarray | None = None, renormalize: bool = False,
-            threads: int | None = None) -> dict[str, Any]:
+            threads: int | None = 1) -> dict[str, Any]:
         """Precision-weighted regression of the mean onto the controllers (the S-step).
 
         Minimises, by minibatch Adam from the current weights,
@@ -298,7 +298,9 @@ class GaussianMLPPolicy:
         weights: (N,) sample weights >= 0, not all zero (None: ones).
         renormalize: recompute the observation normalisation from ``obs`` even when it exists
             (the first layer is rewritten so that the network's function is unchanged).
-        threads: torch intra-op threads during this fit (restored afterwards); None: leave as is.
+        threads: torch intra-op threads during this fit (restored afterwards); None leaves
+            torch's setting. Default 1: a batch of 25 through a 64-wide MLP has nothing to
+            parallelise, and on a busy 2-core machine 2 threads measured 5-25x slower.
 
         Returns
         -------
@@ -337,7 +339,8 @@ class GaussianMLPPolicy:
         rng = self._rng if seed is None else np.random.default_rng(seed)
         gen = _torch_generator(rng)
         previous_threads = torch.get_num_threads()
-        if threads is not None:
+        set_threads = threads is not None and threads != previous_threads
+        if set_threads:
             torch.set_num_threads(threads)
         try:
             if not self.normalized or renormalize:
@@ -345,7 +348,7 @@ class GaussianMLPPolicy:
             info = self._adam(obs, u_target, precision, weights, iterations,
                               min(batch_size, N), lr, weight_decay, gen)
         finally:
-            if threads is not None:
+            if set_threads:
                 torch.set_num_threads(previous_threads)
         self.var = var
         info.update(iterations=iterations, batch_size=min(batch_size, N), n_samples=N,

@@ -52,8 +52,12 @@ class GMMPrior:
         The prior's weight in pseudo-observations (Levine & Abbeel's m = n0 = 1 is strength 1):
         see :meth:`eval`.
     max_iter : int >= 1
-        Cap on EM iterations per :meth:`update` (warm-started fits usually stop after a few,
-        on the relative log-likelihood tolerance ``tol``).
+        Cap on EM iterations of a fit from k-means (the first, or after K changed).
+    warm_max_iter : int >= 1 or None
+        Cap on EM iterations of a fit warm-started from the previous one (None: ``max_iter``).
+        In high dimensions EM meets ``tol`` in 2-3 iterations; on small, dense data sets (the
+        pendulum's 5-d tuples) it creeps on for 20-50 at ~6 ms each, which a prior does not
+        need: the data change by a third to a half every iteration anyway.
     seed : int or None
         Seeds a ``numpy.random.Generator`` that draws the ``random_state`` of every
         scikit-learn fit (its k-means initialisation): the same seed and the same sequence of
@@ -76,13 +80,16 @@ class GMMPrior:
 
     def __init__(self, *, max_clusters: int = 20, min_samples_per_cluster: int = 20,
                  max_samples: int = 20, strength: float = 1.0, max_iter: int = 100,
-                 seed: int | None = None, reg_covar: float = 1e-6, tol: float = 1e-3):
+                 seed: int | None = None, warm_max_iter: int | None = 10,
+                 reg_covar: float = 1e-6, tol: float = 1e-3):
         self.max_clusters = _check_int("max_clusters", max_clusters, 1)
         self.min_samples_per_cluster = _check_int("min_samples_per_cluster",
                                                   min_samples_per_cluster, 1)
         self.max_samples = _check_int("max_samples", max_samples, 1)
         self.strength = check_positive("strength", strength)
         self.max_iter = _check_int("max_iter", max_iter, 1)
+        self.warm_max_iter = (self.max_iter if warm_max_iter is None
+                              else _check_int("warm_max_iter", warm_max_iter, 1))
         if seed is not None:
             seed = _check_int("seed", seed, 0)
         self.seed = seed
@@ -139,10 +146,10 @@ class GMMPrior:
             oldest trajectories beyond ``max_samples``.
 
         The mixture has K = max(1, min(max_clusters, floor(N_kept / min_samples_per_cluster)))
-        full-covariance components, fitted by scikit-learn's ``GaussianMixture`` (EM, at most
-        ``max_iter`` iterations) on the kept points standardised per dimension; it starts from
-        the previous fit when K and d are unchanged, else from k-means with a ``random_state``
-        drawn from ``seed``.
+        full-covariance components, fitted by scikit-learn's ``GaussianMixture`` (EM) on the kept
+        points standardised per dimension; it starts from the previous fit when K and d are
+        unchanged (at most ``warm_max_iter`` iterations), else from k-means with a
+        ``random_state`` drawn from ``seed`` (at most ``max_iter``).
         """
         n_traj = _check_int("n_trajectories", n_trajectories, 1)
         pts = as_array("points", points, ndim=2, finite=False)
@@ -186,7 +193,7 @@ class GMMPrior:
                         means_init=(self.means - center) / scale,
                         precisions_init=self._precisions * np.outer(scale, scale))
         gmm = GaussianMixture(n_components=K, covariance_type="full", reg_covar=self.reg_covar,
-                              tol=self.tol, max_iter=self.max_iter,
+                              tol=self.tol, max_iter=self.warm_max_iter if warm else self.max_iter,
                               random_state=int(self._rng.integers(2**31 - 1)), **init)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)

@@ -1,0 +1,401 @@
+"""Receding-horizon iLQR (model-predictive control) with the stable-baselines3 contract.
+
+Example (Gymnasium's ``Pendulum-v1`` through its registered adapter)::
+
+    from gpslab.algos import MPC
+    from gpslab.algos.adapters import make_adapter
+
+    sim = make_adapter("Pendulum-v1")          # the env, its own step, its reward as the cost
+    model = MPC(sim, horizon=40, iterations_per_step=2, terminal="lqr")
+    env = sim.env
+    obs, _ = env.reset(seed=0)
+    state, start = None, True
+    for _ in range(200):
+        action, state = model.predict(obs, state=state, episode_start=[start])
+        obs, reward, terminated, truncated, _ = env.step(action)
+        start = False
+
+At every control step :meth:`MPC.predict` maps the observation to the simulator state, shifts
+the previous plan by the steps elapsed (warm start: its last control repeated at the end),
+makes the rollout of those controls from the current state the nominal trajectory of an inner
+:class:`gpslab.algos.ILQR` (:meth:`gpslab.algos.ILQR.restart`), runs that ILQR's own iterations
+(``iterations_per_step``; ``first_iterations`` at an episode's first step; no further iteration
+after ``time_budget_ms``) and applies the plan's first control. Nothing of the iteration is
+re-implemented here: MPC is a loop of ILQR restarts.
+
+The plan is charged the task cost over a window of ``horizon`` steps, its time index offset by
+the episode's step (so time-varying costs see the episode's time), and at the window's end the
+task cost's terminal term, the LQR cost-to-go at a goal (``terminal="lqr"``) or nothing.
+Every transition (rollouts, line searches, finite differences) is counted where it is
+simulated, by the counted simulator the inner ILQR and MPC share (``num_timesteps``).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from gpslab.algos.base import BaseAlgorithm
+from gpslab.algos.ilqr import ILQR, ILQRDivergenceError
+from gpslab.algos.ilqr_policy import TimeVaryingPolicyMixin, _rows, _time_indices
+from gpslab.algos.mpc_settings import MPCSettings
+from gpslab.costs import Cost, RunningDerivatives, TerminalDerivatives
+from gpslab.serialization import PolicyFileError, load_arrays
+from gpslab.simulator import counted
+from gpslab.validation import as_array
+
+__all__ = ["MPC", "MPCSettings", "WindowCost"]
+
+_INITS = ("zeros", "constant")
+
+
+class WindowCost(Cost):
+    """The task cost over a planning window that starts at episode step ``t0``.
+
+    ``running(x, u, t) = base.running(x, u, t0 + t)``; the terminal term is the base cost's
+    (``mode="cost"``), the quadratic cost-to-go ``dx' P dx`` with ``dx = x (-) goal``
+    (``mode="lqr"``), or zero (``mode="none"``). Shapes as :class:`gpslab.costs.Cost`.
+    """
+
+    def __init__(self, base: Cost, mode: str, *, difference=None, goal: np.ndarray | None = None,
+                 P: np.ndarray | None = None):
+        self.base, self.mode = base, mode
+        self.state_dim, self.action_dim = base.state_dim, base.action_dim
+        self.horizon = getattr(base, "horizon", None)
+        self.fd_eps = getattr(base, "fd_eps", Cost.fd_eps)
+        self.difference, self.goal, self.P = difference, goal, P
+        self.t0 = 0
+
+    def _t(self, t):
+        return np.asarray(t) + self.t0 if self.t0 else t
+
+    def running(self, x, u, t):
+        return self.base.running(x, u, self._t(t))
+
+    def running_derivatives(self, x, u, t) -> RunningDerivatives:
+        return self.base.running_derivatives(x, u, self._t(t))
+
+    def _dx(self, x):
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        g = np.broadcast_to(self.goal, x.shape)
+        return self.difference(x, g) if self.difference is not None else x - g
+
+    def terminal(self, x):
+        if self.mode == "cost":
+            return self.base.terminal(x)
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        if self.mode == "none":
+            return np.zeros(x.shape[0])
+        dx = self._dx(x)
+        return np.einsum("bi,ij,bj->b", dx, self.P, dx)
+
+    def terminal_derivatives(self, x) -> TerminalDerivatives:
+        if self.mode == "cost":
+            return self.base.terminal_derivatives(x)
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        B, n = x.shape
+        if self.mode == "none":
+            return TerminalDerivatives(np.zeros(B), np.zeros((B, n)), np.zeros((B, n, n)))
+        dx = self._dx(x)
+        return TerminalDerivatives(np.einsum("bi,ij,bj->b", dx, self.P, dx), 2.0 * dx @ self.P,
+                                   np.broadcast_to(2.0 * self.P, (B, n, n)).copy())
+
+    def native_cost(self):
+        # the compiled cost counts time from 0 and knows only the base's terminal term
+        if self.t0 == 0 and self.mode == "cost":
+            return self.base.native_cost()
+        return None
+
+
+class _PlanningModel:
+    """The env's simulator with the window cost: what the inner ILQR plans on. Everything but
+    ``cost`` is the simulator's; it is a simulator, not an env (no ``unwrapped``)."""
+
+    def __init__(self, sim: Any, cost: WindowCost):
+        self._sim, self.cost = sim, cost
+
+    def __getattr__(self, name: str) -> Any:
+        if name in ("unwrapped", "env", "_sim"):
+            raise AttributeError(name)
+        return getattr(self._sim, name)
+
+    def __repr__(self) -> str:
+        return f"{type(self._sim).__name__} (planning window)"
+
+
+class MPC(BaseAlgorithm):
+    """Receding-horizon iLQR policy (see the module docstring).
+
+    Parameters
+    ----------
+    env : gymnasium.Env | str | Simulator
+        A gpslab env (or id) or a simulator such as an adapter
+        (:func:`gpslab.algos.adapters.make_adapter`). Its ``cost`` is planned on.
+    horizon : int, optional
+        Planning window H in control steps (default: :class:`MPCSettings`).
+    init : "zeros" | "constant" | array (H, m)
+        Controls an episode's first plan starts from (``"constant"``: ``init_value``).
+    settings : MPCSettings, optional
+        All options at once; keyword ``options`` override its fields.
+    **options
+        Any field of :class:`gpslab.algos.mpc_settings.MPCSettings` (iterations_per_step,
+        first_iterations, warm_start, terminal, goal, time_budget_ms, ilqr, ...).
+    seed, verbose, tensorboard_log, log_dir, env_kwargs : see :class:`BaseAlgorithm`.
+
+    Attributes
+    ----------
+    ilqr : the inner :class:`gpslab.algos.ILQR` (its ``x_bar``, ``u_bar`` are the last plan).
+    P : (n, n) or None, the LQR cost-to-go of ``terminal="lqr"``.
+    step_ms, step_transitions, step_iterations : lists, per control step planned: wall time
+        (ms), transitions simulated and iLQR iterations run (:meth:`reset_stats` clears them).
+    """
+
+    settings_class = MPCSettings
+
+    def __init__(self, env: Any, horizon: int | None = None, init: Any = "zeros", *,
+                 settings: MPCSettings | None = None, env_kwargs: dict | None = None,
+                 seed: int | None = None, verbose: int = 0,
+                 tensorboard_log: str | os.PathLike | None = None,
+                 log_dir: str | os.PathLike | None = None, _init_setup_model: bool = True,
+                 **options: Any):
+        if horizon is not None:
+            options["horizon"] = horizon
+        base = settings.to_dict() if settings is not None else {}
+        self.settings = s = MPCSettings.from_dict(base, **options)  # checked before any env
+        if isinstance(init, str) and init not in _INITS:
+            raise ValueError(f"init must be one of {_INITS} or an array (H, m), got {init!r}")
+        try:
+            super().__init__(env, env_kwargs=env_kwargs, seed=seed, verbose=verbose,
+                             tensorboard_log=tensorboard_log, log_dir=log_dir)
+        except TypeError as exc:
+            raise TypeError(f"{exc}; for Gymnasium, MuJoCo and dm_control envs, "
+                            "gpslab.algos.adapters.make_adapter(env) builds one") from None
+        self.horizon = s.horizon
+        self.ilqr: ILQR | None = None
+        self.P: np.ndarray | None = None
+        self._plans: dict[int, tuple[int, np.ndarray]] = {}
+        self.reset_stats()
+        if self.sim is None:
+            self._init = init
+            return
+        self._raw = raw = self.sim.sim
+        self.state_dim, self.action_dim = int(raw.state_dim), int(raw.action_dim)
+        self.action_low = np.asarray(raw.action_low, dtype=float).reshape(self.action_dim)
+        self.action_high = np.asarray(raw.action_high, dtype=float).reshape(self.action_dim)
+        self._init = self._init_controls(init)
+        self._window = WindowCost(raw.cost, "none" if s.terminal == "lqr" else s.terminal,
+                                  difference=raw.state_difference)
+        self.sim = counted(_PlanningModel(raw, self._window))  # the one counter, shared
+        self._first_settings = s.ilqr_settings(s.first_iterations)
+        self._step_settings = s.ilqr_settings(s.iterations_per_step)
+        self.ilqr = ILQR(self.sim, settings=self._step_settings, seed=seed,
+                         _init_setup_model=False)
+        if s.terminal == "lqr":
+            self._setup_lqr_terminal(raw)
+
+    # -- setup ------------------------------------------------------------------------------------
+    def _init_controls(self, init: Any) -> np.ndarray:
+        H, m = self.horizon, self.action_dim
+        if isinstance(init, str):
+            if init == "zeros":
+                u = np.zeros((H, m))
+            else:
+                v = np.asarray(self.settings.init_value, dtype=float).reshape(-1)
+                if v.size not in (1, m):
+                    raise ValueError(f"init_value must be a scalar or have shape ({m},), got "
+                                     f"shape {v.shape}")
+                u = np.broadcast_to(v, (H, m)).copy()
+        else:
+            u = as_array("init", init)
+            if u.ndim == 1 and m == 1 and u.shape[0] == H:
+                u = u[:, None]
+            if u.shape != (H, m):
+                raise ValueError(f"init must have shape (H, m) = ({H}, {m}), got {u.shape}")
+        return np.clip(u, self.action_low, self.action_high)
+
+    def _setup_lqr_terminal(self, raw: Any) -> None:
+        """P of the LQR cost-to-go about the goal: the running cost's quadratic model and the
+        linearised dynamics there, through the shared LQ pieces (counted transitions)."""
+        from gpslab.algos.lqr import infinite_horizon_lqr
+        from gpslab.lq import quadratize
+
+        s, n, m = self.settings, self.state_dim, self.action_dim
+        goal = s.goal if s.goal is not None else getattr(raw, "goal", None)
+        if goal is None:
+            raise ValueError("terminal='lqr' needs goal (the settings' goal or the simulator's "
+                             "goal attribute)")
+        goal = as_array("goal", goal, shape=(n,))
+        ug = as_array("goal_control", np.zeros(m) if s.goal_control is None else s.goal_control,
+                      shape=(m,))
+        x_next = np.asarray(self.sim.step_state(goal[None], ug[None]), dtype=float)[0]
+        gap = float(np.max(np.abs(raw.state_difference(x_next, goal))))
+        if gap > 1e-6 * (1.0 + float(np.max(np.abs(goal)))):
+            raise ValueError(f"goal {goal.tolist()} is not held by goal_control {ug.tolist()} "
+                             f"(one step moves it by {gap:.3g}); terminal='lqr' needs an "
+                             "equilibrium")
+        lq = quadratize(self.sim, np.stack([goal, x_next]), ug[None],
+                        derivatives=s.ilqr["derivatives"], fd_eps=s.ilqr["fd_eps"])
+        # thesis convention (no 1/2): Q = l_xx / 2, R = l_uu / 2, V(dx) = dx' P dx
+        try:
+            res = infinite_horizon_lqr(lq.fx[0], lq.fu[0], 0.5 * lq.lxx[0], 0.5 * lq.luu[0])
+        except ValueError as exc:
+            raise ValueError(f"terminal='lqr': no LQR cost-to-go at goal {goal.tolist()}: "
+                             f"{exc}") from None
+        self.P = res.P
+        self._window.goal, self._window.P, self._window.mode = goal, res.P, "lqr"
+
+    # -- training (nothing to tune) ---------------------------------------------------------------
+    def learn(self, total_timesteps: int | None = None, callback: Any = None,
+              progress_bar: bool = False, **kwargs: Any) -> MPC:
+        """MPC plans online at every :meth:`predict`; there is nothing to learn. Returns self."""
+        return self
+
+    # -- acting -----------------------------------------------------------------------------------
+    def predict(self, observation: np.ndarray, state: np.ndarray | None = None,
+                episode_start: np.ndarray | None = None, deterministic: bool = True
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's ``predict``: plan from the state of ``observation`` (obs_dim,) or (B, obs_dim)
+        (mapped by the env's own map, which refuses observations that are not states; then
+        use :meth:`predict_state`) and return ``(action, state)``: the plan's first control in
+        the env's action units and dtype, and the time indices (B,) incremented.
+        ``episode_start`` (B,) marks rows whose plan starts afresh. ``deterministic`` is
+        ignored (the planner is deterministic)."""
+        self._need_sim()
+        obs2, single = _rows("observation", observation)
+        x = self.states_from_observations(obs2)
+        if x.shape != (obs2.shape[0], self.state_dim):
+            raise ValueError(f"observation gives states of shape {x.shape}, expected "
+                             f"({obs2.shape[0]}, {self.state_dim})")
+        return self._act(x, state, episode_start, single)
+
+    def predict_state(self, x: np.ndarray, state: np.ndarray | None = None,
+                      episode_start: np.ndarray | None = None, deterministic: bool = True
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`predict` on simulator states x (n,) or (B, n)."""
+        self._need_sim()
+        x2, single = _rows("x", x)
+        if x2.shape[1] != self.state_dim:
+            raise ValueError(f"x must have {self.state_dim} columns, got shape {x2.shape}")
+        return self._act(x2, state, episode_start, single)
+
+    _to_action_dtype = TimeVaryingPolicyMixin._to_action_dtype
+
+    def _need_sim(self) -> None:
+        if self.ilqr is None:
+            raise ValueError("MPC plans through its simulator and this model has none; pass "
+                             "env= to MPC.load()")
+
+    def _act(self, x: np.ndarray, state, episode_start, single: bool):
+        t = _time_indices(state, episode_start, x.shape[0])
+        u = np.stack([self._plan_step(x[b], int(t[b]), b) for b in range(x.shape[0])])
+        a = self._to_action_dtype(self.controls_to_actions(u))
+        return (a[0] if single else a), t + 1
+
+    def _start_controls(self, t: int, row: int) -> tuple[np.ndarray, bool]:
+        """The controls a step's plan starts from, and whether it is a cold start."""
+        prev = self._plans.get(row)
+        if t == 0 or prev is None or t < prev[0] or t - prev[0] >= self.horizon:
+            return self._init, True
+        if not self.settings.warm_start:
+            return self._init, False
+        shift = t - prev[0]
+        u = prev[1]
+        return np.concatenate([u[shift:], np.repeat(u[-1:], shift, axis=0)]), False
+
+    def _plan_step(self, x: np.ndarray, t: int, row: int) -> np.ndarray:
+        """Plan from state x at episode step t (row ``row`` of a batch); return the control."""
+        il, s = self.ilqr, self.settings
+        u0, cold = self._start_controls(t, row)
+        t_start = time.perf_counter()
+        n0 = self.num_timesteps
+        self._window.t0 = t
+        il.settings = self._first_settings if cold else self._step_settings
+        deadline = None if s.time_budget_ms is None else t_start + 1e-3 * s.time_budget_ms
+        try:
+            il.restart(x, u0)
+        except ILQRDivergenceError:
+            if u0 is self._init:
+                raise
+            il.restart(x, self._init)  # the shifted plan runs into NaN: start afresh
+        il.learn(deadline=deadline)
+        self._plans[row] = (t, il.u_bar.copy())
+        self.step_ms.append(1e3 * (time.perf_counter() - t_start))
+        self.step_transitions.append(int(self.num_timesteps - n0))
+        self.step_iterations.append(int(il.n_iter))
+        return np.clip(il.u_bar[0], self.action_low, self.action_high)
+
+    def reset_stats(self) -> None:
+        """Clear the per-step statistics (``step_ms``, ``step_transitions``, ``step_iterations``)."""
+        self.step_ms: list[float] = []
+        self.step_transitions: list[int] = []
+        self.step_iterations: list[int] = []
+
+    # -- the contract gps-train uses ------------------------------------------------------------
+    def summary(self) -> dict[str, Any]:
+        """Figures of the steps planned so far: ms per control step (mean, median, max) against
+        the control period, transitions and iterations per step, and ``final_cost``: the
+        window cost of the last plan (NaN before any step)."""
+        ms = np.asarray(self.step_ms, dtype=float)
+        dt = float(getattr(self.sim, "dt", np.nan)) if self.sim is not None else np.nan
+        out: dict[str, Any] = {
+            "horizon": int(self.horizon),
+            "final_cost": float(self.ilqr.cost) if self.ilqr is not None and self.step_ms
+            else float("nan"),
+            "control_steps": int(ms.size), "env_steps": int(self.num_timesteps),
+            "control_period_ms": 1e3 * dt}
+        if ms.size:
+            out.update(ms_per_step_mean=float(ms.mean()), ms_per_step_median=float(np.median(ms)),
+                       ms_per_step_max=float(ms.max()),
+                       transitions_per_step=float(np.mean(self.step_transitions)),
+                       iterations_per_step=float(np.mean(self.step_iterations)))
+        return out
+
+    def plot_data(self) -> dict[str, Any]:
+        """The last plan (x (H+1, n), u (H, m)); empty before any step."""
+        if self.ilqr is None or not self.step_ms:
+            return {}
+        return {"x": self.ilqr.x_bar, "u": self.ilqr.u_bar}
+
+    # -- persistence ----------------------------------------------------------------------------
+    def _get_arrays(self) -> dict[str, np.ndarray]:
+        return {"init": self._init} if isinstance(self._init, np.ndarray) else {}
+
+    def _extra_metadata(self) -> dict[str, Any]:
+        return {"adapter_id": getattr(getattr(self, "_raw", None), "adapter_id", None),
+                "state_dim": getattr(self, "state_dim", None),
+                "action_dim": getattr(self, "action_dim", None)}
+
+    def _set_arrays(self, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
+        res = metadata.get("results") or {}
+        n, m = res.get("state_dim"), res.get("action_dim")
+        if self.ilqr is not None and (n, m) != (self.state_dim, self.action_dim):
+            raise ValueError(f"env has state/action dims ({self.state_dim}, {self.action_dim}) "
+                             f"but the saved model has ({n}, {m})")
+        if "init" in arrays:
+            init = np.asarray(arrays["init"], dtype=float)
+            self._init = self._init_controls(init) if self.ilqr is not None else init
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, env: Any = None, **kwargs: Any) -> MPC:
+        """:meth:`BaseAlgorithm.load`; without ``env``, a model planned through a registered
+        adapter (:data:`gpslab.algos.adapters.ADAPTERS`) re-makes its env and adapter (only
+        plain env kwargs are re-applied). Nothing from the file is executed."""
+        if env is None:
+            _, meta = load_arrays(path, kind=cls.__name__)
+            adapter_id = ((meta.get("results") or {}).get("adapter_id")
+                          if isinstance(meta, dict) else None)
+            if adapter_id is not None:
+                from gpslab.algos.adapters import ADAPTERS, make_adapter
+                from gpslab.algos.base import _plain
+
+                if adapter_id not in ADAPTERS or meta.get("env_id") != adapter_id:
+                    raise PolicyFileError(f"{str(path)!r} names adapter {adapter_id!r}, which is "
+                                          "not a registered adapter of its env; pass env=")
+                saved = meta.get("env_kwargs") or {}
+                env_kwargs = {k: v for k, v in saved.items() if isinstance(k, str) and _plain(v)
+                              and k != "render_mode"} if isinstance(saved, dict) else {}
+                env = make_adapter(adapter_id, **env_kwargs)
+        return super().load(path, env=env, **kwargs)
