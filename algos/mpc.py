@@ -193,8 +193,9 @@ class MPC(BaseAlgorithm):
         self._step_settings = s.ilqr_settings(s.iterations_per_step)
         self.ilqr = ILQR(self.sim, settings=self._step_settings, seed=seed,
                          _init_setup_model=False)
-        if s.terminal == "lqr":
-            self._setup_lqr_terminal(raw)
+        self._lqr_ctrl = None
+        if s.terminal == "lqr" or s.lqr_start:
+            self._setup_goal_lqr(raw)
 
     # -- setup ------------------------------------------------------------------------------------
     def _init_controls(self, init: Any) -> np.ndarray:
@@ -216,17 +217,18 @@ class MPC(BaseAlgorithm):
                 raise ValueError(f"init must have shape (H, m) = ({H}, {m}), got {u.shape}")
         return np.clip(u, self.action_low, self.action_high)
 
-    def _setup_lqr_terminal(self, raw: Any) -> None:
-        """P of the LQR cost-to-go about the goal: the running cost's quadratic model and the
-        linearised dynamics there, through the shared LQ pieces (counted transitions)."""
+    def _setup_goal_lqr(self, raw: Any) -> None:
+        """The infinite-horizon LQR about the goal from the running cost's quadratic model and
+        the linearised dynamics there (the shared LQ pieces; its transitions are counted):
+        the cost-to-go P of ``terminal="lqr"`` and the feedback law of ``lqr_start``."""
         from gpslab.algos.lqr import infinite_horizon_lqr
         from gpslab.lq import quadratize
 
         s, n, m = self.settings, self.state_dim, self.action_dim
         goal = s.goal if s.goal is not None else getattr(raw, "goal", None)
         if goal is None:
-            raise ValueError("terminal='lqr' needs goal (the settings' goal or the simulator's "
-                             "goal attribute)")
+            raise ValueError("terminal='lqr' and lqr_start need goal (the settings' goal or the "
+                             "simulator's goal attribute)")
         goal = as_array("goal", goal, shape=(n,))
         ug = as_array("goal_control", np.zeros(m) if s.goal_control is None else s.goal_control,
                       shape=(m,))
@@ -234,18 +236,27 @@ class MPC(BaseAlgorithm):
         gap = float(np.max(np.abs(raw.state_difference(x_next, goal))))
         if gap > 1e-6 * (1.0 + float(np.max(np.abs(goal)))):
             raise ValueError(f"goal {goal.tolist()} is not held by goal_control {ug.tolist()} "
-                             f"(one step moves it by {gap:.3g}); terminal='lqr' needs an "
-                             "equilibrium")
+                             f"(one step moves it by {gap:.3g}); terminal='lqr' and "
+                             "lqr_start need an equilibrium")
         lq = quadratize(self.sim, np.stack([goal, x_next]), ug[None],
                         derivatives=s.ilqr["derivatives"], fd_eps=s.ilqr["fd_eps"])
         # thesis convention (no 1/2): Q = l_xx / 2, R = l_uu / 2, V(dx) = dx' P dx
         try:
             res = infinite_horizon_lqr(lq.fx[0], lq.fu[0], 0.5 * lq.lxx[0], 0.5 * lq.luu[0])
         except ValueError as exc:
-            raise ValueError(f"terminal='lqr': no LQR cost-to-go at goal {goal.tolist()}: "
+            raise ValueError(f"no LQR about goal {goal.tolist()} (terminal='lqr', lqr_start): "
                              f"{exc}") from None
-        self.P = res.P
-        self._window.goal, self._window.P, self._window.mode = goal, res.P, "lqr"
+        self.P, self.K_goal = res.P, res.K
+        self._window.goal, self._window.P = goal, res.P
+        if s.terminal == "lqr":
+            self._window.mode = "lqr"
+        if s.lqr_start:
+            from gpslab.lq import LinearGaussianController
+
+            H = self.horizon
+            self._lqr_ctrl = LinearGaussianController(
+                np.broadcast_to(res.K, (H, m, n)), np.zeros((H, m)),
+                np.broadcast_to(goal, (H + 1, n)), np.broadcast_to(ug, (H, m)))
 
     # -- training (nothing to tune) ---------------------------------------------------------------
     def learn(self, total_timesteps: int | None = None, callback: Any = None,
@@ -312,6 +323,8 @@ class MPC(BaseAlgorithm):
         t_start = time.perf_counter()
         n0 = self.num_timesteps
         self._window.t0 = t
+        if self._lqr_ctrl is not None:
+            u0 = self._cheaper_start(x, u0)
         il.settings = self._first_settings if cold else self._step_settings
         deadline = None if s.time_budget_ms is None else t_start + 1e-3 * s.time_budget_ms
         try:
@@ -326,6 +339,15 @@ class MPC(BaseAlgorithm):
         self.step_transitions.append(int(self.num_timesteps - n0))
         self.step_iterations.append(int(il.n_iter))
         return np.clip(il.u_bar[0], self.action_low, self.action_high)
+
+    def _cheaper_start(self, x: np.ndarray, u0: np.ndarray) -> np.ndarray:
+        """``u0`` or the controls of the goal's LQR law rolled out from x, whichever rollout
+        has the lower window cost (both through the one sampler, counted)."""
+        from gpslab.sampling import open_loop, sample
+
+        lqr = sample(self.sim, self._lqr_ctrl, x, cost=True)
+        base = open_loop(self.sim, x, u0, cost=True)
+        return lqr.u[0, 0] if lqr.cost[0, 0] < base.cost[0, 0] else u0
 
     def reset_stats(self) -> None:
         """Clear the per-step statistics (``step_ms``, ``step_transitions``, ``step_iterations``)."""

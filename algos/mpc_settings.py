@@ -60,8 +60,14 @@ class MPCSettings(Settings):
         The charge on the plan's last state: the task cost's terminal term; the LQR
         cost-to-go ``dx' P dx`` about ``goal`` (P from the infinite-horizon DARE of the running
         cost's quadratic model and the linearised dynamics there); or nothing.
+    lqr_start : bool
+        Also roll out the goal's LQR feedback law ``u = u_goal + K (x (-) goal)`` (clipped)
+        from the current state at every step, and start the plan from its controls when its
+        window cost is lower than that of the shifted plan (or the ``init`` controls). iLQR
+        started from controls that let the system fall stays in that basin (Pendulum-v1 from
+        10 degrees off upright: -125 from zeros); the LQR start finds the hold.
     goal : list of n floats or None
-        Goal state of ``terminal="lqr"``; None: the simulator's ``goal`` attribute.
+        Goal state of ``terminal="lqr"`` and ``lqr_start``; None: the simulator's ``goal``.
     goal_control : list of m floats or None
         Control that holds the goal (None: zeros).
     time_budget_ms : float > 0 or None
@@ -78,6 +84,7 @@ class MPCSettings(Settings):
     warm_start: Any = True
     init_value: Any = ILQRSettings.init_value
     terminal: Any = "cost"
+    lqr_start: Any = False
     goal: Any = None
     goal_control: Any = None
     time_budget_ms: Any = None
@@ -94,6 +101,7 @@ class MPCSettings(Settings):
         # init_value is checked exactly as ILQRSettings checks it
         put(self, "init_value", ILQRSettings(init_value=self.init_value).init_value)
         put(self, "terminal", check_choice("terminal", self.terminal, TERMINAL_MODES))
+        put(self, "lqr_start", check_bool("lqr_start", self.lqr_start))
         for name in ("goal", "goal_control"):
             v = getattr(self, name)
             if v is None:

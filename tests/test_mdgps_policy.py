@@ -164,7 +164,8 @@ def test_variance_is_inverse_mean_precision_diagonal():
 
 def test_fit_is_deterministic_and_leaves_global_rng_alone():
     obs, u, P = _small_problem()
-    torch_state, np_state = torch.random.get_rng_state(), np.random.get_state()
+    # the legacy global numpy state is what must stay untouched
+    torch_state, np_state = torch.random.get_rng_state(), np.random.get_state()  # noqa: NPY002
 
     def fitted(init_seed, fit_seed):
         pi = GaussianMLPPolicy(obs.shape[1], u.shape[1], hidden=(16, 16), seed=init_seed)
@@ -187,7 +188,7 @@ def test_fit_is_deterministic_and_leaves_global_rng_alone():
     assert not np.allclose(d["policy.layers.0.weight"], a1["policy.layers.0.weight"])
     assert hd[0] == h1[0] and hd[-1] != h1[-1]  # same start, different path
     assert torch.equal(torch.random.get_rng_state(), torch_state)
-    np_after = np.random.get_state()
+    np_after = np.random.get_state()  # noqa: NPY002
     assert np_after[0] == np_state[0] and np.array_equal(np_after[1], np_state[1])
 
 
@@ -269,7 +270,7 @@ def test_jacobian_equals_finite_differences(activation):
     fd = np.stack([(pi.act(o + h * e) - pi.act(o - h * e)) / (2 * h)
                    for e in np.eye(obs.shape[1])], axis=-1)
     np.testing.assert_allclose(J, fd, rtol=1e-6, atol=1e-8)
-    np.testing.assert_array_equal(pi.jacobian(o[0]), J[0])
+    np.testing.assert_allclose(pi.jacobian(o[0]), J[0], rtol=1e-12, atol=1e-15)
 
 
 def test_jacobian_of_linear_policy_is_its_weight_over_scale():
@@ -391,8 +392,18 @@ def test_bad_fit_arguments_raise_naming_the_argument(case, argument):
     pi = GaussianMLPPolicy(4, 3, hidden=(8,), seed=0)
     before = pi.to_arrays()
     with pytest.raises(ValueError, match=argument):
-        pi.fit(obs, u, P, iterations=5, **kw)
+        pi.fit(obs, u, P, **{"iterations": 5, **kw})
     after = pi.to_arrays()  # a refused fit changes nothing
+    assert not pi.normalized and all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_diverged_fit_raises_and_leaves_the_policy_unchanged():
+    obs, u, P = _small_problem()
+    pi = GaussianMLPPolicy(4, 3, hidden=(), seed=0)
+    before = pi.to_arrays()
+    with pytest.raises(FloatingPointError, match="lr"):
+        pi.fit(obs, u, P, iterations=100, lr=1e200)
+    after = pi.to_arrays()
     assert not pi.normalized and all(np.array_equal(before[k], after[k]) for k in before)
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.mdgps import dynamics as dyn
@@ -133,15 +134,10 @@ class MDGPS(BaseAlgorithm):
         self.step_mult = np.ones(C)
         self.dual = np.ones((C, T))
         self._prev: list[tuple[TrajInfo, LinearGaussianController] | None] = [None] * C
-        self._dyn_prior = dyn.GMMPrior(max_clusters=s.max_clusters,
-                                       min_samples_per_cluster=s.min_samples_per_cluster,
-                                       max_samples=s.max_samples * C,
-                                       strength=s.prior_strength, seed=self.seed)
-        self._pol_prior = dyn.GMMPrior(max_clusters=s.max_clusters,
-                                       min_samples_per_cluster=s.min_samples_per_cluster,
-                                       max_samples=s.max_samples * C,
-                                       strength=s.prior_strength,
-                                       seed=None if self.seed is None else self.seed + 1)
+        prior = dict(max_clusters=s.max_clusters, min_samples_per_cluster=s.min_samples_per_cluster,
+                     max_samples=s.max_samples, strength=s.prior_strength, max_iter=30)
+        self._dyn_prior = dyn.GMMPrior(seed=self.seed, **prior)
+        self._pol_prior = dyn.GMMPrior(seed=None if self.seed is None else self.seed + 1, **prior)
 
     # -- pieces of an iteration -----------------------------------------------------------------
     def _sample(self, rng: np.random.Generator):
@@ -171,17 +167,38 @@ class MDGPS(BaseAlgorithm):
         X0 = Xc[:, 0]
         x0_cov = np.cov(X0.T, bias=True).reshape(n, n) + 1e-6 * np.eye(n)
         return TrajInfo(dynamics.Fm, dynamics.fv, dynamics.dyn_cov, x_ref, u_ref, lq,
-                        X0.mean(axis=0), x0_cov)
+                        X0.mean(axis=0), x0_cov, self.action_low, self.action_high)
 
     def _linearize_policy(self, Xc: np.ndarray, info: TrajInfo) -> LinearGaussianController:
-        """The network's linear-Gaussian approximation about the condition's samples."""
-        T, m = self.horizon, self.action_dim
-        U_pol = self.policy.act(_observe(self.sim, Xc[:, :T]).reshape(-1, self.obs_dim))
+        """The network's linear-Gaussian approximation about the condition's samples.
+
+        ``"jacobian"`` (default): the first-order expansion of the network's mean about the
+        samples' mean state ``x_ref_t`` (central differences through the env's observation
+        map; the network is ours, so this costs no simulator transition), with covariance the
+        policy's variance plus the residual of that linear model at the sampled states (the
+        network's curvature over the samples' spread). ``"regression"``: cbfinn/gps's per-step
+        linear regression of the network's outputs on the sampled states with the GMM policy
+        prior (few samples per step make it noisy; kept for comparison).
+        """
+        T, m, n = self.horizon, self.action_dim, self.state_dim
+        obs_dim = self.obs_dim
+        U_pol = self.policy.act(_observe(self.sim, Xc[:, :T]).reshape(-1, obs_dim))
         U_pol = U_pol.reshape(Xc.shape[0], T, m)
-        # u ~ K x + k_abs in the continuous chart, i.e. u = K (x - x_ref) + (K x_ref + k_abs)
-        K, k_abs, cov = dyn.fit_policy_linearization(Xc[:, :T], U_pol, self.policy.var,
-                                                     prior=self._pol_prior)
-        k = k_abs + np.einsum("tmn,tn->tm", K, info.x_ref[:T])
+        if self.settings.policy_linearization == "regression":
+            # u ~ K x + k_abs in the continuous chart, i.e. u = K (x - x_ref) + (K x_ref + k_abs)
+            K, k_abs, cov = dyn.fit_policy_linearization(Xc[:, :T], U_pol, self.policy.var,
+                                                         prior=self._pol_prior)
+            k = k_abs + np.einsum("tmn,tn->tm", K, info.x_ref[:T])
+            return LinearGaussianController(K, k, info.x_ref, np.zeros((T, m)), cov)
+        x = info.x_ref[:T]
+        h = 1e-4 * np.maximum(1.0, np.abs(x))  # (T, n)
+        pts = np.concatenate([x[:, None] + np.eye(n)[None] * h[:, :, None],
+                              x[:, None] - np.eye(n)[None] * h[:, :, None], x[:, None]], axis=1)
+        out = self.policy.act(_observe(self.sim, pts).reshape(-1, obs_dim)).reshape(T, 2 * n + 1, m)
+        K = np.swapaxes((out[:, :n] - out[:, n:2 * n]) / (2 * h[:, :, None]), 1, 2)  # (T, m, n)
+        k = out[:, 2 * n]
+        res = U_pol - (k[None] + np.einsum("tmn,stn->stm", K, Xc[:, :T] - x[None]))
+        cov = np.einsum("sti,stj->tij", res, res) / Xc.shape[0] + np.diag(self.policy.var)
         return LinearGaussianController(K, k, info.x_ref, np.zeros((T, m)), cov)
 
     def _adjust_step(self, c: int, info: TrajInfo, pol: LinearGaussianController) -> None:
@@ -250,12 +267,16 @@ class MDGPS(BaseAlgorithm):
         t0 = time.perf_counter()
         if s.variant == "mdgps" and self.iteration_count == 0:
             self._s_step(X, None, rng)  # catch the network up with the initial controllers
+        times["s_step_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         refs = []
         if s.variant == "mdgps":
-            pol_pts = np.concatenate([X[:, :, :T], self.policy.act(
-                _observe(self.sim, X[:, :, :T]).reshape(-1, self.obs_dim)).reshape(
-                C, n0, T, -1)], axis=-1)
-            self._pol_prior.update(pol_pts.reshape(-1, pol_pts.shape[-1]), n_trajectories=C * n0)
+            if s.policy_linearization == "regression":
+                pol_pts = np.concatenate([X[:, :, :T], self.policy.act(
+                    _observe(self.sim, X[:, :, :T]).reshape(-1, self.obs_dim)).reshape(
+                    C, n0, T, -1)], axis=-1)
+                self._pol_prior.update(pol_pts.reshape(-1, pol_pts.shape[-1]),
+                                       n_trajectories=C * n0)
             for c in range(C):
                 pol = self._linearize_policy(X[c], infos[c])
                 self._adjust_step(c, infos[c], pol)
@@ -263,6 +284,8 @@ class MDGPS(BaseAlgorithm):
                 refs.append(pol)
         else:
             refs = list(self.controllers)
+        times["policy_linearization_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
         new, kls, etas = [], [], []
         for c in range(C):  # line 4: the C-step, one condition at a time
             res = c_step(infos[c], in_frame(refs[c], infos[c], self.sim.state_difference),
@@ -284,7 +307,7 @@ class MDGPS(BaseAlgorithm):
                     kl_t = kl_per_step(infos[c], in_frame(new[c], infos[c]),
                                        in_frame(pol, infos[c]))
                     self.dual[c] += s.dual_alpha * kl_t
-        times["s_step_s"] = time.perf_counter() - t0
+        times["s_step_s"] += time.perf_counter() - t0
         entry.update(kl=kls, eta=etas, step_mult=self.step_mult.tolist(),
                      num_timesteps=int(self.num_timesteps), **times)
         self.iteration_count += 1
@@ -303,7 +326,10 @@ class MDGPS(BaseAlgorithm):
         callback.on_training_start(locals(), globals())
         start = time.perf_counter()
         for _ in range(self.settings.iterations):
-            entry = self.iteration(rng)
+            # the fits multiply small matrices: one BLAS thread is much faster than a pool
+            # (measured 15x on the GMM fit with the cores busy)
+            with threadpool_limits(limits=1):
+                entry = self.iteration(rng)
             entry["wall_s"] = time.perf_counter() - start
             self.history.append(entry)
             self._log(entry, log_interval)
@@ -328,7 +354,7 @@ class MDGPS(BaseAlgorithm):
         lg.record("train/step_mult", float(np.mean(entry["step_mult"])))
         if "policy_loss" in entry:
             lg.record("train/policy_loss", entry["policy_loss"])
-        for key in ("sampling_s", "dynamics_s", "c_step_s", "s_step_s"):
+        for key in ("sampling_s", "dynamics_s", "policy_linearization_s", "c_step_s", "s_step_s"):
             lg.record(f"time/{key}", entry[key])
         lg.record("time/total_timesteps", int(self.num_timesteps))
         if (entry["iteration"] + 1) % log_interval == 0:

@@ -44,7 +44,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from gpslab.algos.mdgps.prior import GMMPrior
+from gpslab.algos.mdgps.prior import GMMPrior, _limit_threads
 from gpslab.validation import as_array, check_positive
 
 __all__ = [
@@ -228,7 +228,15 @@ def _fit_joint(Z: np.ndarray, Y: np.ndarray, weights: np.ndarray | None, prior, 
                where: str = "") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """B regressions at once: Z (B, N, dz), Y (B, N, dy), weights (B, N) summing to 1 or None,
     prior ``(mu0 (B, D), Phi (B, D, D), m, n0)`` or None -> F (B, dy, dz), f (B, dy),
-    cov (B, dy, dy). ``where`` names the batch index in errors (e.g. "t")."""
+    cov (B, dy, dy). ``where`` names the batch index in errors (e.g. "t").
+
+    One thread: numpy's batched solves call LAPACK once per (small) matrix, where
+    multi-threaded OpenBLAS only adds overhead (3-6x slower measured on 2 cores)."""
+    with _limit_threads(1):
+        return _fit_joint_kernel(Z, Y, weights, prior, reg, where)
+
+
+def _fit_joint_kernel(Z, Y, weights, prior, reg, where):
     B, N, dz = Z.shape
     P = np.concatenate([Z, Y], axis=2)
     D = P.shape[2]

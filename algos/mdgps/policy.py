@@ -10,11 +10,11 @@ precision).
 =====================================================  ============================================
 What                                                   Where
 =====================================================  ============================================
-S-step, Montgomery & Levine 2016, Algorithm 3 line 5:  :meth:`GaussianMLPPolicy.fit`
-``min_theta sum_{i,t} E_{p_i}[KL(pi_theta || p_i)]``;
-its mean part is the precision-weighted regression
+S-step (thesis Algorithm 3 line 5; Montgomery &        :meth:`GaussianMLPPolicy.fit`
+Levine 2016): ``min_theta sum_{i,t} E_{p_i}[KL(pi_theta
+|| p_i)]``; for Gaussians its mean part is the
+precision-weighted regression
 ``(1/N) sum_n w_n (mu(o_n) - u_n)' P_n (mu(o_n) - u_n)``
-(Levine et al. 2016, JMLR, sec. 4.2 / appendix)
 the weighted loss itself                               :func:`weighted_quadratic_loss`
 its covariance part: the best *diagonal* covariance    :func:`policy_variance`
 ``var_j = 1 / (mean_n P_n)_jj``
@@ -28,10 +28,10 @@ Choices (all documented where they act):
   small, so the cost over float32 is small, and the jacobian agrees with finite differences and
   files round-trip exactly.
 - **Regulariser**: ``(weight_decay / 2) sum_l ||W_l||_F^2`` on the weight matrices (not the
-  biases) in normalised-observation coordinates: coupled L2 (torch ``Adam(weight_decay=...)`` on
-  the weights' parameter group, the convention of cbfinn/gps's ``weight_decay`` with TF's
-  ``l2_loss``; not AdamW's decoupled decay). The fitted minimiser therefore is a ridge regression
-  for ``hidden=()``, which the tests check against numpy.
+  biases) in normalised-observation coordinates: coupled L2, i.e. torch's
+  ``Adam(weight_decay=...)`` (``grad += weight_decay * W``) on the weights' parameter group, not
+  AdamW's decoupled decay. The fitted minimiser therefore is a ridge regression for
+  ``hidden=()``, which the tests check against numpy.
 - **Observation normalisation** (``obs_mean``, ``obs_std``, population std) is computed on the
   first fit and kept afterwards, so a warm-started network sees its inputs in the same
   coordinates. ``fit(..., renormalize=True)`` recomputes it and rewrites the first layer so that
@@ -308,6 +308,9 @@ class GaussianMLPPolicy:
         penalty), ``loss_initial``, ``loss_history`` (full-data loss at ``history_iterations``,
         about 20 points from 0 to ``iterations``), ``iterations``, ``batch_size`` (effective),
         ``n_samples``, ``wall_s``.
+
+        Raises ``ValueError`` naming the argument on bad input (before anything changes) and
+        ``FloatingPointError`` when the loss becomes non-finite (the policy is then restored).
         """
         obs = as_array("obs", obs, ndim=2)
         N = obs.shape[0]
@@ -342,11 +345,16 @@ class GaussianMLPPolicy:
         set_threads = threads is not None and threads != previous_threads
         if set_threads:
             torch.set_num_threads(threads)
+        saved = ({k: v.clone() for k, v in self._net.state_dict().items()}, self.normalized)
         try:
             if not self.normalized or renormalize:
                 self._set_normalisation(obs, preserve=self.normalized)
             info = self._adam(obs, u_target, precision, weights, iterations,
                               min(batch_size, N), lr, weight_decay, gen)
+        except FloatingPointError:
+            self._net.load_state_dict(saved[0])  # a diverged fit leaves the policy as it was
+            self.normalized = saved[1]
+            raise
         finally:
             if set_threads:
                 torch.set_num_threads(previous_threads)
@@ -376,7 +384,8 @@ class GaussianMLPPolicy:
               weight_decay: float, gen: torch.Generator) -> dict[str, Any]:
         net = self._net
         N = obs.shape[0]
-        O = torch.from_numpy(np.ascontiguousarray(obs))
+        # normalised once here, not per step (the same elementwise ops as _Net.forward)
+        Z = (torch.from_numpy(np.ascontiguousarray(obs)) - net.obs_mean) / net.obs_std
         U = torch.from_numpy(np.ascontiguousarray(u_target))
         wP = torch.from_numpy(np.ascontiguousarray(
             precision if weights is None else weights[:, None, None] * precision))
@@ -386,7 +395,7 @@ class GaussianMLPPolicy:
 
         def full_loss() -> float:
             with torch.no_grad():
-                return float(weighted_quadratic_loss(net(O), U, wP))
+                return float(weighted_quadratic_loss(net.body(Z), U, wP))
 
         with torch.enable_grad():
             opt = _adam(net, lr, weight_decay)
@@ -394,15 +403,19 @@ class GaussianMLPPolicy:
             for it in range(iterations + 1):
                 if it == checkpoints[len(history)]:
                     history.append(full_loss())
+                    if not math.isfinite(history[-1]):
+                        raise FloatingPointError(
+                            f"the S-step diverged: the loss is {history[-1]} at iteration {it} "
+                            f"(lr={lr}); lower lr")
                 if it == iterations:
                     break
                 if pos + B > N:
                     perm = torch.randperm(N, generator=gen)
-                    Ob, Ub, wPb = O[perm], U[perm], wP[perm]
+                    Zb, Ub, wPb = Z[perm], U[perm], wP[perm]
                     pos = 0
                 sl = slice(pos, pos + B)
                 pos += B
-                loss = weighted_quadratic_loss(net(Ob[sl]), Ub[sl], wPb[sl])
+                loss = weighted_quadratic_loss(net.body(Zb[sl]), Ub[sl], wPb[sl])
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()

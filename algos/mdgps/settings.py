@@ -64,6 +64,8 @@ class MDGPSSettings(Settings):
         Adam steps and minibatch size of each S-step.
     lr, weight_decay : float
         Adam's learning rate (> 0) and weight decay (>= 0).
+    policy_linearization : "jacobian" | "regression"
+        How the network is linearised for the C-step (see ``MDGPS._linearize_policy``).
     dual_variables : bool
         Algorithm 3's dual-variable scheme (the S-step weights each (condition, t) by
         ``lambda_{i,t}``, incremented by ``dual_alpha * KL`` after every S-step) instead of MDGPS's
@@ -94,6 +96,7 @@ class MDGPSSettings(Settings):
     batch_size: Any = 25
     lr: Any = 1e-3
     weight_decay: Any = 5e-3
+    policy_linearization: Any = "jacobian"
     dual_variables: Any = False
     dual_alpha: Any = 0.1
 
@@ -122,6 +125,8 @@ class MDGPSSettings(Settings):
             raise ValueError(f"hidden must be a list of layer widths, got {h!r}")
         put(self, "hidden", tuple(check_int(f"hidden[{i}]", v, 1) for i, v in enumerate(h)))
         put(self, "activation", check_choice("activation", self.activation, ("relu", "tanh")))
+        put(self, "policy_linearization", check_choice(
+            "policy_linearization", self.policy_linearization, ("jacobian", "regression")))
         if self.variant == "trajopt" and self.on_policy:
             raise ValueError("on_policy=True needs the network: variant='trajopt' has none")
 

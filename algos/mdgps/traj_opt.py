@@ -57,6 +57,8 @@ class TrajInfo:
     cost: LQApproximation
     x0_mean: np.ndarray
     x0_cov: np.ndarray
+    low: np.ndarray | None = None
+    high: np.ndarray | None = None
 
     @property
     def horizon(self) -> int:
@@ -182,7 +184,9 @@ def _solve(info: TrajInfo, ref: tuple, eta: float):
     lq = _augmented_lq(info, ref, eta)
     m = info.u_ref.shape[1]
     inf = np.full(m, np.inf)
-    res = backward_pass(lq, 1e-12, -inf, inf, mode="clamp")
+    low = -inf if info.low is None else info.low
+    high = inf if info.high is None else info.high
+    res = backward_pass(lq, 1e-12, low, high, mode="boxqp")
     if res.fail_t >= 0:
         return None, res.fail_t
     eig = np.linalg.eigvalsh(res.Quu)[:, 0]
