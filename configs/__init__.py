@@ -10,10 +10,12 @@ one place, the dataclass.
 def _register() -> None:
     from gpslab.algos.ilqr_settings import register_configs as register_ilqr
     from gpslab.algos.mdgps.settings import register_configs as register_mdgps
+    from gpslab.algos.mpc_settings import register_configs as register_mpc
     from gpslab.algos.planners.settings import register_configs as register_planners
 
     register_ilqr()
     register_mdgps()
+    register_mpc()
     register_planners()
 
 

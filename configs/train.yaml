@@ -20,6 +20,10 @@ output:
   video: false       # mp4 of the closed-loop rollout (needs render_mode rgb_array support)
   video_steps: null  # default: the whole episode
 analysis: null       # experiment-specific post-processing (e.g. energy_passive)
+mode: train          # train | eval: evaluate without training (eval.policy, or the configured algo)
+eval:
+  policy: null       # a saved policy file to evaluate; null: the algorithm as configured
+  episodes: 1        # closed-loop episodes, reset with seeds seed, seed + 1, ...
 
 hydra:
   run:

@@ -7,6 +7,8 @@ Usage::
     gps-train experiment=track_state algo.horizon=300 env.kwargs.max_torque=8
     gps-train -m experiment=track_state_final algo.horizon=78,137,179   # parallel sweep
     gps-train --cfg job                         # print the composed config and exit
+    gps-train experiment=mpc_track_state        # receding-horizon iLQR, evaluated (mode=eval)
+    gps-train mode=eval eval.policy=outputs/.../policy.safetensors eval.episodes=10
 
 Each run writes to its Hydra run folder (``outputs/<experiment>/<time>/``): the saved policy
 (``policy.safetensors``, pickle-free), ``progress.csv`` and TensorBoard logs, ``summary.json``
@@ -41,6 +43,7 @@ log = logging.getLogger("gps-train")
 ALGORITHMS = {
     "ilqr": "gpslab.algos.ilqr:ILQR",
     "mdgps": "gpslab.algos.mdgps:MDGPS",
+    "mpc": "gpslab.algos.mpc:MPC",
 }
 
 #: ``init.kind`` values that run a kinodynamic planner
@@ -214,9 +217,39 @@ def _energy_passive(env, x_final: np.ndarray, run_dir: Path, plots: bool,
 ANALYSES = {"energy_passive": _energy_passive}
 
 
+def evaluate_episodes(cfg: DictConfig, env, algo, run_dir: Path) -> dict[str, Any]:
+    """``mode=eval``: ``eval.episodes`` closed-loop episodes of ``algo`` (no training), reset
+    with seeds ``seed, seed + 1, ...``; writes and returns ``summary.json`` (returns, their
+    mean / median / std, the algorithm's own figures, e.g. MPC's ms per control step)."""
+    episodes = cfg.get("eval", {}).get("episodes", 1)
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ConfigError(f"eval.episodes must be an integer >= 1, got {episodes!r}")
+    t0 = time.perf_counter()
+    returns = [closed_loop_rollout(env, algo, int(cfg.seed) + i)[2] for i in range(episodes)]
+    r = np.asarray(returns)
+    summary: dict[str, Any] = {"experiment": cfg.get("name"), "env_id": cfg.env.id,
+                               "algo": cfg.algo.get("name"), "mode": "eval", "seed": int(cfg.seed),
+                               "policy": cfg.get("eval", {}).get("policy")}
+    summary.update(algo.summary())
+    summary.update(episodes=episodes, returns=returns, return_mean=float(r.mean()),
+                   return_median=float(np.median(r)), return_std=float(r.std()),
+                   final_cost=float(-r.mean()), wall_time_s=round(time.perf_counter() - t0, 4))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    log.info("eval: return mean %.6g, median %.6g over %d episodes; outputs in %s",
+             summary["return_mean"], summary["return_median"], episodes, run_dir)
+    return summary
+
+
 def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
-    """Run the experiment described by ``cfg``, writing outputs to ``run_dir``; return the summary."""
+    """Run the experiment described by ``cfg``, writing outputs to ``run_dir``; return the summary.
+
+    ``mode=eval`` evaluates instead of training: the policy file ``eval.policy`` (loaded with
+    the configured env), or the configured algorithm as constructed (MPC plans online)."""
     run_dir = Path(run_dir)
+    mode = cfg.get("mode", "train")
+    if mode not in ("train", "eval"):
+        raise ConfigError(f"mode must be 'train' or 'eval', got {mode!r}")
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
     name = algo_cfg.pop("name", None)
     if name not in ALGORITHMS:
@@ -230,6 +263,13 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     settings = build_settings(algo_cls, algo_cfg)  # checked before any env or planner work
     seed = int(cfg.seed)
     env = make_env(cfg)
+    policy_path = cfg.get("eval", {}).get("policy") if mode == "eval" else None
+    if policy_path is not None:
+        try:
+            algo = algo_cls.load(str(policy_path), env=env)
+        except ValueError as exc:  # a missing, foreign or mismatched file
+            raise ConfigError(f"eval.policy: {exc}") from None
+        return evaluate_episodes(cfg, env, algo, run_dir)
     curve = None
     if name == "mdgps":
         init_kwargs = {"conditions": build_conditions(cfg, env),
@@ -257,6 +297,8 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                         log_dir=str(run_dir), **init_kwargs)
     except ValueError as exc:  # a value only the env can judge (e.g. a condition's shape)
         raise ConfigError(str(exc)) from None
+    if mode == "eval":
+        return evaluate_episodes(cfg, env, algo, run_dir)
 
     t0 = time.perf_counter()
     algo.learn(progress_bar=bool(cfg.progress_bar), callback=curve)

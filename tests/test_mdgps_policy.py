@@ -192,13 +192,28 @@ def test_fit_is_deterministic_and_leaves_global_rng_alone():
     assert np_after[0] == np_state[0] and np.array_equal(np_after[1], np_state[1])
 
 
-def test_fit_restores_torch_thread_count():
+def test_calls_restore_torch_thread_count_and_threads_do_not_change_results(monkeypatch):
     obs, u, P = _small_problem()
     before = torch.get_num_threads()
-    pi = GaussianMLPPolicy(obs.shape[1], u.shape[1], seed=0)
-    pi.fit(obs, u, P, iterations=3, threads=1)
-    pi.fit(obs, u, P, iterations=3, threads=None)
+    seen = []  # recorded, not applied
+    monkeypatch.setattr(torch, "set_num_threads", seen.append)
+    monkeypatch.setattr(torch, "get_num_threads", lambda: 7)  # as if torch used 7 threads
+    pi = GaussianMLPPolicy(obs.shape[1], u.shape[1], hidden=(8,), seed=0)
+    pi.fit(obs, u, P, iterations=10, seed=0)
+    pi.act(obs)
+    pi.jacobian(obs[:2])
+    assert seen == [1, 7] * 3  # each call ran on 1 thread and put 7 back
+    seen.clear()
+    pi.threads = None
+    pi.act(obs)
+    assert seen == []  # None: torch's setting untouched
+    monkeypatch.undo()
+    other = GaussianMLPPolicy(obs.shape[1], u.shape[1], hidden=(8,), seed=0, threads=2)
+    other.fit(obs, u, P, iterations=10, seed=0)  # really on 2 threads
     assert torch.get_num_threads() == before
+    np.testing.assert_allclose(other.act(obs), pi.act(obs), rtol=1e-12)
+    with pytest.raises(ValueError, match="threads"):
+        GaussianMLPPolicy(4, 3, threads=0)
 
 
 def test_normalisation_kept_and_renormalisation_preserves_the_function():

@@ -109,7 +109,7 @@ class MujocoAdapter:
         have no map (use ``predict_state`` with :meth:`get_state`).
     horizon : int, optional
         Default optimisation horizon; default the episode length (spec's
-        ``max_episode_steps``, or dm_control's time limit / control period).
+        ``max_episode_steps``, or dm_control's step limit: its time limit / control period).
     nthread : int >= 0
         Threads of the ``mujoco.rollout`` pool (0: the calling thread).
 
@@ -173,9 +173,9 @@ class MujocoAdapter:
         if horizon is None:
             spec = getattr(env, "spec", None)
             horizon = getattr(spec, "max_episode_steps", None)
-            if horizon is None and dm_env is not None:
-                limit = float(getattr(dm_env, "_time_limit", float("inf")))
-                horizon = int(round(limit / self.dt)) if np.isfinite(limit) else None
+            if horizon is None and dm_env is not None:  # its time limit in control steps
+                limit = float(getattr(dm_env, "_step_limit", float("inf")))
+                horizon = int(limit) if np.isfinite(limit) else None
         self.horizon = None if horizon is None else check_horizon("horizon", horizon)
         self._setup_observation_map(gym_env, state_from_observation)
         self.cost = self._make_cost(cost, reward, terminal_reward, batched_reward)

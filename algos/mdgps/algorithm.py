@@ -25,6 +25,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from gpslab.algos.base import BaseAlgorithm
+from gpslab.algos.ilqr_policy import _time_indices
 from gpslab.algos.mdgps import dynamics as dyn
 from gpslab.algos.mdgps.init import initial_controllers
 from gpslab.algos.mdgps.settings import MDGPSSettings
@@ -100,7 +101,7 @@ class MDGPS(BaseAlgorithm):
             raise ValueError("horizon must be given: the env has no 'horizon' attribute")
         self.x0s = self._conditions(conditions)
         obs = _observe(sim, self.x0s[:1])
-        self.obs_dim = int(obs.shape[-1])
+        self.obs_dim = int(obs.shape[-1])  # the env's observation; the network may add time
         if _init_setup_model:
             self._setup_model()
 
@@ -121,7 +122,7 @@ class MDGPS(BaseAlgorithm):
         from gpslab.algos.mdgps.policy import GaussianMLPPolicy
 
         s, C, T, m = self.settings, self.x0s.shape[0], self.horizon, self.action_dim
-        self.policy = GaussianMLPPolicy(self.obs_dim, m, hidden=s.hidden,
+        self.policy = GaussianMLPPolicy(self.obs_dim + int(s.time_input), m, hidden=s.hidden,
                                         activation=s.activation, seed=self.seed,
                                         action_low=self.action_low,
                                         action_high=self.action_high)
@@ -134,12 +135,27 @@ class MDGPS(BaseAlgorithm):
         self.step_mult = np.ones(C)
         self.dual = np.ones((C, T))
         self._prev: list[tuple[TrajInfo, LinearGaussianController] | None] = [None] * C
+        # one prior for all conditions, keeping the newest max_samples trajectories of each
+        # (the rows of an update are grouped by trajectory, so a capacity of fewer than C * S
+        # would drop whole conditions)
         prior = dict(max_clusters=s.max_clusters, min_samples_per_cluster=s.min_samples_per_cluster,
-                     max_samples=s.max_samples, strength=s.prior_strength, max_iter=30)
+                     max_samples=s.max_samples * C, strength=s.prior_strength, max_iter=30)
         self._dyn_prior = dyn.GMMPrior(seed=self.seed, **prior)
         self._pol_prior = dyn.GMMPrior(seed=None if self.seed is None else self.seed + 1, **prior)
 
     # -- pieces of an iteration -----------------------------------------------------------------
+    def _inputs(self, X: np.ndarray, t: np.ndarray | int) -> np.ndarray:
+        """Network inputs (..., d_in) of states X (..., n) at time steps t (broadcast against
+        X's leading shape): the env's observation, plus ``t / T`` with ``time_input``."""
+        obs = _observe(self.sim, X)
+        return self._with_time(obs, t)
+
+    def _with_time(self, obs: np.ndarray, t) -> np.ndarray:
+        if not self.settings.time_input:
+            return obs
+        tt = np.broadcast_to(np.asarray(t, dtype=float) / self.horizon, obs.shape[:-1])
+        return np.concatenate([obs, tt[..., None]], axis=-1)
+
     def _sample(self, rng: np.random.Generator):
         s, T = self.settings, self.horizon
         S = s.samples_per_condition
@@ -147,7 +163,7 @@ class MDGPS(BaseAlgorithm):
             pol, sim = self.policy, self.sim
 
             def act(x: np.ndarray, t: int) -> np.ndarray:
-                return pol.sample(_observe(sim, x), rng)
+                return pol.sample(self._inputs(x, t), rng)
 
             return sample(self.sim, act, self.x0s, n_samples=S, horizon=T, step_costs=True)
         return sample(self.sim, self.controllers, self.x0s, n_samples=S, noise=True, seed=rng,
@@ -181,8 +197,9 @@ class MDGPS(BaseAlgorithm):
         prior (few samples per step make it noisy; kept for comparison).
         """
         T, m, n = self.horizon, self.action_dim, self.state_dim
-        obs_dim = self.obs_dim
-        U_pol = self.policy.act(_observe(self.sim, Xc[:, :T]).reshape(-1, obs_dim))
+        d_in = self.policy.obs_dim
+        times = np.arange(T)
+        U_pol = self.policy.act(self._inputs(Xc[:, :T], times).reshape(-1, d_in))
         U_pol = U_pol.reshape(Xc.shape[0], T, m)
         if self.settings.policy_linearization == "regression":
             # u ~ K x + k_abs in the continuous chart, i.e. u = K (x - x_ref) + (K x_ref + k_abs)
@@ -194,7 +211,8 @@ class MDGPS(BaseAlgorithm):
         h = 1e-4 * np.maximum(1.0, np.abs(x))  # (T, n)
         pts = np.concatenate([x[:, None] + np.eye(n)[None] * h[:, :, None],
                               x[:, None] - np.eye(n)[None] * h[:, :, None], x[:, None]], axis=1)
-        out = self.policy.act(_observe(self.sim, pts).reshape(-1, obs_dim)).reshape(T, 2 * n + 1, m)
+        out = self.policy.act(self._inputs(pts, times[:, None]).reshape(-1, d_in)).reshape(
+            T, 2 * n + 1, m)
         K = np.swapaxes((out[:, :n] - out[:, n:2 * n]) / (2 * h[:, :, None]), 1, 2)  # (T, m, n)
         k = out[:, 2 * n]
         res = U_pol - (k[None] + np.einsum("tmn,stn->stm", K, Xc[:, :T] - x[None]))
@@ -224,7 +242,7 @@ class MDGPS(BaseAlgorithm):
         each point weighted by its controller's precision."""
         s, T, m = self.settings, self.horizon, self.action_dim
         C, S = X.shape[:2]
-        obs = _observe(self.sim, X[:, :, :T])  # (C, S, T, obs)
+        obs = self._inputs(X[:, :, :T], np.arange(T))  # (C, S, T, d_in)
         targets = np.empty((C, S, T, m))
         prec = np.empty((C, S, T, m, m))
         diff = self.sim.state_difference
@@ -233,7 +251,7 @@ class MDGPS(BaseAlgorithm):
                 targets[c, j] = ctrl.mean(X[c, j, :T], np.arange(T), diff)
             prec[c] = ctrl.inv_cov[None]
         w = None if weights is None else np.broadcast_to(weights[:, None, :], (C, S, T))
-        return self.policy.fit(obs.reshape(-1, self.obs_dim), targets.reshape(-1, m),
+        return self.policy.fit(obs.reshape(-1, obs.shape[-1]), targets.reshape(-1, m),
                                prec.reshape(-1, m, m), iterations=s.policy_iterations,
                                batch_size=s.batch_size, lr=s.lr, weight_decay=s.weight_decay,
                                seed=int(rng.integers(2**31)),
@@ -273,8 +291,8 @@ class MDGPS(BaseAlgorithm):
         if s.variant == "mdgps":
             if s.policy_linearization == "regression":
                 pol_pts = np.concatenate([X[:, :, :T], self.policy.act(
-                    _observe(self.sim, X[:, :, :T]).reshape(-1, self.obs_dim)).reshape(
-                    C, n0, T, -1)], axis=-1)
+                    self._inputs(X[:, :, :T], np.arange(T)).reshape(
+                        -1, self.policy.obs_dim)).reshape(C, n0, T, -1)], axis=-1)
                 self._pol_prior.update(pol_pts.reshape(-1, pol_pts.shape[-1]),
                                        n_trajectories=C * n0)
             for c in range(C):
@@ -332,11 +350,12 @@ class MDGPS(BaseAlgorithm):
                 entry = self.iteration(rng)
             entry["wall_s"] = time.perf_counter() - start
             self.history.append(entry)
+            callback.update_locals({"iteration": entry["iteration"], "entry": entry})
+            keep_going = callback.on_step()  # may add evaluation figures to the entry
             self._log(entry, log_interval)
             if self.checkpoint is not None:
                 self.save(self.checkpoint)
-            callback.update_locals({"iteration": entry["iteration"], "entry": entry})
-            if not callback.on_step():
+            if not keep_going:
                 break
             if total_timesteps is not None and self.num_timesteps >= total_timesteps:
                 break
@@ -354,6 +373,8 @@ class MDGPS(BaseAlgorithm):
         lg.record("train/step_mult", float(np.mean(entry["step_mult"])))
         if "policy_loss" in entry:
             lg.record("train/policy_loss", entry["policy_loss"])
+        if "held_out_success" in entry:
+            lg.record("eval/held_out_success", entry["held_out_success"])
         for key in ("sampling_s", "dynamics_s", "policy_linearization_s", "c_step_s", "s_step_s"):
             lg.record(f"time/{key}", entry[key])
         lg.record("time/total_timesteps", int(self.num_timesteps))
@@ -366,8 +387,10 @@ class MDGPS(BaseAlgorithm):
         """The network alone: actions for observations (obs_dim,) or (B, obs_dim).
 
         Deterministic: the mean (clipped to the control limits, mapped to the env's actions);
-        otherwise a sample of the policy's Gaussian. ``state`` is returned unchanged (the
-        policy is memoryless)."""
+        otherwise a sample of the policy's Gaussian. Without ``time_input`` the policy is
+        memoryless and ``state`` comes back unchanged; with it, ``state`` holds each env's
+        time index as for :class:`~gpslab.algos.ILQR` (None: 0; returned incremented;
+        ``episode_start`` resets it)."""
         if self.policy is None:
             raise ValueError("the model has no policy yet")
         obs = np.asarray(observation, dtype=float)
@@ -378,7 +401,12 @@ class MDGPS(BaseAlgorithm):
                              f"{self.obs_dim}), got {obs.shape}")
         if not np.all(np.isfinite(obs2)):
             raise ValueError("observation contains non-finite entries (NaN or inf)")
-        u = self.policy.act(obs2) if deterministic else self.policy.sample(obs2, self.rng)
+        if self.settings.time_input:
+            t = _time_indices(state, episode_start, obs2.shape[0])
+            inp, state = self._with_time(obs2, np.minimum(t, self.horizon)), t + 1
+        else:
+            inp = obs2
+        u = self.policy.act(inp) if deterministic else self.policy.sample(inp, self.rng)
         u = np.clip(u, self.action_low, self.action_high)
         a = self.controls_to_actions(u)
         space = getattr(self.env, "action_space", None) if self.env is not None else None

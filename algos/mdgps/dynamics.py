@@ -40,6 +40,7 @@ steps); no Python loop runs over samples or steps.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 
 import numpy as np
@@ -228,15 +229,7 @@ def _fit_joint(Z: np.ndarray, Y: np.ndarray, weights: np.ndarray | None, prior, 
                where: str = "") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """B regressions at once: Z (B, N, dz), Y (B, N, dy), weights (B, N) summing to 1 or None,
     prior ``(mu0 (B, D), Phi (B, D, D), m, n0)`` or None -> F (B, dy, dz), f (B, dy),
-    cov (B, dy, dy). ``where`` names the batch index in errors (e.g. "t").
-
-    One thread: numpy's batched solves call LAPACK once per (small) matrix, where
-    multi-threaded OpenBLAS only adds overhead (3-6x slower measured on 2 cores)."""
-    with _limit_threads(1):
-        return _fit_joint_kernel(Z, Y, weights, prior, reg, where)
-
-
-def _fit_joint_kernel(Z, Y, weights, prior, reg, where):
+    cov (B, dy, dy). ``where`` names the batch index in errors (e.g. "t")."""
     B, N, dz = Z.shape
     P = np.concatenate([Z, Y], axis=2)
     D = P.shape[2]
@@ -283,6 +276,19 @@ def _fit_joint_kernel(Z, Y, weights, prior, reg, where):
     return F, f, cov
 
 
+def _one_thread(fn):
+    """Run ``fn`` with the BLAS/OpenMP pools at one thread: numpy's batched solves and
+    factorisations call LAPACK once per (small) matrix, where more threads only add overhead
+    (up to 2x slower measured with two threads on the busy 2-core reference machine)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with _limit_threads(1):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
 def _check_reg(reg) -> float:
     return check_positive("reg", reg, allow_zero=True)
 
@@ -310,6 +316,7 @@ def _prior_tuple(prior, mu_shape: tuple[int, ...]):
 
 
 # -- public fits --------------------------------------------------------------------------------
+@_one_thread
 def fit_linear_gaussian(Z: np.ndarray, Y: np.ndarray, prior=None, *, reg: float = 1e-6,
                         weights: np.ndarray | None = None
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -376,6 +383,7 @@ def _prior_for(prior, pts: np.ndarray, name: str):
     return prior.eval(pts)
 
 
+@_one_thread
 def fit_dynamics(X: np.ndarray, U: np.ndarray, *, prior: GMMPrior | None = None,
                  reg: float = 1e-6) -> LinearGaussianDynamics:
     """Per time step t, regress X[:, t+1] on [X[:, t], U[:, t]] over the S samples.
@@ -412,6 +420,7 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, *, prior: GMMPrior | None = None,
     return LinearGaussianDynamics(F, f, cov)
 
 
+@_one_thread
 def fit_policy_linearization(X: np.ndarray, U_pol: np.ndarray, pol_var: np.ndarray, *,
                              prior: GMMPrior | None = None, reg: float = 1e-6
                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -43,12 +43,17 @@ Choices (all documented where they act):
   ``torch.Generator``); the global numpy and torch RNG states are never read or written.
   ``fit(seed=None)`` draws its seed from the policy's own generator (seeded at construction), so
   a whole run is reproducible from the constructor's seed.
-- **Threads**: torch's global thread count is left alone at import and by everything but
-  ``fit(threads=k)`` (default 1), which sets it for the duration of the fit and restores it.
+- **Threads**: torch's global thread count is never changed at import. Each call of a policy
+  (fit, act, mean, sample, jacobian) runs with ``policy.threads`` intra-op threads (default 1)
+  and restores torch's setting afterwards; ``threads=None`` leaves torch's setting alone. One
+  thread, because a batch of 25 through a 64-wide MLP has nothing to parallelise, and on a busy
+  2-core machine (e.g. ``pytest -n 2``) 2 threads measured 5-25x slower for a fit and 20x slower
+  for ``act`` on 1350 observations.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Sequence
@@ -204,6 +209,20 @@ def _adam(net: _Net, lr: float, weight_decay: float) -> torch.optim.Adam:
         return torch.optim.Adam(groups, lr=lr)
 
 
+@contextlib.contextmanager
+def _torch_threads(n: int | None):
+    """Run the block with ``n`` torch intra-op threads (None: as set), then restore."""
+    previous = torch.get_num_threads()
+    if n is None or n == previous:
+        yield
+        return
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
 def _torch_generator(rng: np.random.Generator) -> torch.Generator:
     return torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
 
@@ -225,11 +244,15 @@ class GaussianMLPPolicy:
     action_low, action_high:
         Optional (act_dim,) control limits (or scalars); used only to clip what :meth:`act` and
         :meth:`sample` return. The fit, :meth:`mean` and :meth:`jacobian` are unclipped.
+    threads:
+        torch intra-op threads for this policy's calls (set per call, then restored); None
+        leaves torch's global setting. A runtime setting: not part of :meth:`config`.
 
     Attributes
     ----------
     var: (m,) policy variance, control units^2; ones until the first fit.
     normalized: whether the observation normalisation has been computed (by a fit).
+    threads: as the parameter; may be reassigned.
 
     Examples
     --------
@@ -245,12 +268,13 @@ class GaussianMLPPolicy:
 
     def __init__(self, obs_dim: int, act_dim: int, *, hidden: Sequence[int] = (64, 64),
                  activation: str = "relu", seed: int | None = None, action_low=None,
-                 action_high=None):
+                 action_high=None, threads: int | None = 1):
         self.obs_dim = _check_int("obs_dim", obs_dim, minimum=1)
         self.act_dim = _check_int("act_dim", act_dim, minimum=1)
         self.hidden = _check_hidden(hidden)
         self.activation = _check_activation(activation)
         self.action_low, self.action_high = _check_limits(action_low, action_high, self.act_dim)
+        self.threads = None if threads is None else _check_int("threads", threads, minimum=1)
         self._rng = np.random.default_rng(_check_seed("seed", seed))
         self._net = _Net(self.obs_dim, self.act_dim, self.hidden, self.activation,
                          _torch_generator(self._rng))
@@ -276,7 +300,7 @@ class GaussianMLPPolicy:
             iterations: int = 2000, batch_size: int = 25, lr: float = 1e-3,
             weight_decay: float = 5e-3, seed: int | None = None,
             weights: np.ndarray | None = None, renormalize: bool = False,
-            threads: int | None = 1) -> dict[str, Any]:
+            threads: int | None = None) -> dict[str, Any]:
         """Precision-weighted regression of the mean onto the controllers (the S-step).
 
         Minimises, by minibatch Adam from the current weights,
@@ -298,9 +322,8 @@ class GaussianMLPPolicy:
         weights: (N,) sample weights >= 0, not all zero (None: ones).
         renormalize: recompute the observation normalisation from ``obs`` even when it exists
             (the first layer is rewritten so that the network's function is unchanged).
-        threads: torch intra-op threads during this fit (restored afterwards); None leaves
-            torch's setting. Default 1: a batch of 25 through a 64-wide MLP has nothing to
-            parallelise, and on a busy 2-core machine 2 threads measured 5-25x slower.
+        threads: torch intra-op threads for this fit (restored afterwards); None: the
+            policy's ``threads``.
 
         Returns
         -------
@@ -332,8 +355,7 @@ class GaussianMLPPolicy:
         lr = check_positive("lr", lr)
         weight_decay = check_positive("weight_decay", weight_decay, allow_zero=True)
         seed = _check_seed("seed", seed)
-        if threads is not None:
-            threads = _check_int("threads", threads, minimum=1)
+        threads = self.threads if threads is None else _check_int("threads", threads, minimum=1)
         if not isinstance(renormalize, (bool, np.bool_)):
             raise ValueError(f"renormalize must be a bool, got {renormalize!r}")
         var = policy_variance(precision, weights)  # before any change: raises on zero precision
@@ -341,23 +363,17 @@ class GaussianMLPPolicy:
         start = time.perf_counter()
         rng = self._rng if seed is None else np.random.default_rng(seed)
         gen = _torch_generator(rng)
-        previous_threads = torch.get_num_threads()
-        set_threads = threads is not None and threads != previous_threads
-        if set_threads:
-            torch.set_num_threads(threads)
         saved = ({k: v.clone() for k, v in self._net.state_dict().items()}, self.normalized)
         try:
-            if not self.normalized or renormalize:
-                self._set_normalisation(obs, preserve=self.normalized)
-            info = self._adam(obs, u_target, precision, weights, iterations,
-                              min(batch_size, N), lr, weight_decay, gen)
+            with _torch_threads(threads):
+                if not self.normalized or renormalize:
+                    self._set_normalisation(obs, preserve=self.normalized)
+                info = self._adam(obs, u_target, precision, weights, iterations,
+                                  min(batch_size, N), lr, weight_decay, gen)
         except FloatingPointError:
             self._net.load_state_dict(saved[0])  # a diverged fit leaves the policy as it was
             self.normalized = saved[1]
             raise
-        finally:
-            if set_threads:
-                torch.set_num_threads(previous_threads)
         self.var = var
         info.update(iterations=iterations, batch_size=min(batch_size, N), n_samples=N,
                     wall_s=time.perf_counter() - start)
@@ -435,7 +451,7 @@ class GaussianMLPPolicy:
         """Unclipped mean ``mu(o)``: (B, m) for obs (B, obs_dim), (m,) for (obs_dim,); float64,
         control units (the quantity the fit and :meth:`jacobian` refer to)."""
         o, single = self._rows("obs", obs)
-        with torch.no_grad():
+        with torch.no_grad(), _torch_threads(self.threads):
             mu = self._net(o).numpy()
         return mu[0] if single else mu
 
@@ -458,7 +474,8 @@ class GaussianMLPPolicy:
         (B, m, obs_dim) for obs (B, obs_dim), (m, obs_dim) for (obs_dim,); control units per
         observation unit (the normalisation is included)."""
         o, single = self._rows("obs", obs)
-        J = torch.func.vmap(torch.func.jacrev(self._net))(o).detach().numpy()
+        with _torch_threads(self.threads):
+            J = torch.func.vmap(torch.func.jacrev(self._net))(o).detach().numpy()
         return J[0] if single else J
 
     # -- files -----------------------------------------------------------------------------------

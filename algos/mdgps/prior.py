@@ -12,7 +12,7 @@ The same class serves the dynamics prior (rows ``[x_t, u_t, x_{t+1}]``) and the 
 (rows ``[x_t, u_pol_t]``); it knows only rows of a matrix.
 
 Cost: EM on N points of d dimensions with K full-covariance components is O(N K d^2) per
-iteration (about 0.6 s at N = 9000, d = 96, K = 20 on one core here), so :meth:`GMMPrior.update`
+iteration (about 1.5 s at N = 9000, d = 180, K = 20 on one core here: docs FACTS), so :meth:`GMMPrior.update`
 warm-starts EM from the previous fit whenever K is unchanged (a few iterations then suffice)
 and caps the iterations at ``max_iter``.
 """
@@ -34,8 +34,8 @@ _POOLS = None
 def _limit_threads(threads: int | None):
     """Context that holds the BLAS and OpenMP pools (numpy, scipy, scikit-learn) at ``threads``
     (None: as they are). The matrices here are small (d <= a few hundred, batches of them):
-    on the 2-core reference machine multi-threaded OpenBLAS ran these fits 10-50x slower than
-    one thread (see the ``threads`` option of :class:`GMMPrior`)."""
+    on the 2-core reference machine, busy (load average 4-6), two OpenBLAS threads ran these
+    fits 4-15x slower than one (see the ``threads`` option of :class:`GMMPrior`)."""
     global _POOLS
     if threads is None:
         import contextlib
@@ -91,8 +91,8 @@ class GMMPrior:
         EM's convergence threshold on the change of the mean log-likelihood per point.
     threads : int >= 1 or None
         BLAS/OpenMP threads while fitting and evaluating (None: leave the pools as they are).
-        Default 1: with K components of d <= a few hundred dimensions, one thread was 10-50x
-        faster than two on the 2-core reference machine.
+        Default 1: with K components of d <= a few hundred dimensions, one thread was 4-15x
+        faster than two on the busy 2-core reference machine.
 
     Attributes (after the first :meth:`update`)
     ----------
@@ -153,6 +153,7 @@ class GMMPrior:
 
     @property
     def fitted(self) -> bool:
+        """Whether a mixture has been fitted (:meth:`eval` works)."""
         return self._gmm is not None
 
     def update(self, points: np.ndarray, n_trajectories: int, *, replace: bool = False) -> None:
@@ -228,7 +229,7 @@ class GMMPrior:
         self.n_components, self.n_iter = K, int(gmm.n_iter_)
         self.converged, self.warm_started = bool(gmm.converged_), warm
         self.weights = gmm.weights_.copy()
-        self.means = center + gmm.means_
+        self.means = center + scale * gmm.means_
         self.covariances = gmm.covariances_ * s2
         self._precisions = gmm.precisions_ / s2
 

@@ -38,7 +38,8 @@ class MDGPSSettings(Settings):
         Sample from the network (with its variance) after iteration 0 instead of from the
         local controllers (off-policy, the default).
     kl_step : float > 0
-        epsilon, the KL bound of the C-step as a mean per time step, before the step multiplier.
+        epsilon, the KL bound of the C-step as a mean per time step, before the step multiplier
+        (0.2 suits the pendulum at 100 Hz; cbfinn/gps used 1.0 on SUPERball at 10 Hz).
     min_step_mult, max_step_mult : float > 0
         Bounds of the per-condition step multiplier adapted by Montgomery & Levine's rule.
     init : "ilqr" | "rrt" | "sst" | "modelfree"
@@ -64,6 +65,11 @@ class MDGPSSettings(Settings):
         Adam steps and minibatch size of each S-step.
     lr, weight_decay : float
         Adam's learning rate (> 0) and weight decay (>= 0).
+    time_input : bool
+        Give the network the time step as an input (``t / T``) next to the observation: the
+        policy then tracks a time-indexed behaviour (thesis 4.4.1: "a global policy that tracks
+        an input trajectory"), and ``predict`` keeps the time index in SB3's ``state``. False
+        (default): a memoryless policy of the observation alone (locomotion that keeps going).
     policy_linearization : "jacobian" | "regression"
         How the network is linearised for the C-step (see ``MDGPS._linearize_policy``).
     dual_variables : bool
@@ -78,7 +84,7 @@ class MDGPSSettings(Settings):
     samples_per_condition: Any = 5
     variant: Any = "mdgps"
     on_policy: Any = False
-    kl_step: Any = 1.0
+    kl_step: Any = 0.2
     min_step_mult: Any = 0.01
     max_step_mult: Any = 10.0
     init: Any = "ilqr"
@@ -96,6 +102,7 @@ class MDGPSSettings(Settings):
     batch_size: Any = 25
     lr: Any = 1e-3
     weight_decay: Any = 5e-3
+    time_input: Any = False
     policy_linearization: Any = "jacobian"
     dual_variables: Any = False
     dual_alpha: Any = 0.1
@@ -110,7 +117,7 @@ class MDGPSSettings(Settings):
             put(self, name, check_int(name, getattr(self, name), 1))
         put(self, "variant", check_choice("variant", self.variant, VARIANTS))
         put(self, "init", check_choice("init", self.init, INITS))
-        for name in ("on_policy", "dual_variables"):
+        for name in ("on_policy", "dual_variables", "time_input"):
             put(self, name, check_bool(name, getattr(self, name)))
         for name in ("kl_step", "min_step_mult", "max_step_mult", "init_var", "prior_strength",
                      "lr", "dual_alpha"):

@@ -215,7 +215,9 @@ def c_step(info: TrajInfo, ref: tuple, epsilon: float, *, eta: float = 1.0,
     eta = float(np.clip(eta, lo_b, hi_b))
     lo, hi = lo_b, hi_b  # eta bracket: KL(lo) > target >= KL(hi)
     best = None  # the feasible solution whose KL is nearest the target from below (or any)
-    for it in range(1, max_iter + 1):
+    tried = 0
+    for _ in range(max_iter):
+        tried += 1
         sol, bad_t = _solve(info, ref, eta)
         if sol is None:  # Q_uu not positive definite: the cost term dominates, raise eta
             if eta >= hi_b:
@@ -245,4 +247,4 @@ def c_step(info: TrajInfo, ref: tuple, epsilon: float, *, eta: float = 1.0,
                          "positive definite Q_uu")
     (K, k, cov), eta, kl = best
     ctrl = LinearGaussianController(K, k, info.x_ref, info.u_ref, cov)
-    return CStepResult(ctrl, float(eta), kl, it)
+    return CStepResult(ctrl, float(eta), kl, tried)

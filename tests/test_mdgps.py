@@ -1,0 +1,166 @@
+"""MDGPS end to end on the pendulum: the SB3 contract (learn / predict / save / load,
+evaluate_policy, callbacks), honest transition counts, checkpoints, and files that are refused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import gymnasium
+import numpy as np
+import pytest
+
+import gpslab  # noqa: F401
+from gpslab.algos import MDGPS
+from gpslab.serialization import PolicyFileError
+
+T = 60
+
+
+def make_env(horizon: int = T):
+    return gymnasium.make("gpslab/Pendulum-track-state-v0", cost="time_varying", horizon=horizon,
+                          max_torque=5.0)
+
+
+CONDS = np.array([[np.pi / 2 - 0.2, 0.0], [np.pi / 2 + 0.2, 0.0]])
+SMALL = dict(iterations=2, samples_per_condition=3, policy_iterations=100, hidden=(16,),
+             init="modelfree", min_samples_per_cluster=10)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    env = make_env()
+    seen = {"rows": 0}
+    raw = env.unwrapped.step_state
+
+    def step_state(x, u):
+        seen["rows"] += np.atleast_2d(x).shape[0]
+        return raw(x, u)
+
+    env.unwrapped.step_state = step_state
+    ckpt = tmp_path_factory.mktemp("mdgps") / "ckpt.safetensors"
+    model = MDGPS(env, CONDS, seed=0, checkpoint=ckpt, **SMALL).learn()
+    return env, model, seen, ckpt
+
+
+def test_history_logs_what_the_issue_asks(trained):
+    _, model, _, _ = trained
+    assert len(model.history) == 2
+    for h in model.history:
+        assert len(h["cost"]) == len(h["kl"]) == len(h["eta"]) == len(h["step_mult"]) == 2
+        for key in ("policy_loss", "num_timesteps", "sampling_s", "dynamics_s", "c_step_s",
+                    "s_step_s"):
+            assert key in h
+        # the C-step met its KL target (mean per step within 10 %) or sat below it
+        for kl, mult in zip(h["kl"], h["step_mult"]):
+            assert kl <= 1.1 * model.settings.kl_step * max(mult, 1e-12) * 1.0001
+
+
+def test_num_timesteps_is_the_sampled_transitions(trained):
+    env, model, seen, _ = trained
+    # model-free: every transition is a sampled rollout (2 iterations x 2 conditions x 3 x T);
+    # the pendulum's compiled rollouts bypass step_state, so the independent count is the
+    # samples' shape, and no step_state row was spent elsewhere
+    assert model.num_timesteps == 2 * 2 * 3 * T
+    assert seen["rows"] == 0 or seen["rows"] == model.num_timesteps
+
+
+def test_predict_runs_the_network_alone_batched(trained):
+    env, model, _, _ = trained
+    obs = np.stack([env.unwrapped.observation(np.array([a, 0.3])) for a in (0.5, 1.5, 2.5)])
+    a, state = model.predict(obs)
+    assert a.shape == (3, 1) and state is None and np.all(np.abs(a) <= 5.0)
+    np.testing.assert_allclose(a[:, 0], [model.predict(o)[0][0] for o in obs], atol=1e-6)
+    with pytest.raises(ValueError, match="observation"):
+        model.predict(np.zeros(5))
+
+
+def test_evaluate_policy_and_callbacks():
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    class Stop(BaseCallback):
+        def _on_step(self) -> bool:
+            return self.n_calls < 1
+
+    model = MDGPS(make_env(), CONDS, seed=1, **{**SMALL, "iterations": 3})
+    model.learn(callback=Stop())
+    assert len(model.history) == 1  # the callback stopped after the first iteration
+    mean, _ = evaluate_policy(model, make_env(), n_eval_episodes=2)
+    assert np.isfinite(mean)
+
+
+def test_seed_reproduces_the_run():
+    a = MDGPS(make_env(), CONDS, seed=5, **{**SMALL, "iterations": 1}).learn()
+    b = MDGPS(make_env(), CONDS, seed=5, **{**SMALL, "iterations": 1}).learn()
+    c = MDGPS(make_env(), CONDS, seed=6, **{**SMALL, "iterations": 1}).learn()
+    obs = np.array([[0.0, 1.0, 0.5]])
+    assert a.predict(obs)[0] == b.predict(obs)[0]
+    assert a.history[0]["cost"] == b.history[0]["cost"] != c.history[0]["cost"]
+
+
+def test_checkpoint_and_save_load_in_a_fresh_process(trained, tmp_path):
+    env, model, _, ckpt = trained
+    assert ckpt.exists()  # written after every iteration
+    path = model.save(tmp_path / "policy")
+    obs = np.array([[np.cos(a), np.sin(a), 0.2] for a in np.linspace(0, 6, 7)])
+    np.save(tmp_path / "obs.npy", obs)
+    expected, _ = model.predict(obs)
+    code = textwrap.dedent(f"""
+        import json, numpy as np
+        from gpslab.algos import MDGPS
+        m = MDGPS.load({str(path)!r})
+        a, _ = m.predict(np.load({str(tmp_path / 'obs.npy')!r}))
+        print(json.dumps(dict(a=a.tolist(), n=len(m.history), env=m.env_id)))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    np.testing.assert_array_equal(np.array(got["a"], dtype=np.float32), expected)
+    assert got["n"] == 2 and got["env"] == "gpslab/Pendulum-track-state-v0"
+    loaded = MDGPS.load(ckpt, env=make_env())  # the checkpoint is a policy file too
+    np.testing.assert_array_equal(loaded.predict(obs)[0], expected)
+
+
+def test_truncated_or_edited_files_are_refused(trained, tmp_path):
+    from safetensors.numpy import load_file, save_file
+
+    _, model, _, _ = trained
+    path = model.save(tmp_path / "policy")
+    data = path.read_bytes()
+    (tmp_path / "cut.safetensors").write_bytes(data[: len(data) // 2])
+    with pytest.raises(PolicyFileError):
+        MDGPS.load(tmp_path / "cut.safetensors")
+    # a weight of the wrong shape under the right name
+    from safetensors import safe_open
+
+    with safe_open(str(path), "numpy") as f:
+        meta = f.metadata()
+    arrays = load_file(str(path))
+    name = next(k for k in arrays if k.startswith("policy.") and arrays[k].ndim == 2)
+    arrays[name] = arrays[name][:, :-1].copy()
+    save_file(arrays, str(tmp_path / "edited.safetensors"), metadata=meta)
+    with pytest.raises(PolicyFileError, match=name.split(".")[-1].split("_")[0]):
+        MDGPS.load(tmp_path / "edited.safetensors")
+
+
+def test_trajopt_variant_improves_the_cost_without_a_network():
+    model = MDGPS(make_env(), CONDS, seed=0, **{**SMALL, "variant": "trajopt", "iterations": 6})
+    model.learn()
+    costs = [h["cost_mean"] for h in model.history]
+    # sampled (real) costs fall every iteration: the fitted dynamics and the KL-bounded steps
+    # predict the real system well enough
+    assert np.all(np.diff(costs) < 0) and costs[-1] < 0.8 * costs[0]
+    assert "policy_loss" not in model.history[-1]
+
+
+def test_bad_settings_and_conditions_are_named():
+    with pytest.raises(ValueError, match="kl_step"):
+        MDGPS(make_env(), CONDS, kl_step=-1)
+    with pytest.raises(ValueError, match="conditions"):
+        MDGPS(make_env(), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="on_policy"):
+        MDGPS(make_env(), CONDS, variant="trajopt", on_policy=True)
