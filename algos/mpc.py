@@ -6,7 +6,7 @@ Example (Gymnasium's ``Pendulum-v1`` through its registered adapter)::
     from gpslab.algos.adapters import make_adapter
 
     sim = make_adapter("Pendulum-v1")          # the env, its own step, its reward as the cost
-    model = MPC(sim, horizon=40, iterations_per_step=2, terminal="lqr")
+    model = MPC(sim, horizon=30, iterations_per_step=3, terminal="lqr", lqr_start=True)
     env = sim.env
     obs, _ = env.reset(seed=0)
     state, start = None, True

@@ -25,7 +25,7 @@ __all__ = ["CONFIGS", "evaluate", "full_horizon_return", "main", "run_episode"]
 CONFIGS: dict[str, dict] = {
     "Pendulum-v1": dict(horizon=30, iterations_per_step=3, terminal="lqr", lqr_start=True),
     "dm_control/pendulum-swingup-v0": dict(horizon=60, iterations_per_step=2),
-    "InvertedPendulum-v5": dict(horizon=15, iterations_per_step=1, first_iterations=5),
+    "InvertedPendulum-v5": dict(horizon=25, iterations_per_step=2),
 }
 
 

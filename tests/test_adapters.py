@@ -119,3 +119,74 @@ def test_ilqr_swings_pendulum_v1_up_with_a_longer_horizon():
     assert np.abs(th).min() < 0.1  # it pumps energy in and gets over the top
     assert model.cost < 0.7 * model.cost_init
     assert np.abs(model.u_bar).max() <= 2.0
+
+
+# -- registered adapters and files of adapter-trained models --------------------------------------
+def test_registered_adapters_are_made_in_one_call():
+    from gpslab.algos.adapters import ADAPTERS, MujocoAdapter, make_adapter
+
+    sim = make_adapter("Pendulum-v1")
+    assert isinstance(sim, SimulatorAdapter) and sim.adapter_id == "Pendulum-v1"
+    obs, _ = sim.env.reset(seed=2)
+    np.testing.assert_allclose(sim.state_from_observation(obs), [
+        np.arctan2(np.sin(sim.get_state()[0]), np.cos(sim.get_state()[0])), sim.get_state()[1]],
+        atol=1e-6)  # float32 observation
+    # the recipe's cost is Pendulum-v1's reward: the env's own rewards along a rollout
+    x, u = sim.get_state(), np.array([0.7])
+    _, r, *_ = sim.env.step(u)
+    assert sim.cost.running(x[None], u[None], np.zeros(1))[0] == pytest.approx(-r, rel=1e-12)
+    ip = make_adapter(gymnasium.make("InvertedPendulum-v5"))
+    assert isinstance(ip, MujocoAdapter) and ip.adapter_id == "InvertedPendulum-v5"
+    plain = make_adapter(gymnasium.make("InvertedDoublePendulum-v5"))  # MuJoCo, unregistered
+    assert isinstance(plain, MujocoAdapter) and plain.adapter_id is None
+    assert sorted(ADAPTERS) == ["InvertedPendulum-v5", "Pendulum-v1",
+                                "dm_control/pendulum-swingup-v0"]
+    with pytest.raises(ValueError, match="registered"):
+        make_adapter(gymnasium.make("MountainCarContinuous-v0"))
+    with pytest.raises(ValueError, match="env_id must be one of"):
+        make_adapter("CartPole-v1")
+    with pytest.raises(ValueError, match="kwargs"):
+        make_adapter(gymnasium.make("Pendulum-v1"), g=9.81)
+
+
+def test_adapter_trained_ilqr_file_in_a_fresh_process(tmp_path):
+    """ILQR.load without env cannot map observations and says env= is needed; with the
+    registered adapter it acts exactly as the model that was saved."""
+    import json
+    import subprocess
+    import sys
+
+    from gpslab.algos.adapters import make_adapter
+
+    sim = make_adapter("Pendulum-v1")
+    sim.reset(seed=0)
+    x0 = np.array([np.pi, 0.0])
+    model = ILQR(sim, horizon=40, x0=x0, init="constant", init_value=1.0, max_iter=10).learn()
+    path = model.save(tmp_path / "ilqr_pendulum_v1")
+    obs = np.array([[np.cos(a), np.sin(a), w] for a, w in ((3.0, 0.1), (0.5, -1.0))])
+    state = np.array([0, 7])
+    want, _ = model.predict(obs, state=state)
+    code = f"""
+import json, warnings, numpy as np
+from gpslab.algos import ILQR
+from gpslab.algos.adapters import make_adapter
+obs = np.array({obs.tolist()}); state = np.array([0, 7])
+with warnings.catch_warnings(record=True) as w:
+    warnings.simplefilter("always")
+    bare = ILQR.load({str(path)!r})
+try:
+    bare.predict(obs, state=state)
+    err = None
+except ValueError as exc:
+    err = str(exc)
+with_env = ILQR.load({str(path)!r}, env=make_adapter("Pendulum-v1"))
+a, _ = with_env.predict(obs, state=state)
+print(json.dumps(dict(err=err, warned=[str(x.message) for x in w], actions=a.tolist())))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr[-3000:]
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert got["err"] is not None and "env=" in got["err"]
+    assert any("Pendulum-v1" in m and "env=" in m for m in got["warned"])
+    np.testing.assert_array_equal(np.array(got["actions"]), want)

@@ -40,7 +40,7 @@ def _python_blocks(doc):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("doc", ["README.md", "docs/ilqr.md", "docs/planners.md",
+@pytest.mark.parametrize("doc", ["README.md", "docs/ilqr.md", "docs/planners.md", "docs/mdgps.md",
                                  "docs/superball.md"])
 def test_documented_examples_run(doc, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # examples write their files (policies, videos) here

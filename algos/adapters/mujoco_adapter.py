@@ -183,7 +183,8 @@ class MujocoAdapter:
         self.nthread = int(nthread)
         self._pool = [copy.copy(self._data) for _ in range(max(1, self.nthread))]
         self._rollout = mj_rollout.Rollout(nthread=self.nthread)
-        self._models: list = []
+        self._bufs: dict[int, tuple] = {}
+        self._t_end = self.n_substeps * float(self.model.opt.timestep)
 
     # -- construction helpers ---------------------------------------------------------------------
     @staticmethod
@@ -292,38 +293,45 @@ class MujocoAdapter:
             self._owner.task.random.seed(int(seed))
         return self.env.reset()
 
+    def _buffers(self, B: int):
+        """Rollout input/output arrays for a batch of B rows, made once per batch size (a
+        planner calls with a few sizes, thousands of times)."""
+        buf = self._bufs.get(B)
+        if buf is None:
+            full = np.zeros((B, self._full_dim))  # column 0, the time, stays 0
+            ctrl = np.empty((B, self.n_substeps, self.action_dim))
+            out = np.empty((B, self.n_substeps, self._full_dim))
+            buf = (full, ctrl, out, np.empty((B, self.n_substeps, 0)), [self.model] * B)
+            if len(self._bufs) < 64:
+                self._bufs[B] = buf
+        return buf
+
     def step_state(self, x, u) -> np.ndarray:
         """Batched transition (B, n), (B, m) -> (B, n) through ``mujoco.rollout`` on the private
         pool: ``n_substeps`` MuJoCo steps with the (clipped) control held. A row whose
         integration fails (MuJoCo's divergence reset) comes back NaN."""
         x = np.asarray(x, dtype=float)
         single = x.ndim == 1
-        x2 = np.atleast_2d(x)
-        B, n = x2.shape
-        if n != self.state_dim:
+        x2 = x.reshape(1, -1) if single else x
+        if x2.ndim != 2 or x2.shape[1] != self.state_dim:
             raise ValueError(f"x must have {self.state_dim} columns, got shape {x.shape}")
-        u2 = np.clip(np.asarray(u, dtype=float).reshape(B, self.action_dim),
-                     self.action_low, self.action_high)
-        full = np.zeros((B, self._full_dim))  # time 0: the dynamics do not depend on it
+        B = x2.shape[0]
+        u2 = np.asarray(u, dtype=float).reshape(B, self.action_dim)
+        full, ctrl, out, sensordata, models = self._buffers(B)
         full[:, 1:] = x2
-        ctrl = np.ascontiguousarray(np.broadcast_to(u2[:, None, :],
-                                                    (B, self.n_substeps, self.action_dim)))
-        out = np.empty((B, self.n_substeps, self._full_dim))
-        if len(self._models) < B:
-            self._models = [self.model] * max(B, 2 * len(self._models))
-        self._rollout.rollout(self._models[:B], self._pool, full, ctrl, skip_checks=True,
-                              nstep=self.n_substeps, state=out,
-                              sensordata=np.empty((B, self.n_substeps, 0)))
-        y = out[:, -1, 1:]
+        # MuJoCo clamps controls to ctrlrange itself; clipping here keeps the two in step
+        np.minimum(np.maximum(u2[:, None, :], self.action_low), self.action_high, out=ctrl)
+        self._rollout.rollout(models, self._pool, full, ctrl, skip_checks=True,
+                              nstep=self.n_substeps, state=out, sensordata=sensordata)
+        y = out[:, -1, 1:].copy()
         # MuJoCo resets a simulation whose state is NaN or beyond mjMAXVAL (1e10) at the start of
         # its next step and goes on (its clock restarts): such rows are NaN here
         with np.errstate(invalid="ignore"):
-            bad = (np.abs(out[:, -1, 0] - self.n_substeps * self.model.opt.timestep) > 1e-9) \
-                | ~np.all(np.abs(x2) <= _MAXVAL, axis=1) | ~np.all(np.abs(y) <= _MAXVAL, axis=1)
-        if bad.any():
-            y = y.copy()
-            y[bad] = np.nan
-        return y[0] if single else np.ascontiguousarray(y)
+            ok = (np.abs(out[:, -1, 0] - self._t_end) <= 1e-9) \
+                & (np.abs(x2).max(axis=1) <= _MAXVAL) & (np.abs(y).max(axis=1) <= _MAXVAL)
+        if not ok.all():
+            y[~ok] = np.nan
+        return y[0] if single else y
 
     def state_difference(self, x1, x0) -> np.ndarray:
         """``x1 - x0`` with the unlimited hinge angles wrapped to [-pi, pi)."""
