@@ -32,6 +32,22 @@ def _c(a) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=float)
 
 
+class _Sizes:
+    """T, n, m of a record holding ``x_ref`` (T+1, n) and ``u_ref`` (T, m)."""
+
+    @property
+    def horizon(self) -> int:
+        return self.u_ref.shape[0]
+
+    @property
+    def state_dim(self) -> int:
+        return self.x_ref.shape[1]
+
+    @property
+    def action_dim(self) -> int:
+        return self.u_ref.shape[1]
+
+
 #: field -> shape key (T steps, n states, m controls; "T1" = T + 1)
 _LQ_SHAPES = (("x_ref", "T1n"), ("u_ref", "Tm"), ("fx", "Tnn"), ("fu", "Tnm"), ("lx", "Tn"),
               ("lu", "Tm"), ("lxx", "Tnn"), ("luu", "Tmm"), ("lux", "Tmn"), ("vx", "n"),
@@ -40,7 +56,7 @@ _LQ_SHAPES = (("x_ref", "T1n"), ("u_ref", "Tm"), ("fx", "Tnn"), ("fu", "Tnm"), (
 
 
 @dataclasses.dataclass(eq=False)
-class LQApproximation:
+class LQApproximation(_Sizes):
     """Linear dynamics and quadratic cost along a reference trajectory (crocoddyl's action
     data, as arrays over the horizon). Shapes: T steps, n states, m controls.
 
@@ -97,18 +113,6 @@ class LQApproximation:
         object.__setattr__(self, "l_final", float(self.l_final))
 
     @property
-    def horizon(self) -> int:
-        return self.u_ref.shape[0]
-
-    @property
-    def state_dim(self) -> int:
-        return self.x_ref.shape[1]
-
-    @property
-    def action_dim(self) -> int:
-        return self.u_ref.shape[1]
-
-    @property
     def second_order(self) -> bool:
         """Whether the DDP terms are present."""
         return self.fxx is not None
@@ -118,7 +122,7 @@ class LQApproximation:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class LinearGaussianController:
+class LinearGaussianController(_Sizes):
     """Time-varying linear-Gaussian controller ``u_t ~ N(u_ref_t + k_t + K_t dx_t, cov_t)``.
 
     ``dx_t = x_t (-) x_ref_t`` (pass the simulator's ``state_difference`` to :meth:`act`).
@@ -181,19 +185,6 @@ class LinearGaussianController:
                         ("chol", None), ("inv_cov", None)):
             object.__setattr__(self, name, v)
         return self
-
-    # -- sizes ----------------------------------------------------------------------------------
-    @property
-    def horizon(self) -> int:
-        return self.u_ref.shape[0]
-
-    @property
-    def state_dim(self) -> int:
-        return self.x_ref.shape[1]
-
-    @property
-    def action_dim(self) -> int:
-        return self.u_ref.shape[1]
 
     @property
     def stochastic(self) -> bool:

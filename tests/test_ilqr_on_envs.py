@@ -13,22 +13,10 @@ import pytest  # noqa: E402
 
 import gpslab  # noqa: E402,F401
 from gpslab.algos import ILQR  # noqa: E402
+from conftest import count_step_state_rows  # noqa: E402  (tests/ is on sys.path)
 
 SB = "gpslab/SUPERball-MJCF-v0"
 T_SB = 4  # 0.4 s: short enough for a test, long enough for the controls to matter
-
-
-def count_step_state_rows(sim):
-    """Wrap ``sim.step_state`` (the raw simulator's) and return a dict with the rows seen."""
-    seen = {"rows": 0}
-    raw = sim.step_state
-
-    def step_state(x, u):
-        seen["rows"] += np.atleast_2d(x).shape[0]
-        return raw(x, u)
-
-    sim.step_state = step_state
-    return seen
 
 
 @pytest.fixture(scope="module")

@@ -528,17 +528,9 @@ def test_settings_module_is_light():
 
 
 @pytest.mark.parametrize("backend", ["ompl", "numpy"])
-def test_plan_counts_its_transitions(backend):
+def test_plan_counts_its_transitions(backend, step_state_counter):
     env = pendulum()
-    sim = env.unwrapped
-    seen = {"rows": 0}
-    raw = sim.step_state
-
-    def step_state(x, u):
-        seen["rows"] += np.atleast_2d(x).shape[0]
-        return raw(x, u)
-
-    sim.step_state = step_state
+    seen = step_state_counter(env.unwrapped)
     traj = plan(env, "rrt", backend=backend, seed=0)
     # tree growth goes through step_state; the replay of the plan runs on the compiled step
     assert traj.info["transitions"] == seen["rows"] + traj.horizon
