@@ -65,7 +65,7 @@ class MPCSettings(Settings):
         from the current state at every step, and start the plan from its controls when its
         window cost is lower than that of the shifted plan (or the ``init`` controls). iLQR
         started from controls that let the system fall stays in that basin (Pendulum-v1 from
-        10 degrees off upright: -125 from zeros); the LQR start finds the hold.
+        8 degrees off upright: return -125 from zeros, -0.2 with the LQR start).
     goal : list of n floats or None
         Goal state of ``terminal="lqr"`` and ``lqr_start``; None: the simulator's ``goal``.
     goal_control : list of m floats or None

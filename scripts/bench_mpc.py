@@ -58,64 +58,77 @@ def _states(name: str, rng, B: int) -> np.ndarray:
     return np.column_stack([rng.uniform(-np.pi, np.pi, B), rng.uniform(-4.0, 4.0, B)])
 
 
-def bench_transitions(repeats: int = 5, python_rows: int = 200, horizon: int = 50) -> list[dict]:
-    """Microseconds per transition, adapter vs the env's Python step (see the module doc)."""
+def _bench_env(name: str, rng, repeats: int, python_rows: int, horizon: int) -> dict:
     from gpslab.algos.adapters import make_adapter
 
-    rows = []
-    rng = np.random.default_rng(0)
-    for name in ("dm_control/pendulum-swingup-v0", "InvertedPendulum-v5", "Pendulum-v1"):
-        sim = make_adapter(name)
+    sim = make_adapter(name)
+    sim.env.reset(seed=0)
+    n, m = sim.state_dim, sim.action_dim
+    fd_rows = horizon * 2 * (n + m)  # one iLQR iteration's finite differences
+    x = _states(name, rng, fd_rows)
+    u = rng.uniform(sim.action_low, sim.action_high, (fd_rows, m))
+    xs, us = x[:python_rows], u[:python_rows]
+    row = {"env": name, "adapter": type(sim).__name__, "fd_batch": fd_rows}
+    if type(sim).__name__ != "MujocoAdapter":  # SimulatorAdapter: the env's own step per row
+        tp = _best(lambda: sim.step_state(xs, us), repeats) / python_rows
+        row["python_step_us"] = 1e6 * tp
+        return row
+    env_step = sim.env.unwrapped.step
+    py = _python_step(sim, env_step)
+    t = {"fd": np.inf, "ls": np.inf, "py": np.inf, "step_only": np.inf}
+    for _ in range(repeats):  # interleaved
+        t["fd"] = min(t["fd"], _best(lambda: sim.step_state(x, u), 1) / fd_rows)
+        t["ls"] = min(t["ls"], _best(lambda: [sim.step_state(x[:10], u[:10])
+                                              for _ in range(20)], 1) / 200)
+        # (a fresh episode first: dm_control resets itself after 1000 of its steps)
         sim.env.reset(seed=0)
-        n, m = sim.state_dim, sim.action_dim
-        fd_rows = horizon * 2 * (n + m)  # one iLQR iteration's finite differences
-        x = _states(name, rng, fd_rows)
-        u = rng.uniform(sim.action_low, sim.action_high, (fd_rows, m))
-        row = {"env": name, "adapter": type(sim).__name__, "fd_batch": fd_rows}
-        if type(sim).__name__ == "MujocoAdapter":
-            env_step = sim.env.unwrapped.step
-            py = _python_step(sim, env_step)
-            t = {"fd": np.inf, "ls": np.inf, "py": np.inf, "step_only": np.inf}
-            xs, us = x[:python_rows], u[:python_rows]
-            for _ in range(repeats):  # interleaved
-                t["fd"] = min(t["fd"], _best(lambda: sim.step_state(x, u), 1) / fd_rows)
-                t["ls"] = min(t["ls"], _best(lambda: [sim.step_state(x[:10], u[:10])
-                                                      for _ in range(20)], 1) / 200)
-                # (a fresh episode first: dm_control resets itself after 1000 of its steps)
-                sim.env.reset(seed=0)
-                t["py"] = min(t["py"], _best(lambda: py(xs, us), 1) / python_rows)
-                sim.env.reset(seed=0)
-                sim.set_state(x[0])
-                t["step_only"] = min(t["step_only"], _best(
-                    lambda: [env_step(us[i]) for i in range(python_rows)], 1) / python_rows)
-            sim.env.reset(seed=0)
-            np.testing.assert_allclose(sim.step_state(xs, us), py(xs, us), atol=1e-10)
-            row.update({"adapter_fd_us": 1e6 * t["fd"], "adapter_10_us": 1e6 * t["ls"],
-                        "python_step_us": 1e6 * t["py"], "env_step_only_us": 1e6 * t["step_only"],
-                        "ratio_fd": t["py"] / t["fd"], "ratio_10": t["py"] / t["ls"]})
-        else:  # SimulatorAdapter: its step_state is the env's own step, row by row
-            xs, us = x[:python_rows], u[:python_rows]
-            tp = _best(lambda: sim.step_state(xs, us), repeats) / python_rows
-            row.update({"python_step_us": 1e6 * tp})
-        rows.append(row)
-    return rows
+        t["py"] = min(t["py"], _best(lambda: py(xs, us), 1) / python_rows)
+        sim.env.reset(seed=0)
+        sim.set_state(x[0])
+        t["step_only"] = min(t["step_only"], _best(
+            lambda: [env_step(us[i]) for i in range(python_rows)], 1) / python_rows)
+    sim.env.reset(seed=0)
+    np.testing.assert_allclose(sim.step_state(xs, us), py(xs, us), atol=1e-10)
+    row.update({"adapter_fd_us": 1e6 * t["fd"], "adapter_10_us": 1e6 * t["ls"],
+                "python_step_us": 1e6 * t["py"], "env_step_only_us": 1e6 * t["step_only"],
+                "ratio_fd": t["py"] / t["fd"], "ratio_10": t["py"] / t["ls"]})
+    return row
+
+
+def bench_transitions(repeats: int = 5, python_rows: int = 200, horizon: int = 50) -> list[dict]:
+    """Microseconds per transition, adapter vs the env's Python step (see the module doc);
+    the two are checked equal (1e-10) on the timed states before the numbers count."""
+    rng = np.random.default_rng(0)
+    return [_bench_env(name, rng, repeats, python_rows, horizon)
+            for name in ("dm_control/pendulum-swingup-v0", "InvertedPendulum-v5", "Pendulum-v1")]
 
 
 def bench_mpc_steps(steps: int = 200, seed: int = 900) -> list[dict]:
     """MPC planning time per control step on one episode of each env (settings: CONFIGS)."""
+    import gymnasium
+
+    import gpslab  # noqa: F401  (registers the gpslab/ ids)
     from gpslab.algos import MPC
     from gpslab.algos.adapters import make_adapter
     from gpslab.scripts.mpc_returns import CONFIGS, run_episode
 
-    rows = []
+    runs = []  # (name, what MPC plans on, the env stepped, settings)
     for name, cfg in CONFIGS.items():
         sim = make_adapter(name)
-        model = MPC(sim, **cfg)
-        run_episode(sim.env, model, seed, max_steps=steps)
+        runs.append((name, sim, sim.env, cfg))
+    # gpslab's own pendulum (compiled step and cost) for comparison: thesis experiment 1's task
+    own = gymnasium.make("gpslab/Pendulum-track-state-v0", cost="intermediate", horizon=240,
+                         max_torque=5.0)
+    runs.append(("gpslab/Pendulum-track-state-v0", own, own,
+                 dict(horizon=60, iterations_per_step=2)))
+    rows = []
+    for name, target, env, cfg in runs:
+        model = MPC(target, **cfg)
+        run_episode(env, model, seed, max_steps=steps)
         ms = np.asarray(model.step_ms)
         rows.append({"env": name, "steps": int(ms.size), "ms_median": float(np.median(ms)),
                      "ms_mean": float(ms.mean()), "ms_p95": float(np.percentile(ms, 95)),
-                     "first_step_ms": float(ms[0]), "control_period_ms": 1e3 * sim.dt,
+                     "first_step_ms": float(ms[0]), "control_period_ms": 1e3 * model.sim.dt,
                      "transitions_per_step": float(np.mean(model.step_transitions))})
     return rows
 

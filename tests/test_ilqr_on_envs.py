@@ -10,10 +10,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import gymnasium  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from conftest import count_step_state_rows  # noqa: E402  (tests/ is on sys.path)
 
 import gpslab  # noqa: E402,F401
 from gpslab.algos import ILQR  # noqa: E402
-from conftest import count_step_state_rows  # noqa: E402  (tests/ is on sys.path)
 
 SB = "gpslab/SUPERball-MJCF-v0"
 T_SB = 4  # 0.4 s: short enough for a test, long enough for the controls to matter

@@ -86,24 +86,14 @@ def test_near_upright_mpc_with_lqr_start_holds_where_ilqr_from_zeros_falls():
     np.testing.assert_allclose(mpc.P, P, rtol=1e-4)
 
 
-def test_transitions_are_counted_where_the_simulator_steps():
-    env, base = pendulum_v1()
-    rows = []
-
-    def step_batch(x, u):  # an independent count: rows the physics was asked for
-        rows.append(x.shape[0])
-        return base.step_state(x, u)
-
-    sim = SimulatorAdapter(env, get_state=base.get_state, set_state=base.set_state,
-                           step_batch=step_batch, reward=pendulum_v1_reward, angle_dims=[0],
-                           state_from_observation=base.state_from_observation)
-    sim.goal = np.zeros(2)
+def test_transitions_are_counted_where_the_simulator_steps(step_state_counter):
+    env, sim = pendulum_v1()
     mpc = MPC(sim, horizon=20, iterations_per_step=2, terminal="lqr", lqr_start=True)
-    rows.clear()  # the LQR setup's transitions were counted too; count from here
+    seen = step_state_counter(sim)  # from here: an independent count of the rows simulated
     n0 = mpc.num_timesteps
     episode(env, mpc, seed=3, steps=15)
-    assert mpc.num_timesteps - n0 == sum(rows) > 0
-    assert sum(mpc.step_transitions) == sum(rows)
+    assert mpc.num_timesteps - n0 == seen["rows"] > 0
+    assert sum(mpc.step_transitions) == seen["rows"]
     assert len(mpc.step_ms) == 15
 
 
@@ -256,3 +246,66 @@ def test_cli_evaluates_mpc_and_a_saved_policy(tmp_path):
                       (["algo=mpc", "algo.ilqr.armijo=2"], "algo.ilqr.armijo")):
         res = gps_train(*args, f"hydra.run.dir={tmp_path / 'bad'}")
         assert res.returncode == 2 and key in res.stderr, (args, res.stderr[-2000:])
+
+
+@pytest.mark.slow
+def test_own_env_guide_recipes_run_and_reach_what_they_say(tmp_path, monkeypatch):
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "own_env.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) == 3
+    monkeypatch.chdir(tmp_path)
+    checks = (lambda r: r > -130.0,  # Pendulum-v1 from seed 100: about -117
+              lambda r: r == 100.0,  # InvertedPendulum-v5: upright at every one of 100 steps
+              lambda r: r > 200.0)  # pendulum/swingup: upright after about 60 of 300 steps
+    for code, ok in zip(blocks, checks):
+        ns = {"__name__": "__doc_example__"}
+        exec(compile(code, "docs/own_env.md", "exec"), ns)
+        assert ok(ns["ret"]), ns["ret"]
+
+
+def test_sb3_evaluate_policy_runs_mpc_and_gets_the_episode_return():
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    env = gymnasium.make("gpslab/Pendulum-track-state-v0", cost="intermediate", horizon=80,
+                         max_torque=5.0)
+    mpc = MPC(env, horizon=30, iterations_per_step=1)
+    ret = episode(env, mpc, seed=0)[0]  # the start is deterministic (start_noise = 0)
+    with pytest.warns(UserWarning, match="Monitor"):
+        mean, _ = evaluate_policy(mpc, mpc.get_env(), n_eval_episodes=1)
+    # DummyVecEnv keeps each step's reward in a float32 buffer
+    assert mean == pytest.approx(ret, rel=1e-6)
+
+
+def test_mpc_plans_on_superball_through_predict_state():
+    env = gymnasium.make("gpslab/SUPERball-MJCF-v0", horizon=5)
+    obs, info = env.reset(seed=0)
+    mpc = MPC(env, horizon=2, iterations_per_step=1, first_iterations=1)
+    n0 = mpc.num_timesteps
+    action, state = mpc.predict_state(info["state"], episode_start=np.array([True]))
+    assert env.action_space.contains(action) and state.tolist() == [1]
+    # its env-provided Jacobians simulate: they are counted with the rollouts
+    assert mpc.num_timesteps - n0 == mpc.step_transitions[0] > 2 * 2
+    with pytest.raises(ValueError, match="full_state"):  # its default obs is not the state
+        mpc.predict(obs)
+
+
+@pytest.mark.slow
+def test_benchmark_and_returns_scripts_run(capsys):
+    from gpslab.scripts import bench_mpc, mpc_returns
+
+    # the benchmark checks adapter and Python step equal on the timed states, then prints
+    assert bench_mpc.main(["--repeats", "1", "--steps", "3"]) == 0
+    out = capsys.readouterr().out
+    for name in ("dm_control/pendulum-swingup-v0", "InvertedPendulum-v5", "Pendulum-v1",
+                 "gpslab/Pendulum-track-state-v0"):
+        assert name in out
+    assert out.count("x |") >= 4  # the ratio columns of the two MuJoCo rows
+    # the returns script scores what the closed loop here scores
+    res = mpc_returns.evaluate("Pendulum-v1", [7], max_steps=30,
+                               config=dict(horizon=10, terminal="lqr", lqr_start=True))
+    env, sim = pendulum_v1()
+    ret = episode(env, MPC(sim, horizon=10, terminal="lqr", lqr_start=True), seed=7, steps=30)[0]
+    assert res["mpc_returns"] == [ret] and res["steps"] == [30]

@@ -76,6 +76,15 @@ def test_shimmy_wrapped_dm_control_and_its_task_reward():
     env = sim.env
     obs, _ = env.reset(seed=3)
     np.testing.assert_allclose(sim.state_from_observation(obs), sim.get_state(), atol=1e-12)
+    # transitions through shimmy's step (the Gymnasium API) equal the adapter's
+    rng = np.random.default_rng(4)
+    x = np.column_stack([rng.uniform(-4, 4, 30), rng.uniform(-6, 6, 30)])
+    u = rng.uniform(-1, 1, (30, 1))
+    y = sim.step_state(x, u)
+    for xi, ui, yi in zip(x, u, y):
+        np.testing.assert_allclose(_reference_step(env.step, sim.set_state, sim.get_state, xi, ui),
+                                   yi, rtol=0, atol=1e-10)
+    env.reset(seed=3)
     # the default cost: the task's own reward of the state (dm_control rewards the state
     # after a step), checked against the rewards the env itself returns
     plain = MujocoAdapter(env)

@@ -30,10 +30,12 @@ What it does, and the traps it closes:
   (:func:`gpslab.validation.wrap_angle`); models with free or ball joints (quaternions, whose
   tangent space is smaller than qpos) are refused, as the LQ pieces difference states in R^n.
 
-Per transition, measured by ``python -m gpslab.scripts.bench_mpc`` (2-core reference VM):
-pendulum/swingup about 2-4 us batched here against about 105 us through dm_control's Python
-step; InvertedPendulum-v5 (RK4, two 20 ms steps per control period) about 15 us against about
-33 us through the env's step, most of it MuJoCo's own integration.
+Per transition, measured by ``python -m gpslab.scripts.bench_mpc`` (2-core reference VM, thread
+CPU time, one run): pendulum/swingup 1.6 us in a finite-difference batch (300 rows) and 2.9 us
+in 10-row line-search batches, against 37 us through dm_control's Python step (set_state, step,
+get_state; 27 us for the step alone): 23x and 13x. InvertedPendulum-v5 (RK4, two 20 ms MuJoCo
+steps per control period): 13 us against 27 us, 2x: there MuJoCo's own integration is most of
+the cost.
 """
 
 from __future__ import annotations
@@ -63,10 +65,12 @@ def _dm_control_env(env: Any):
         if cand is None:
             continue
         try:
-            physics, task = cand.physics, cand.task  # shimmy forwards these to its _env
+            physics = cand.physics  # shimmy forwards physics and task to its _env
+            has_task = cand.task is not None
         except AttributeError:
             continue
-        if callable(getattr(cand, "control_timestep", None)) and hasattr(physics, "model"):
+        if has_task and callable(getattr(cand, "control_timestep", None)) \
+                and hasattr(physics, "model"):
             inner = getattr(cand, "_env", cand)  # shimmy keeps the dm_control env here
             return inner if hasattr(inner, "physics") else cand
     return None
@@ -184,7 +188,15 @@ class MujocoAdapter:
         self._pool = [copy.copy(self._data) for _ in range(max(1, self.nthread))]
         self._rollout = mj_rollout.Rollout(nthread=self.nthread)
         self._bufs: dict[int, tuple] = {}
-        self._t_end = self.n_substeps * float(self.model.opt.timestep)
+        # the clock after one transition from time 0, as MuJoCo computes it (checked exactly)
+        full, ctrl, out, sd, models = self._buffers(1)
+        probe = np.empty(self.state_dim)
+        mujoco.mj_getState(self.model, self._pool[0], probe, _PHYSICS)
+        full[0, 1:] = probe
+        ctrl[:] = np.clip(0.0, self.action_low, self.action_high)
+        self._rollout.rollout(models, self._pool, full, ctrl, skip_checks=True,
+                              nstep=self.n_substeps, state=out, sensordata=sd)
+        self._t_end = float(out[0, -1, 0])
 
     # -- construction helpers ---------------------------------------------------------------------
     @staticmethod
@@ -325,11 +337,13 @@ class MujocoAdapter:
                               nstep=self.n_substeps, state=out, sensordata=sensordata)
         y = out[:, -1, 1:].copy()
         # MuJoCo resets a simulation whose state is NaN or beyond mjMAXVAL (1e10) at the start of
-        # its next step and goes on (its clock restarts): such rows are NaN here
-        with np.errstate(invalid="ignore"):
-            ok = (np.abs(out[:, -1, 0] - self._t_end) <= 1e-9) \
-                & (np.abs(x2).max(axis=1) <= _MAXVAL) & (np.abs(y).max(axis=1) <= _MAXVAL)
-        if not ok.all():
+        # its next step and goes on (its clock restarts): such rows are NaN here (one cheap
+        # test for the whole batch first; NaN compares False)
+        clock = out[:, -1, 0]
+        if not ((clock == self._t_end).all() and np.abs(x2).max() <= _MAXVAL
+                and np.abs(y).max() <= _MAXVAL):
+            ok = (clock == self._t_end) & (np.abs(x2).max(axis=1) <= _MAXVAL) \
+                & (np.abs(y).max(axis=1) <= _MAXVAL)
             y[~ok] = np.nan
         return y[0] if single else y
 

@@ -18,27 +18,28 @@ user supplies for any Gymnasium env:
     derivatives; ``terminal_reward(x (B, n)) -> (B,)`` optional.
 
 Cost of the non-batched paths: every transition is one Python call into the env. Measured on
-the reference machine (``python -m gpslab.scripts.bench_mpc``): about 60 us per transition for
-Gymnasium's ``Pendulum-v1`` through this adapter (set_state, the env's ``step``, get_state), and
-about 105 us through dm_control's Python step. One iLQR iteration needs ``T * 2 (n + m)``
-transitions for the finite-difference Jacobians plus up to ``len(alphas) * T`` for the batched
-line search, e.g. 1,600 for Pendulum-v1 with T = 100: about 0.1 s per iteration, against
-milliseconds with a batched step. For an env whose physics is MuJoCo use
-:class:`gpslab.algos.adapters.MujocoAdapter` instead (batched through ``mujoco.rollout``).
+the reference machine (``python -m gpslab.scripts.bench_mpc``, thread CPU time): 11-17 us
+per transition for Gymnasium's ``Pendulum-v1`` through this adapter (set_state, the env's
+``step``, get_state), 37-55 us for dm_control's ``pendulum/swingup`` the same way. One iLQR
+iteration needs ``T * 2 (n + m)`` transitions for the finite-difference Jacobians plus up to
+``len(alphas) * T`` for the batched line search, e.g. 1,600 for Pendulum-v1 with T = 100:
+20-30 ms per iteration in transitions alone. For an env whose physics is MuJoCo use
+:class:`gpslab.algos.adapters.MujocoAdapter` instead (batched through ``mujoco.rollout``:
+2-3 us per transition on pendulum/swingup).
 
 Example (Gymnasium's own ``Pendulum-v1``: its physics run by its own ``step``)::
 
     import gymnasium, numpy as np
     from gpslab.algos import ILQR
     from gpslab.algos.adapters import SimulatorAdapter
+    from gpslab.validation import wrap_angle
 
     env = gymnasium.make("Pendulum-v1")
     env.reset(seed=0)
     pend = env.unwrapped
 
     def reward(x, u):  # Pendulum-v1's reward, batched; theta = 0 is upright there
-        th = (x[:, 0] + np.pi) % (2 * np.pi) - np.pi
-        return -(th**2 + 0.1 * x[:, 1] ** 2 + 0.001 * u[:, 0] ** 2)
+        return -(wrap_angle(x[:, 0]) ** 2 + 0.1 * x[:, 1] ** 2 + 0.001 * u[:, 0] ** 2)
 
     sim = SimulatorAdapter(
         env,

@@ -160,7 +160,7 @@ class MDGPS(BaseAlgorithm):
         s, T = self.settings, self.horizon
         S = s.samples_per_condition
         if s.on_policy and self.iteration_count > 0:
-            pol, sim = self.policy, self.sim
+            pol = self.policy
 
             def act(x: np.ndarray, t: int) -> np.ndarray:
                 return pol.sample(self._inputs(x, t), rng)
