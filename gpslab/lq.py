@@ -181,9 +181,9 @@ class LinearGaussianController(_Sizes):
         contiguous, consistent shapes): skips the checks, which cost more than an iLQR
         line search on a small system."""
         self = object.__new__(cls)
-        for name, v in (("K", K), ("k", k), ("x_ref", x_ref), ("u_ref", u_ref), ("cov", None),
-                        ("chol", None), ("inv_cov", None)):
-            object.__setattr__(self, name, v)
+        # frozen: fields are set through the instance dict, as dataclasses itself does
+        self.__dict__.update(K=K, k=k, x_ref=x_ref, u_ref=u_ref, cov=None, chol=None,
+                             inv_cov=None)
         return self
 
     @property

@@ -256,14 +256,18 @@ class NativeRollouts:
         self._diff = ns.difference if self._has_diff else ns.step
         self._zero = np.zeros(1, dtype=np.int64)
         self._no_noise = np.zeros((0, 0, 0))
+        from gpslab import _rollout_kernels
+
+        self._kernels = _rollout_kernels  # numba is imported only by simulators that compile
+        rec = getattr(sim, "record", None)
+        self._record = rec if callable(rec) else None
 
     def line_search(self, ctrl: LinearGaussianController, x0: np.ndarray,
                     alphas: np.ndarray) -> Samples:
         """:func:`sample`'s compiled path for an iLQR line search (one controller, A step
         sizes, one start, no noise), without the general path's bookkeeping: on a small
         system that bookkeeping would cost a quarter of the rollouts."""
-        from gpslab import _rollout_kernels as rk
-
+        rk = self._kernels
         A = alphas.shape[0]
         if self._zero.shape[0] < A:
             self._zero = np.zeros(A, dtype=np.int64)
@@ -282,7 +286,8 @@ class NativeRollouts:
                 J = np.asarray(self.sim.cost.total(X, U), dtype=float)
             J[~np.isfinite(J) | ~fin] = np.inf
         transitions = A * ctrl.K.shape[0] if fin.all() else rk.transitions_of(X, fin)
-        _record(self.sim, transitions)
+        if self._record is not None:
+            self._record(transitions)
         return Samples(X[:, None], U[:, None], J[:, None], None, fin[:, None], None, transitions)
 
 
