@@ -261,10 +261,13 @@ class BaseAlgorithm:
                              "mapped to simulator states; pass env= to load(), or call "
                              "predict_state(x) with states")
         sfo = getattr(sim, "state_from_observation", None)
-        if callable(sfo):
-            return np.asarray(sfo(observation), dtype=float)
-        if getattr(sim, "observation_is_state", False):
-            return np.asarray(observation, dtype=float)
+        if callable(sfo) or getattr(sim, "observation_is_state", False):
+            obs = np.asarray(observation, dtype=float)
+            x = np.asarray(sfo(obs), dtype=float) if callable(sfo) else obs
+            want = obs.shape[:-1] + (int(sim.state_dim),)
+            if x.shape != want:
+                raise ValueError(f"observation gives states of shape {x.shape}, expected {want}")
+            return x
         raise ValueError(f"{type(sim.sim).__name__} has no state_from_observation and does not "
                          "declare observation_is_state, so its observations cannot be taken as "
                          "simulator states; call predict_state(x) with states (e.g. "

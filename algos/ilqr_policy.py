@@ -90,9 +90,6 @@ class TimeVaryingPolicyMixin:
             raise ValueError("the model has no trajectory yet")
         obs2, single = _rows("observation", observation)
         x = self.states_from_observations(obs2)
-        if x.shape != (obs2.shape[0], self.state_dim):
-            raise ValueError(f"observation gives states of shape {x.shape}, expected "
-                             f"({obs2.shape[0]}, {self.state_dim})")
         return self._act(x, state, episode_start, single)
 
     def predict_state(self, x: np.ndarray, state: np.ndarray | None = None,
