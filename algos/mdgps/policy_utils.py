@@ -1,0 +1,108 @@
+"""Pieces of the S-step policy that are plain functions: the precision-weighted loss, the
+policy variance of MDGPS, and the argument checks and JSON forms of the policy's settings
+(used by :mod:`gpslab.algos.mdgps.policy`)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+#: name -> torch module class of the hidden-layer nonlinearity
+ACTIVATIONS: dict[str, type[nn.Module]] = {
+    "relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "softplus": nn.Softplus, "silu": nn.SiLU,
+    "gelu": nn.GELU,
+}
+
+# -- math kernels --------------------------------------------------------------------------------
+def weighted_quadratic_loss(mu: torch.Tensor, u: torch.Tensor, wP: torch.Tensor) -> torch.Tensor:
+    """``mean_n (mu_n - u_n)' wP_n (mu_n - u_n)``: the S-step's data term.
+
+    mu, u: (B, m) policy means and targets (control units); wP: (B, m, m) the targets'
+    precisions already multiplied by the sample weights (1 / control units^2). Returns a scalar.
+    """
+    d = mu - u
+    return (torch.matmul(wP, d.unsqueeze(-1)).squeeze(-1) * d).sum(-1).mean()
+
+
+def policy_variance(precision: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """The policy variance MDGPS uses: ``var = 1 / diag(mean_n P_n)``, shape (m,).
+
+    It minimises ``mean_n KL(N(mu, diag(var)) || N(mu_n, P_n^-1))`` over diagonal covariances
+    (the term ``tr(Pbar S) - log det S`` with ``Pbar = mean_n P_n``). ``precision`` (N, m, m) in
+    1 / control units^2, trusted (checked by the caller); ``weights`` (N,) >= 0 make it the
+    weighted mean ``sum w_n P_n / sum w_n`` (None: the plain mean, computed as ``np.mean``).
+    Raises ``ValueError`` naming ``precision`` when an action dimension has zero mean precision.
+    """
+    Pbar = np.mean(precision, axis=0) if weights is None else np.average(precision, axis=0,
+                                                                          weights=weights)
+    diag = np.diagonal(Pbar).copy()
+    if np.any(diag <= 0.0):
+        raise ValueError(f"precision has zero mean precision on action dimension(s) "
+                         f"{np.flatnonzero(diag <= 0.0).tolist()}: the policy variance would be "
+                         "infinite")
+    return 1.0 / diag
+
+
+# -- argument checks -----------------------------------------------------------------------------
+def _check_int(name: str, value, *, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_seed(name: str, value) -> int | None:
+    return None if value is None else _check_int(name, value, minimum=0)
+
+
+def _check_hidden(hidden) -> tuple[int, ...]:
+    if isinstance(hidden, (str, bytes)) or not isinstance(hidden, Sequence):
+        raise ValueError(f"hidden must be a sequence of layer widths, got {hidden!r}")
+    return tuple(_check_int(f"hidden[{i}]", h, minimum=1) for i, h in enumerate(hidden))
+
+
+def _check_activation(activation) -> str:
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {activation!r}")
+    return activation
+
+
+def _check_limits(low, high, m: int) -> tuple[np.ndarray, np.ndarray]:
+    out = []
+    for name, value, default in (("action_low", low, -np.inf), ("action_high", high, np.inf)):
+        if value is None:
+            out.append(np.full(m, default))
+            continue
+        a = np.asarray(value, dtype=float)
+        if a.ndim == 0:
+            a = np.full(m, float(a))
+        if a.shape != (m,):
+            raise ValueError(f"{name} must have shape ({m},), got {a.shape}")
+        if np.any(np.isnan(a)):
+            raise ValueError(f"{name} contains NaN")
+        out.append(a.copy())
+    if np.any(out[0] > out[1]):
+        raise ValueError(f"action_low must be <= action_high, got {out[0]} and {out[1]}")
+    return out[0], out[1]
+
+
+def _limits_to_json(a: np.ndarray) -> list[float | None] | None:
+    """Limits as JSON: None when unbounded everywhere, else a list with None for +-inf."""
+    if not np.any(np.isfinite(a)):
+        return None
+    return [float(v) if np.isfinite(v) else None for v in a]
+
+
+def _limits_from_json(name: str, value, m: int, default: float):
+    if value is None:
+        return None
+    if not isinstance(value, list) or len(value) != m or not all(
+            v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)) for v in value):
+        raise ValueError(f"config[{name!r}] must be None or a list of {m} numbers/None, got "
+                         f"{value!r}")
+    return [default if v is None else float(v) for v in value]
+
+
+# -- the network ---------------------------------------------------------------------------------
