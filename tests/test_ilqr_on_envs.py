@@ -10,7 +10,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import gymnasium  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from conftest import count_step_state_rows  # noqa: E402  (tests/ is on sys.path)
+from conftest import count_rows  # noqa: E402  (tests/ is on sys.path)
 
 import gpslab  # noqa: E402,F401
 from gpslab.algos import ILQR  # noqa: E402
@@ -22,7 +22,7 @@ T_SB = 4  # 0.4 s: short enough for a test, long enough for the controls to matt
 @pytest.fixture(scope="module")
 def superball_model():
     env = gymnasium.make(SB, obs="full_state", horizon=T_SB, nthread=2)
-    seen = count_step_state_rows(env.unwrapped)
+    seen = count_rows(env.unwrapped)
     model = ILQR(env, init="zeros", seed=3, max_iter=2, derivatives="fd").learn()
     return env, model, seen
 
@@ -78,7 +78,7 @@ def test_superball_observations_that_are_not_states_are_refused():
 @pytest.mark.slow
 def test_superball_fd_num_timesteps_is_an_independent_count(superball_model):
     _, model, seen = superball_model
-    assert model.num_timesteps == seen["rows"] > 0
+    assert model.num_timesteps == seen.rows_evaluated > 0
 
 
 def test_superball_env_jacobians_are_counted_as_simulation():
@@ -99,9 +99,9 @@ def test_superball_env_jacobians_are_counted_as_simulation():
 def test_pendulum_num_timesteps_is_an_independent_count(derivatives):
     env = gymnasium.make("gpslab/Pendulum-track-state-v0", cost="final_only", horizon=137,
                          max_torque=5.0)
-    seen = count_step_state_rows(env.unwrapped)
+    seen = count_rows(env.unwrapped)
     model = ILQR(env, init="zeros", seed=0, derivatives=derivatives, native=False,
                  second_order=True).learn()
     assert model.converged
-    assert model.num_timesteps == seen["rows"] > 0
+    assert model.num_timesteps == seen.rows_evaluated > 0
     assert model.history[-1]["num_timesteps"] <= model.num_timesteps

@@ -11,6 +11,7 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 import pytest
+from conftest import count_rows  # tests/ is on sys.path
 
 import gpslab  # noqa: F401  (registers the env ids)
 from gpslab.lq import LinearGaussianController, LQApproximation, quadratize
@@ -312,21 +313,9 @@ def test_quadratize_equals_finite_differences(integrator):
         np.testing.assert_allclose(fd.fu, lq.fu, rtol=1e-7, atol=1e-9)
 
 
-def _count_rows(sim):
-    raw = sim.step_state
-    sim.rows_evaluated = 0
-
-    def step_state(x, u):
-        sim.rows_evaluated += np.atleast_2d(x).shape[0]
-        return raw(x, u)
-
-    sim.step_state = step_state
-    return sim
-
-
 @pytest.mark.parametrize("integrator", ["semi_implicit", "rk4"])
 def test_quadratize_counts_transitions(integrator):
-    raw = _count_rows(_pendulum(integrator))
+    raw = count_rows(_pendulum(integrator))
     T, n, m = 7, 2, 1
     u = np.full((T, 1), 1.0)
     x = _rollout(raw, np.array([0.5, 0.0]), u)
@@ -350,7 +339,7 @@ def test_quadratize_counts_simulating_env_jacobians_on_superball():
     T 2 (n + m) rows of step_state."""
     env = gymnasium.make("gpslab/SUPERball-MJCF-v0")
     env.reset(seed=0)
-    raw = _count_rows(env.unwrapped)
+    raw = count_rows(env.unwrapped)
     n, m, T = raw.state_dim, raw.action_dim, 2
     u = np.tile(0.5 * (raw.action_low + raw.action_high), (T, 1))
     x = _rollout(raw, raw.get_state(), u)

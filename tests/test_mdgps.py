@@ -11,6 +11,7 @@ import textwrap
 import gymnasium
 import numpy as np
 import pytest
+from conftest import count_rows  # tests/ is on sys.path
 
 import gpslab  # noqa: F401
 from gpslab.algos import MDGPS
@@ -32,14 +33,7 @@ SMALL = dict(iterations=2, samples_per_condition=3, policy_iterations=100, hidde
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     env = make_env()
-    seen = {"rows": 0}
-    raw = env.unwrapped.step_state
-
-    def step_state(x, u):
-        seen["rows"] += np.atleast_2d(x).shape[0]
-        return raw(x, u)
-
-    env.unwrapped.step_state = step_state
+    seen = count_rows(env.unwrapped)
     ckpt = tmp_path_factory.mktemp("mdgps") / "ckpt.safetensors"
     model = MDGPS(env, CONDS, seed=0, checkpoint=ckpt, **SMALL).learn()
     return env, model, seen, ckpt
@@ -64,7 +58,7 @@ def test_num_timesteps_is_the_sampled_transitions(trained):
     # the pendulum's compiled rollouts bypass step_state, so the independent count is the
     # samples' shape, and no step_state row was spent elsewhere
     assert model.num_timesteps == 2 * 2 * 3 * T
-    assert seen["rows"] == 0 or seen["rows"] == model.num_timesteps
+    assert seen.rows_evaluated == 0
 
 
 def test_predict_runs_the_network_alone_batched(trained):

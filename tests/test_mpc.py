@@ -89,11 +89,11 @@ def test_near_upright_mpc_with_lqr_start_holds_where_ilqr_from_zeros_falls():
 def test_transitions_are_counted_where_the_simulator_steps(step_state_counter):
     env, sim = pendulum_v1()
     mpc = MPC(sim, horizon=20, iterations_per_step=2, terminal="lqr", lqr_start=True)
-    seen = step_state_counter(sim)  # from here: an independent count of the rows simulated
+    step_state_counter(sim)  # from here: an independent count of the rows simulated
     n0 = mpc.num_timesteps
     episode(env, mpc, seed=3, steps=15)
-    assert mpc.num_timesteps - n0 == seen["rows"] > 0
-    assert sum(mpc.step_transitions) == seen["rows"]
+    assert mpc.num_timesteps - n0 == sim.rows_evaluated > 0
+    assert sum(mpc.step_transitions) == sim.rows_evaluated
     assert len(mpc.step_ms) == 15
 
 

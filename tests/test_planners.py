@@ -530,7 +530,7 @@ def test_settings_module_is_light():
 @pytest.mark.parametrize("backend", ["ompl", "numpy"])
 def test_plan_counts_its_transitions(backend, step_state_counter):
     env = pendulum()
-    seen = step_state_counter(env.unwrapped)
+    sim = step_state_counter(env.unwrapped)
     traj = plan(env, "rrt", backend=backend, seed=0)
     # tree growth goes through step_state; the replay of the plan runs on the compiled step
-    assert traj.info["transitions"] == seen["rows"] + traj.horizon
+    assert traj.info["transitions"] == sim.rows_evaluated + traj.horizon

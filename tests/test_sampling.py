@@ -14,6 +14,7 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 import pytest
+from conftest import count_rows  # tests/ is on sys.path
 from numba import cfunc, types
 
 import gpslab  # noqa: F401  (registers the env ids)
@@ -35,20 +36,6 @@ def wrapped(d):
     d = np.array(d, dtype=float)
     d[..., 0] = (d[..., 0] + np.pi) % (2 * np.pi) - np.pi
     return d
-
-
-def count_rows(sim):
-    """Wrap the raw simulator's step_state (an instance attribute, in this test only) so that
-    every row it evaluates is counted in ``sim.rows_evaluated``."""
-    raw = sim.step_state
-    sim.rows_evaluated = 0
-
-    def step_state(x, u):
-        sim.rows_evaluated += np.atleast_2d(x).shape[0]
-        return raw(x, u)
-
-    sim.step_state = step_state
-    return sim
 
 
 def random_controller(rng, T, n=2, m=1, *, cov=False, u_scale=3.0):
