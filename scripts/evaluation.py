@@ -13,7 +13,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Evaluation", "LearningCurve", "evaluate", "held_out_starts", "policy_rollouts"]
+__all__ = ["Episode", "Evaluation", "LearningCurve", "evaluate", "held_out_starts", "policy_rollouts",
+           "run_episode"]
 
 
 @dataclass(frozen=True)
@@ -54,27 +55,71 @@ def held_out_starts(ev: Evaluation) -> np.ndarray:
     return low + (high - low) * rng.random((ev.starts, low.shape[0]))
 
 
-def policy_rollouts(env, model, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The policy alone through ``model.predict`` and ``env.step`` from each start: states
-    (N, T+1, n) and controls (N, T, m) (the actions mapped by the env's ``action_to_control``)."""
+@dataclass
+class Episode:
+    """One episode: simulator states x (T+1, n) (None for an env without ``get_state``),
+    controls u (T, m) (the actions mapped by the env's ``action_to_control``), the return and
+    the number of steps."""
+
+    x: np.ndarray | None
+    u: np.ndarray
+    ret: float
+    steps: int
+
+
+def _observations_give_states(sim, obs) -> bool:
+    """Whether the env's observations are its states or map to them (``state_from_observation``
+    accepting them)."""
+    if getattr(sim, "observation_is_state", False):
+        return True
+    fn = getattr(sim, "state_from_observation", None)
+    if not callable(fn):
+        return False
+    try:
+        fn(np.asarray(obs, dtype=float)[None])
+        return True
+    except ValueError:
+        return False
+
+
+def run_episode(env, policy, *, seed: int | None = None, options: dict | None = None,
+                max_steps: int | None = None) -> Episode:
+    """The one closed-loop episode of a policy through ``policy.predict`` and the env's own
+    ``step``, from ``env.reset(seed=seed, options=options)``, until the env ends it (or
+    ``max_steps``). A state-feedback policy whose env's observations are not its states (e.g.
+    SUPERball's default ``obs``) gets the state from the env through ``predict_state``, as the
+    docs describe."""
     sim = env.unwrapped
+    has_state = callable(getattr(sim, "get_state", None))
     to_control = getattr(sim, "action_to_control", None)
-    xs, us = [], []
-    for x0 in starts:
-        obs, _ = env.reset(options={"state": np.asarray(x0, dtype=float)})
-        X, U, state, start = [sim.get_state()], [], None, np.ones((1,), dtype=bool)
-        while True:
-            action, state = model.predict(obs, state=state, episode_start=start)
-            start = np.zeros((1,), dtype=bool)
-            obs, _, terminated, truncated, _ = env.step(action)
-            X.append(sim.get_state())
-            a = np.asarray(action, dtype=float).reshape(-1)
-            U.append(np.asarray(to_control(a), dtype=float) if callable(to_control) else a)
-            if terminated or truncated:
-                break
-        xs.append(X)
-        us.append(U)
-    return np.array(xs), np.array(us)
+    obs, _ = env.reset(seed=seed, options=options)
+    by_state = (has_state and hasattr(policy, "predict_state")
+                and not _observations_give_states(sim, obs))
+    xs = [sim.get_state()] if has_state else None
+    us, ret, state, start = [], 0.0, None, np.ones((1,), dtype=bool)
+    while True:
+        if by_state:
+            action, state = policy.predict_state(xs[-1], state=state, episode_start=start)
+        else:
+            action, state = policy.predict(obs, state=state, episode_start=start,
+                                           deterministic=True)
+        start = np.zeros((1,), dtype=bool)
+        obs, r, terminated, truncated, _ = env.step(action)
+        if has_state:
+            xs.append(sim.get_state())
+        a = np.asarray(action, dtype=float).reshape(-1)
+        us.append(np.asarray(to_control(a), dtype=float) if callable(to_control) else a)
+        ret += float(r)
+        if terminated or truncated or (max_steps is not None and len(us) >= max_steps):
+            return Episode(None if xs is None else np.array(xs), np.array(us), ret, len(us))
+
+
+def policy_rollouts(env, model, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The policy alone from each start (:func:`run_episode` with ``options={"state": x0}``):
+    states (N, T+1, n) and controls (N, T, m)."""
+    eps = [run_episode(env, model, options={"state": np.asarray(x0, dtype=float)})
+           for x0 in starts]
+    return np.array([e.x for e in eps]), np.array([e.u for e in eps])
 
 
 def evaluate(env, model, ev: Evaluation, starts: np.ndarray | None = None) -> dict[str, Any]:

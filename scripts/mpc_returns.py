@@ -31,17 +31,11 @@ CONFIGS: dict[str, dict] = {
 
 def run_episode(env, model, seed: int, max_steps: int | None = None) -> tuple[float, int]:
     """One episode of ``model.predict`` and the env's own step from ``env.reset(seed=seed)``:
-    (return, steps)."""
-    obs, _ = env.reset(seed=seed)
-    state, start, ret, k = None, True, 0.0, 0
-    while True:
-        action, state = model.predict(obs, state=state, episode_start=np.array([start]))
-        start = False
-        obs, r, terminated, truncated, _ = env.step(action)
-        ret += float(r)
-        k += 1
-        if terminated or truncated or (max_steps is not None and k >= max_steps):
-            return ret, k
+    (return, steps) (:func:`gpslab.scripts.evaluation.run_episode`)."""
+    from gpslab.scripts.evaluation import run_episode as episode
+
+    ep = episode(env, model, seed=seed, max_steps=max_steps)
+    return ep.ret, ep.steps
 
 
 def full_horizon_return(sim, seed: int, horizon: int, max_iter: int = 100) -> float:

@@ -145,46 +145,12 @@ def task_metrics(env, x: np.ndarray, u: np.ndarray) -> dict[str, float]:
 
 
 def closed_loop_rollout(env, policy, seed: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """Run ``policy.predict`` in ``env`` from its reset state; return the simulator states, the
-    controls (the actions mapped by the env's ``action_to_control``) and the return.
+    """``policy`` in ``env`` from its reset state (:func:`gpslab.scripts.evaluation.run_episode`):
+    the simulator states, the controls and the return."""
+    from gpslab.scripts.evaluation import run_episode
 
-    A policy whose env's observations are not its states (SUPERball's default ``obs``) gets
-    the state from the env itself through ``predict_state``, as the docs describe."""
-    sim = env.unwrapped
-    obs, info = env.reset(seed=seed)
-    xs, us, ret = [sim.get_state()], [], 0.0
-    state, start = None, np.ones((1,), dtype=bool)
-    to_control = getattr(sim, "action_to_control", None)
-    by_state = hasattr(policy, "predict_state") and not _observations_give_states(sim, obs)
-    while True:
-        if by_state:
-            action, state = policy.predict_state(xs[-1], state=state, episode_start=start)
-        else:
-            action, state = policy.predict(obs, state=state, episode_start=start,
-                                           deterministic=True)
-        start = np.zeros((1,), dtype=bool)
-        obs, r, terminated, truncated, info = env.step(action)
-        xs.append(sim.get_state())
-        a = np.asarray(action, dtype=float).reshape(-1)
-        us.append(np.asarray(to_control(a), dtype=float) if callable(to_control) else a)
-        ret += float(r)
-        if terminated or truncated:
-            return np.array(xs), np.array(us), ret
-
-
-def _observations_give_states(sim, obs) -> bool:
-    """Whether the env's observations are its states or map to them (``state_from_observation``
-    accepting them)."""
-    if getattr(sim, "observation_is_state", False):
-        return True
-    fn = getattr(sim, "state_from_observation", None)
-    if not callable(fn):
-        return False
-    try:
-        fn(np.asarray(obs, dtype=float)[None])
-        return True
-    except ValueError:
-        return False
+    ep = run_episode(env, policy, seed=seed)
+    return ep.x, ep.u, ep.ret
 
 
 def _energy_passive(env, x_final: np.ndarray, run_dir: Path, plots: bool,
