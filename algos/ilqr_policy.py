@@ -17,7 +17,7 @@ from gpslab.sampling import sample
 from gpslab.serialization import PolicyFileError
 from gpslab.validation import as_array
 
-__all__ = ["TimeVaryingPolicyMixin"]
+__all__ = ["StateFeedbackPredict", "TimeVaryingPolicyMixin"]
 
 _ARRAYS = ("x_bar", "u_bar", "K", "k", "x_init", "u_init", "x0", "action_low", "action_high")
 
@@ -59,22 +59,17 @@ def _rows(name: str, value: np.ndarray) -> tuple[np.ndarray, bool]:
     return a2, single
 
 
-class TimeVaryingPolicyMixin:
-    """``predict`` / ``predict_state`` / ``rollout`` and file layout of a trajectory optimiser
-    (needs ``x_bar``, ``u_bar``, ``K``, ``k``, ``x_init``, ``u_init``, ``x0``, limits)."""
-
-    def _make_policy(self) -> None:
-        # arrays the optimiser made or _set_arrays checked: no need to check them again
-        self.policy = LinearGaussianController._trusted(
-            np.ascontiguousarray(self.K, dtype=float), np.zeros_like(self.k, dtype=float),
-            np.ascontiguousarray(self.x_bar, dtype=float),
-            np.ascontiguousarray(self.u_bar, dtype=float))
+class StateFeedbackPredict:
+    """SB3's ``predict`` for policies that act on simulator states (ILQR's feedback law, MPC's
+    plans): observations go through the env's observation->state map, controls through its
+    control->action map. A subclass implements ``_act(x (B, n), state, episode_start,
+    single)`` and ``_check_ready()``."""
 
     # -- acting ---------------------------------------------------------------------------------
     def predict(self, observation: np.ndarray, state: np.ndarray | None = None,
                 episode_start: np.ndarray | None = None, deterministic: bool = True
                 ) -> tuple[np.ndarray, np.ndarray]:
-        """SB3's ``predict``: the feedback policy on the env's observations.
+        """SB3's ``predict``: the state-feedback policy on the env's observations.
 
         ``observation`` (obs_dim,) or (B, obs_dim) is mapped to simulator states by the env's
         own map (:meth:`gpslab.algos.base.BaseAlgorithm.states_from_observations`), which
@@ -86,8 +81,7 @@ class TimeVaryingPolicyMixin:
         units (its ``control_to_action`` applied to the controls, which are inside the limits)
         and dtype.
         """
-        if getattr(self, "u_bar", None) is None:
-            raise ValueError("the model has no trajectory yet")
+        self._check_ready()
         obs2, single = _rows("observation", observation)
         x = self.states_from_observations(obs2)
         return self._act(x, state, episode_start, single)
@@ -98,19 +92,11 @@ class TimeVaryingPolicyMixin:
         """:meth:`predict` on simulator states x (n,) or (B, n) instead of observations (e.g.
         ``info["state"]`` or ``env.unwrapped.get_state()``). Actions are in the env's units
         when the model has an env, else in simulator control units."""
-        if getattr(self, "u_bar", None) is None:
-            raise ValueError("the model has no trajectory yet")
+        self._check_ready()
         x2, single = _rows("x", x)
         if x2.shape[1] != self.state_dim:
             raise ValueError(f"x must have {self.state_dim} columns, got shape {x2.shape}")
         return self._act(x2, state, episode_start, single)
-
-    def _act(self, x: np.ndarray, state, episode_start, single: bool):
-        t = _time_indices(state, episode_start, x.shape[0])
-        diff = self.sim.state_difference if self.sim is not None else None
-        u = np.clip(self.policy.mean(x, t, diff), self.action_low, self.action_high)
-        a = self._to_action_dtype(self.controls_to_actions(u))
-        return (a[0] if single else a), t + 1
 
     def _to_action_dtype(self, a: np.ndarray) -> np.ndarray:
         space = getattr(self.env, "action_space", None) if self.env is not None else None
@@ -127,6 +113,29 @@ class TimeVaryingPolicyMixin:
         if lo.any():
             out[lo] = np.nextafter(out[lo], dtype.type(np.inf))
         return out
+
+
+class TimeVaryingPolicyMixin(StateFeedbackPredict):
+    """``predict`` / ``predict_state`` / ``rollout`` and file layout of a trajectory optimiser
+    (needs ``x_bar``, ``u_bar``, ``K``, ``k``, ``x_init``, ``u_init``, ``x0``, limits)."""
+
+    def _make_policy(self) -> None:
+        # arrays the optimiser made or _set_arrays checked: no need to check them again
+        self.policy = LinearGaussianController._trusted(
+            np.ascontiguousarray(self.K, dtype=float), np.zeros_like(self.k, dtype=float),
+            np.ascontiguousarray(self.x_bar, dtype=float),
+            np.ascontiguousarray(self.u_bar, dtype=float))
+
+    def _check_ready(self) -> None:
+        if getattr(self, "u_bar", None) is None:
+            raise ValueError("the model has no trajectory yet")
+
+    def _act(self, x: np.ndarray, state, episode_start, single: bool):
+        t = _time_indices(state, episode_start, x.shape[0])
+        diff = self.sim.state_difference if self.sim is not None else None
+        u = np.clip(self.policy.mean(x, t, diff), self.action_low, self.action_high)
+        a = self._to_action_dtype(self.controls_to_actions(u))
+        return (a[0] if single else a), t + 1
 
     def rollout(self, x0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Closed-loop rollout of the policy (on states) from ``x0`` (default x0) through the

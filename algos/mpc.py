@@ -40,7 +40,7 @@ import numpy as np
 
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.ilqr import ILQR, ILQRDivergenceError
-from gpslab.algos.ilqr_policy import TimeVaryingPolicyMixin, _rows, _time_indices
+from gpslab.algos.ilqr_policy import StateFeedbackPredict, _time_indices
 from gpslab.algos.mpc_settings import MPCSettings
 from gpslab.costs import Cost, RunningDerivatives, TerminalDerivatives
 from gpslab.serialization import PolicyFileError, load_arrays
@@ -126,7 +126,7 @@ class _PlanningModel:
         return f"{type(self._sim).__name__} (planning window)"
 
 
-class MPC(BaseAlgorithm):
+class MPC(StateFeedbackPredict, BaseAlgorithm):
     """Receding-horizon iLQR policy (see the module docstring).
 
     Parameters
@@ -264,34 +264,8 @@ class MPC(BaseAlgorithm):
         """MPC plans online at every :meth:`predict`; there is nothing to learn. Returns self."""
         return self
 
-    # -- acting -----------------------------------------------------------------------------------
-    def predict(self, observation: np.ndarray, state: np.ndarray | None = None,
-                episode_start: np.ndarray | None = None, deterministic: bool = True
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """SB3's ``predict``: plan from the state of ``observation`` (obs_dim,) or (B, obs_dim)
-        (mapped by the env's own map, which refuses observations that are not states; then
-        use :meth:`predict_state`) and return ``(action, state)``: the plan's first control in
-        the env's action units and dtype, and the time indices (B,) incremented.
-        ``episode_start`` (B,) marks rows whose plan starts afresh. ``deterministic`` is
-        ignored (the planner is deterministic)."""
-        self._need_sim()
-        obs2, single = _rows("observation", observation)
-        x = self.states_from_observations(obs2)
-        return self._act(x, state, episode_start, single)
-
-    def predict_state(self, x: np.ndarray, state: np.ndarray | None = None,
-                      episode_start: np.ndarray | None = None, deterministic: bool = True
-                      ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`predict` on simulator states x (n,) or (B, n)."""
-        self._need_sim()
-        x2, single = _rows("x", x)
-        if x2.shape[1] != self.state_dim:
-            raise ValueError(f"x must have {self.state_dim} columns, got shape {x2.shape}")
-        return self._act(x2, state, episode_start, single)
-
-    _to_action_dtype = TimeVaryingPolicyMixin._to_action_dtype
-
-    def _need_sim(self) -> None:
+    # -- acting: predict / predict_state from StateFeedbackPredict, planning in _act ------------
+    def _check_ready(self) -> None:
         if self.ilqr is None:
             raise ValueError("MPC plans through its simulator and this model has none; pass "
                              "env= to MPC.load()")
