@@ -57,12 +57,6 @@ class Samples:
         return self.u.shape[:3]
 
 
-def _record(sim: Any, n: int) -> None:
-    rec = getattr(sim, "record", None)
-    if callable(rec):
-        rec(n)
-
-
 def _stack(controllers: Sequence[LinearGaussianController]):
     c0 = controllers[0]
     if len(controllers) == 1:
@@ -179,34 +173,18 @@ def sample(sim: Any, policy: LinearGaussianController | Sequence[LinearGaussianC
                     sel = rows_c == j
                     du[sel] = np.einsum("tij,rtj->rti", ch, e[sel])
 
-    if native is True or native is False:
-        ns = getattr(sim, "native_step", None) if (native and linear) else None
-        ns = ns() if callable(ns) else None
-        nc = None
-        if ns is not None and cost and not step_costs:
-            nc_fn = getattr(sim.cost, "native_cost", None)
-            nc = nc_fn() if callable(nc_fn) else None
-    else:  # a NativeRollouts prepared by the caller
-        ns, nc = (native.step, native.cost) if linear else (None, None)
-        nc = nc if (cost and not step_costs) else None
+    rollouts = None  # the compiled path, when the simulator has one and the policy is linear
+    if linear and isinstance(native, NativeRollouts):
+        rollouts = native
+    elif linear and native is True and callable(getattr(sim, "native_step", None)) \
+            and sim.native_step() is not None:
+        rollouts = NativeRollouts(sim)
     ci = np.repeat(ci_c, S) if linear else None
     alpha = np.repeat(alpha_c, S) if linear else None
-    if ns is not None:
+    if rollouts is not None:
         noise_arr = du if du is not None else np.zeros((0, T, m))
-        has_diff = ns.difference is not None
-        diff = ns.difference if has_diff else ns.step
-        from gpslab import _rollout_kernels as rk
-
-        if nc is not None:
-            X, U, fin, J = rk.rollout_native_cost(
-                ns.step, diff, has_diff, ns.params, nc.running, nc.terminal, nc.params, X0, ci,
-                x_ref, u_ref, k, alpha, K, noise_arr, low, high)
-        else:
-            X, U, fin = rk.rollout_native(ns.step, diff, has_diff, ns.params, X0, ci, x_ref,
-                                          u_ref, k, alpha, K, noise_arr, low, high)
-            J = None
-        transitions = rk.transitions_of(X, fin)
-        _record(sim, transitions)
+        X, U, fin, J, transitions = rollouts.run(X0, ci, x_ref, u_ref, k, alpha, K, noise_arr,
+                                                 cost=cost and not step_costs)
     else:
         lin = None
         if linear:  # each row's open-loop part: u_ref_t + alpha k_t (+ noise)
@@ -262,32 +240,44 @@ class NativeRollouts:
         rec = getattr(sim, "record", None)
         self._record = rec if callable(rec) else None
 
-    def line_search(self, ctrl: LinearGaussianController, x0: np.ndarray,
-                    alphas: np.ndarray) -> Samples:
-        """:func:`sample`'s compiled path for an iLQR line search (one controller, A step
-        sizes, one start, no noise), without the general path's bookkeeping: on a small
-        system that bookkeeping would cost a quarter of the rollouts."""
+    def run(self, x0: np.ndarray, ci: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray,
+            k: np.ndarray, alpha: np.ndarray, K: np.ndarray, noise: np.ndarray, *,
+            cost: bool = True):
+        """The compiled rollouts (arguments as :func:`gpslab._rollout_kernels.rollout_native`);
+        returns X, U, finite, costs (None without ``cost``; inf where not finite) and the
+        transitions evaluated, which are recorded with the simulator's counter."""
         rk = self._kernels
-        A = alphas.shape[0]
-        if self._zero.shape[0] < A:
-            self._zero = np.zeros(A, dtype=np.int64)
         ns, nc = self.step, self.cost
-        if self._no_noise.shape[1:] != ctrl.u_ref.shape:
-            self._no_noise = np.zeros((0,) + ctrl.u_ref.shape)
-        args = (x0[None], self._zero[:A], ctrl.x_ref[None], ctrl.u_ref[None], ctrl.k[None],
-                alphas, ctrl.K[None], self._no_noise, self.low, self.high)
-        if nc is not None:
+        args = (x0, ci, x_ref, u_ref, k, alpha, K, noise, self.low, self.high)
+        J = None
+        if cost and nc is not None:
             X, U, fin, J = rk.rollout_native_cost(ns.step, self._diff, self._has_diff,
                                                   ns.params, nc.running, nc.terminal,
                                                   nc.params, *args)
         else:
             X, U, fin = rk.rollout_native(ns.step, self._diff, self._has_diff, ns.params, *args)
-            with np.errstate(all="ignore"):
-                J = np.asarray(self.sim.cost.total(X, U), dtype=float)
-            J[~np.isfinite(J) | ~fin] = np.inf
-        transitions = A * ctrl.K.shape[0] if fin.all() else rk.transitions_of(X, fin)
+            if cost:  # a cost without a compiled form
+                with np.errstate(all="ignore"):
+                    J = np.asarray(self.sim.cost.total(X, U), dtype=float)
+                J[~np.isfinite(J) | ~fin] = np.inf
+        transitions = ci.shape[0] * u_ref.shape[1] if fin.all() else rk.transitions_of(X, fin)
         if self._record is not None:
             self._record(transitions)
+        return X, U, fin, J, transitions
+
+    def line_search(self, ctrl: LinearGaussianController, x0: np.ndarray,
+                    alphas: np.ndarray) -> Samples:
+        """:func:`sample`'s compiled path for an iLQR line search (one controller, A step
+        sizes, one start, no noise), without the general path's bookkeeping: on a small
+        system that bookkeeping would cost a quarter of the rollouts."""
+        A = alphas.shape[0]
+        if self._zero.shape[0] < A:
+            self._zero = np.zeros(A, dtype=np.int64)
+        if self._no_noise.shape[1:] != ctrl.u_ref.shape:
+            self._no_noise = np.zeros((0,) + ctrl.u_ref.shape)
+        X, U, fin, J, transitions = self.run(
+            x0[None], self._zero[:A], ctrl.x_ref[None], ctrl.u_ref[None], ctrl.k[None], alphas,
+            ctrl.K[None], self._no_noise)
         return Samples(X[:, None], U[:, None], J[:, None], None, fin[:, None], None, transitions)
 
 
