@@ -13,39 +13,41 @@ from typing import Any
 
 import numpy as np
 
+from gpslab.settings import Settings, check_float, check_int
+
 __all__ = ["Episode", "Evaluation", "LearningCurve", "evaluate", "held_out_starts", "policy_rollouts",
            "run_episode"]
 
 
 @dataclass(frozen=True)
-class Evaluation:
-    """Held-out evaluation settings (the experiment's ``evaluation`` node)."""
+class Evaluation(Settings):
+    """Held-out evaluation settings (an experiment's ``evaluation`` node): ``starts`` states
+    drawn uniformly in [``low``, ``high``] from ``seed``; success within ``angle_tol`` (rad,
+    wrapped) and ``speed_tol`` (rad/s) of the goal at the end of the episode."""
 
-    starts: int = 20
-    low: tuple = (1.170796, 0.0)
-    high: tuple = (1.970796, 0.0)
-    seed: int = 20261215
-    angle_tol: float = 0.1
-    speed_tol: float = 0.5
+    starts: Any = 20
+    low: Any = (1.170796, 0.0)
+    high: Any = (1.970796, 0.0)
+    seed: Any = 20261215
+    angle_tol: Any = 0.1
+    speed_tol: Any = 0.5
 
-    @classmethod
-    def from_dict(cls, d: dict[str, Any] | None) -> Evaluation:
-        d = dict(d or {})
-        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ValueError(f"unknown key(s) {unknown} in evaluation; valid keys: "
-                             f"{sorted(cls.__dataclass_fields__)}")
-        ev = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
-        if not isinstance(ev.starts, int) or isinstance(ev.starts, bool) or ev.starts < 1:
-            raise ValueError(f"evaluation.starts must be an integer >= 1, got {ev.starts!r}")
-        if np.shape(ev.low) != np.shape(ev.high) or np.any(np.asarray(ev.low) > np.asarray(ev.high)):
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        put = object.__setattr__
+        put(self, "starts", check_int("evaluation.starts", self.starts, 1))
+        put(self, "seed", check_int("evaluation.seed", self.seed, 0))
+        low, high = (tuple(check_float(f"evaluation.{name}[{i}]", v)
+                           for i, v in enumerate(getattr(self, name)))
+                     for name in ("low", "high"))
+        if len(low) != len(high) or any(a > b for a, b in zip(low, high)):
             raise ValueError(f"evaluation.low must be <= evaluation.high elementwise, got "
-                             f"{ev.low!r} and {ev.high!r}")
+                             f"{low!r} and {high!r}")
+        put(self, "low", low)
+        put(self, "high", high)
         for name in ("angle_tol", "speed_tol"):
-            v = getattr(ev, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-                raise ValueError(f"evaluation.{name} must be a number > 0, got {v!r}")
-        return ev
+            put(self, name, check_float(f"evaluation.{name}", getattr(self, name), low=0.0,
+                                        low_open=True))
 
 
 def held_out_starts(ev: Evaluation) -> np.ndarray:

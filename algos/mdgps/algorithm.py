@@ -460,11 +460,3 @@ class MDGPS(BaseAlgorithm):
         self.horizon = int(res.get("horizon", 1))
         self.history = list(res.get("history") or [])
         self.iteration_count = int(res.get("iteration_count", len(self.history)))
-
-    @classmethod
-    def load(cls, path, env: Any = None, **kwargs) -> MDGPS:
-        """Read a file written by :meth:`save` (weights via safetensors, settings and
-        normalisation as JSON; no code from the file runs). Without ``env`` the saved gpslab env
-        is re-made when possible; the policy predicts either way."""
-        return super().load(path, env=env, **kwargs)
-
