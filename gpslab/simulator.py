@@ -180,25 +180,23 @@ class CountedSimulator:
             return out
         return rollout
 
-    def _counted_dynamics_jacobians(self, fn):
-        per_point = int(getattr(self.sim, "jacobian_transitions", 0))
+    def _counted_derivatives(self, fn, per_point_attr: str):
+        """``fn`` (env-provided derivatives at B points) counting B times the simulator's
+        ``per_point_attr`` transitions (0: closed-form derivatives simulate nothing)."""
+        per_point = int(getattr(self.sim, per_point_attr, 0))
 
-        def dynamics_jacobians(x, u, *args, **kwargs):
+        def derivatives(x, u, *args, **kwargs):
             out = fn(x, u, *args, **kwargs)
             if per_point:
                 self.record(np.atleast_2d(x).shape[0] * per_point)
             return out
-        return dynamics_jacobians
+        return derivatives
+
+    def _counted_dynamics_jacobians(self, fn):
+        return self._counted_derivatives(fn, "jacobian_transitions")
 
     def _counted_dynamics_hessians(self, fn):
-        per_point = int(getattr(self.sim, "hessian_transitions", 0))
-
-        def dynamics_hessians(x, u, *args, **kwargs):
-            out = fn(x, u, *args, **kwargs)
-            if per_point:
-                self.record(np.atleast_2d(x).shape[0] * per_point)
-            return out
-        return dynamics_hessians
+        return self._counted_derivatives(fn, "hessian_transitions")
 
     def __repr__(self) -> str:
         return f"CountedSimulator({self.sim!r}, num_transitions={self.num_transitions})"
