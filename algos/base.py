@@ -323,7 +323,8 @@ class BaseAlgorithm:
             else:
                 from gpslab.logger import make_logger
 
-                self._logger = make_logger(folder, verbose=self.verbose)
+                self._logger = make_logger(folder, verbose=self.verbose,
+                                           keep_rows=getattr(self, "_keep_log_rows", None))
         return self._logger
 
     @property

@@ -10,13 +10,35 @@ __all__ = ["make_logger"]
 
 
 def make_logger(folder: str | os.PathLike | None = None, *, verbose: int = 1,
-                formats: Sequence[str] | None = None):
+                formats: Sequence[str] | None = None, keep_rows: int | None = None):
     """Return a :class:`stable_baselines3.common.logger.Logger`.
 
     With ``folder`` set, writes ``progress.csv`` and TensorBoard event files there (TensorBoard
     only if it is installed); stdout output when ``verbose >= 1``. ``formats`` overrides the
     choice (any of ``"stdout"``, ``"csv"``, ``"tensorboard"``, ``"log"``, ``"json"``).
+    ``keep_rows`` (a resumed run): keep the first ``keep_rows`` rows of an existing
+    ``progress.csv`` and append to them (rows logged after the checkpoint are dropped);
+    None starts the file afresh, as SB3 does.
     """
+    old = None
+    if keep_rows is not None and folder is not None:
+        path = os.path.join(str(folder), "progress.csv")
+        if os.path.exists(path):
+            with open(path) as fh:
+                old = fh.read().splitlines()[: 1 + int(keep_rows)]
+    logger = _make_logger(folder, verbose=verbose, formats=formats)
+    if old:
+        from stable_baselines3.common.logger import CSVOutputFormat
+
+        for fmt in logger.output_formats:
+            if isinstance(fmt, CSVOutputFormat):
+                fmt.file.write("\n".join(old) + "\n")
+                fmt.file.flush()
+                fmt.keys = old[0].split(fmt.separator)
+    return logger
+
+
+def _make_logger(folder, *, verbose: int, formats):
     from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
 
     if folder is None:

@@ -20,7 +20,8 @@ import numpy as np  # noqa: E402
 
 from gpslab.validation import wrap_angle  # noqa: E402
 
-__all__ = ["break_at_wrap", "control_plot", "cost_plot", "learning_curve_plot", "phase_plot"]
+__all__ = ["break_at_wrap", "control_plot", "cost_plot", "learning_curve_plot", "phase_plot",
+           "quality_curve_plot"]
 
 
 def break_at_wrap(theta: np.ndarray, theta_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -165,6 +166,28 @@ def learning_curve_plot(transitions: Sequence[float], success: Sequence[float],
         ax2.set_ylabel("mean cost", color="C1")
         if np.all(c > 0):
             ax2.set_yscale("log")
+    if title:
+        ax.set_title(title)
+    return _finish(fig, path, own)
+
+
+def quality_curve_plot(transitions: Sequence[float], values: Sequence[float], *,
+                       ylabel: str, label: str = "policy", reference: float | None = None,
+                       reference_label: str = "baseline", logx: bool = False, ax=None,
+                       path: str | os.PathLike | None = None,
+                       title: str | None = None) -> Path | None:
+    """A quality measure (speed, return, ...) against simulator transitions, one point per
+    training iteration, with an optional horizontal reference line (e.g. a scripted baseline)."""
+    fig, ax, own = _figure(ax, path)
+    ax.plot(transitions, values, "o-", color="C0", label=label)
+    if reference is not None:
+        ax.axhline(reference, color="C3", ls="--", label=reference_label)
+    ax.set_xlabel("simulator transitions")
+    ax.set_ylabel(ylabel)
+    if logx:
+        ax.set_xscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
     if title:
         ax.set_title(title)
     return _finish(fig, path, own)

@@ -46,6 +46,9 @@ ALGORITHMS = {
     "mpc": "gpslab.algos.mpc:MPC",
 }
 
+#: the resolved configuration of a run, in its folder (``resume=`` reads it back)
+RUN_CONFIG = "run_config.yaml"
+
 #: ``init.kind`` values that run a kinodynamic planner
 PLANNER_KINDS = ("rrt", "sst")
 
@@ -123,12 +126,28 @@ def build_init(cfg: DictConfig, env) -> tuple[dict[str, Any], int | None]:
 
 
 def build_conditions(cfg: DictConfig, env) -> np.ndarray:
-    """The training conditions (C, n) of an experiment's top-level ``conditions`` list."""
+    """The training conditions (C, n) of an experiment's top-level ``conditions``: a list of
+    initial states, or ``{resets: [options, ...]}``: the states of ``env.reset(seed=seed,
+    options=options)`` (e.g. SUPERball's resting faces, ``{face: 2}``)."""
     raw = cfg.get("conditions")
     if raw is None:
         raise ConfigError("conditions must be given for algo=mdgps (a list of initial states)")
+    if isinstance(raw, DictConfig):
+        resets = raw.get("resets")
+        if set(raw.keys()) != {"resets"} or not resets:
+            raise ConfigError(f"conditions must be a list of states or {{resets: [reset "
+                              f"options, ...]}}, got keys {sorted(raw.keys())}")
+        states = []
+        for i, opt in enumerate(OmegaConf.to_container(resets, resolve=True)):
+            try:
+                _, info = env.reset(seed=int(cfg.seed), options=opt)
+            except (TypeError, ValueError) as exc:
+                raise ConfigError(f"conditions.resets[{i}]: {exc}") from None
+            states.append(info["state"] if "state" in info else env.unwrapped.get_state())
+        raw = states
     try:
-        x0s = np.asarray(OmegaConf.to_container(raw, resolve=True), dtype=float)
+        x0s = np.asarray(raw if isinstance(raw, list) else
+                         OmegaConf.to_container(raw, resolve=True), dtype=float)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"conditions must be a list of states (numbers): {exc}") from None
     n = int(env.unwrapped.state_dim)
@@ -183,6 +202,25 @@ def _energy_passive(env, x_final: np.ndarray, run_dir: Path, plots: bool,
 ANALYSES = {"energy_passive": _energy_passive}
 
 
+def _mdgps_curve(cfg: DictConfig):
+    """The per-iteration evaluation callback of an MDGPS experiment: held-out success
+    (``evaluation`` node, the pendulum) or rolling speed (``rolling`` node, SUPERball)."""
+    try:
+        if cfg.get("rolling") is not None:
+            from gpslab.scripts.superball_report import RollingCurve, RollingEvaluation
+
+            ev = RollingEvaluation.from_dict(OmegaConf.to_container(cfg.rolling, resolve=True))
+            return RollingCurve(make_env(cfg), ev)
+        if cfg.get("evaluation") is not None:
+            from gpslab.scripts.evaluation import Evaluation, LearningCurve
+
+            ev = Evaluation.from_dict(OmegaConf.to_container(cfg.evaluation, resolve=True))
+            return LearningCurve(make_env(cfg), ev)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(str(exc)) from None
+    return None
+
+
 def evaluate_episodes(cfg: DictConfig, env, algo, run_dir: Path) -> dict[str, Any]:
     """``mode=eval``: ``eval.episodes`` closed-loop episodes of ``algo`` (no training), reset
     with seeds ``seed, seed + 1, ...``; writes and returns ``summary.json`` (returns, their
@@ -197,6 +235,13 @@ def evaluate_episodes(cfg: DictConfig, env, algo, run_dir: Path) -> dict[str, An
                                "algo": cfg.algo.get("name"), "mode": "eval", "seed": int(cfg.seed),
                                "policy": cfg.get("eval", {}).get("policy")}
     summary.update(algo.summary())
+    if cfg.get("rolling") is not None:  # SUPERball: the rolling evaluation of the policy alone
+        from gpslab.scripts.superball_report import RollingEvaluation, rolling_evaluation, summarize
+
+        rows = rolling_evaluation(lambda **kw: make_env(cfg, **kw), algo,
+                                  RollingEvaluation.from_dict(
+                                      OmegaConf.to_container(cfg.rolling, resolve=True)))
+        summary.update(summarize(rows), rolling=rows)
     summary.update(episodes=episodes, returns=returns, return_mean=float(r.mean()),
                    return_median=float(np.median(r)), return_std=float(r.std()),
                    final_cost=float(-r.mean()), wall_time_s=round(time.perf_counter() - t0, 4))
@@ -237,17 +282,14 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             raise ConfigError(f"eval.policy: {exc}") from None
         return evaluate_episodes(cfg, env, algo, run_dir)
     curve = None
+    resume = cfg.get("resume")
+    if resume is not None and name != "mdgps":
+        raise ConfigError(f"resume is supported for algo=mdgps, got algo.name={name!r}")
     if name == "mdgps":
-        init_kwargs = {"conditions": build_conditions(cfg, env),
-                       "checkpoint": run_dir / "checkpoint.safetensors"}
-        if cfg.get("evaluation") is not None:
-            from gpslab.scripts.evaluation import Evaluation, LearningCurve
-
-            try:
-                ev = Evaluation.from_dict(OmegaConf.to_container(cfg.evaluation, resolve=True))
-            except (TypeError, ValueError) as exc:
-                raise ConfigError(str(exc)) from None
-            curve = LearningCurve(make_env(cfg), ev)
+        init_kwargs = {"checkpoint": run_dir / "checkpoint.safetensors"}
+        if resume is None:
+            init_kwargs["conditions"] = build_conditions(cfg, env)
+        curve = _mdgps_curve(cfg)
     else:
         init_kwargs, plan_horizon = build_init(cfg, env)
         if "init_value" in init_kwargs:
@@ -258,11 +300,23 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             settings = settings.replace(horizon=plan_horizon)
             env = make_env(cfg, horizon=plan_horizon)
     run_dir.mkdir(parents=True, exist_ok=True)
-    try:
-        algo = algo_cls(env, settings=settings, seed=seed, verbose=int(cfg.verbose),
-                        log_dir=str(run_dir), **init_kwargs)
-    except ValueError as exc:  # a value only the env can judge (e.g. a condition's shape)
-        raise ConfigError(str(exc)) from None
+    if resume is not None:
+        from gpslab.serialization import PolicyFileError
+
+        try:
+            algo = algo_cls.resume(run_dir, env=env, verbose=int(cfg.verbose),
+                                   log_dir=str(run_dir))
+        except (PolicyFileError, ValueError) as exc:
+            raise ConfigError(f"resume={resume!s}: {exc}") from None
+        log.info("resuming %s at iteration %d of %d", run_dir, algo.iteration_count,
+                 algo.settings.iterations)
+    else:
+        (run_dir / RUN_CONFIG).write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        try:
+            algo = algo_cls(env, settings=settings, seed=seed, verbose=int(cfg.verbose),
+                            log_dir=str(run_dir), **init_kwargs)
+        except ValueError as exc:  # a value only the env can judge (e.g. a condition's shape)
+            raise ConfigError(str(exc)) from None
     if mode == "eval":
         return evaluate_episodes(cfg, env, algo, run_dir)
 
@@ -274,7 +328,13 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                                "seed": seed}
     summary.update(algo.summary())
     summary["wall_time_s"] = round(wall, 4)
-    if name == "mdgps":
+    summary["threads"] = _resolve("gpslab.scripts.threads:threads_in_use")()  # torch/BLAS threads
+    if name == "mdgps" and cfg.get("rolling") is not None:
+        from gpslab.scripts.superball_report import superball_report
+
+        summary.update(superball_report(cfg, lambda **kw: make_env(cfg, **kw), algo, curve,
+                                        run_dir, bool(cfg.output.plots)))
+    elif name == "mdgps":
         from gpslab.scripts.mdgps_report import mdgps_report
 
         summary.update(mdgps_report(cfg, env, algo, curve, run_dir, bool(cfg.output.plots)))
@@ -322,13 +382,34 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return summary
 
 
+def resume_config(cfg: DictConfig) -> tuple[DictConfig, Path]:
+    """``resume=<run dir>``: that run's own resolved configuration (``run_config.yaml``) and its
+    folder, where the resumed run keeps writing; ``progress_bar`` and ``verbose`` come from the
+    command line."""
+    run_dir = Path(str(cfg.resume))
+    path = run_dir / RUN_CONFIG
+    if not path.is_file():
+        raise ConfigError(f"resume={run_dir!s}: no {RUN_CONFIG} there (not a gps-train run "
+                          f"folder, or the run was started before resume existed)")
+    saved = OmegaConf.load(path)
+    saved.resume = str(run_dir)
+    saved.progress_bar, saved.verbose = cfg.progress_bar, cfg.verbose
+    return saved, run_dir
+
+
 @hydra.main(version_base="1.3", config_path="pkg://gpslab.configs", config_name="train")
 def main(cfg: DictConfig) -> float:
     """Console entry point (``gps-train``); returns the final cost (for Hydra sweepers)."""
     from hydra.core.hydra_config import HydraConfig
 
+    from gpslab.scripts.threads import apply_thread_limits
+
     try:
-        summary = run(cfg, HydraConfig.get().runtime.output_dir)
+        apply_thread_limits(cfg, error=ConfigError)  # before any work: sweep jobs share the cores
+        run_dir = HydraConfig.get().runtime.output_dir
+        if cfg.get("resume") is not None:
+            cfg, run_dir = resume_config(cfg)
+        summary = run(cfg, run_dir)
     except ConfigError as exc:  # one line naming the key and value, no traceback
         print(f"gps-train: config error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

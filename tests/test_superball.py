@@ -62,7 +62,7 @@ def test_exported_xml_loads_in_plain_mujoco(tmp_path, env):
     path = env.export_xml(tmp_path)
     assert path.endswith("superball.xml")
     m = mujoco.MjModel.from_xml_path(path)
-    assert (m.nbody, m.ntendon, m.nu, m.na, m.nkey) == (7, 24, 24, 12, 8)
+    assert (m.nbody, m.ntendon, m.nu, m.na, m.nkey) == (7, 24, 30, 12, 8)  # 24 cables, 6 spin
     assert m.body_mass.sum() == pytest.approx(21.0)
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 2)
@@ -129,12 +129,38 @@ def test_topology_matches_brute_force_geometry():
     assert shared == set(np.flatnonzero(topo.actuated).tolist())
 
 
+def test_each_rod_end_reaches_three_other_rods():
+    """A node's four cables go to both ends of one rod and one end of each rod of the other
+    pair: three other rods, not four (the docs said four)."""
+    import gpslab.envs.superball.model as model_mod
+    import gpslab.envs.superball.topology as topo_mod
+
+    cables = SuperballModel().topology.cables
+    rod_of = np.repeat(np.arange(6), 2)
+    for n in range(12):
+        rods = [int(rod_of[b if a == n else a]) for a, b in cables if n in (a, b)]
+        assert len(rods) == 4
+        two = [r for r in set(rods) if rods.count(r) == 2]
+        ones = sorted(r for r in set(rods) if rods.count(r) == 1)
+        assert len(two) == 1 and len(ones) == 2, (n, rods)
+        assert ones[0] ^ 1 == ones[1]  # the two single ends: the rods of one parallel pair
+        assert two[0] // 2 not in (rod_of[n] // 2, ones[0] // 2)  # the third pair
+    docs = [model_mod.__doc__, topo_mod.__doc__]
+    path = os.path.join(os.path.dirname(__file__), os.pardir, "docs", "superball.md")
+    if os.path.exists(path):
+        with open(path) as fh:
+            docs.append(fh.read())
+    for text in docs:
+        text = " ".join(text.split())
+        assert "three other rods" in text and "four non-parallel rods" not in text
+
+
 def test_mass_counts_and_parameters():
     sm = SuperballModel()
     m = sm.model
     assert sm.total_mass == pytest.approx(6 * 3.5)
     np.testing.assert_allclose(m.body_mass[1:], 3.5)
-    assert (m.ntendon, m.nu, m.na) == (24, 24, 12)
+    assert (m.ntendon, m.nu, m.na) == (24, 30, 12)  # 24 cable actuators, then 6 spin dampers
     k = m.actuator_gainprm[:, 0]
     assert np.sum(k == 3150.0) == 12
     # passive cables: gain 0, stiffness 1000 in the bias
@@ -143,7 +169,8 @@ def test_mass_counts_and_parameters():
     np.testing.assert_allclose(m.actuator_ctrlrange[:12], [[-0.25, 0.25]] * 12)
     np.testing.assert_allclose(m.actuator_actrange[:12], [[0.6, 1.0]] * 12)
     v2 = SuperballModel(SuperballParams(all_actuated=True))
-    assert v2.model.na == v2.model.nu == 24
+    assert v2.model.na == 24 and v2.model.nu == 30
+    assert SuperballModel(SuperballParams(spin_damping=0.0)).model.nu == 24  # no dampers
 
 
 def _procrustes_rms(P, Q):
@@ -165,7 +192,7 @@ def test_rest_pose_on_every_face(env, face):
     mujoco.mj_forward(env.model, d)
     ten = env.sb.cable_tensions(d)
     assert ten.min() > 5.0  # taut: none slack ...
-    assert np.all(d.actuator_force <= 0.0)  # ... and none pushing
+    assert np.all(d.actuator_force[env.sb.cable_actuator] <= 0.0)  # ... and none pushing
     # no rod interpenetration (signed distances between capsules)
     g = env.sb.rod_geom
     dist = [mujoco.mj_geomDistance(env.model, d, g[i], g[j], 1.0, None)
@@ -387,7 +414,7 @@ def test_jacobian_transitions_counts_the_physics_steps_mujoco_takes(params):
     e = SuperballEnv(params, frame_skip=2, horizon=5)
     m = e.model
     assert e.jacobian_transitions == 1 + (2 * m.nv + m.na) + m.nu + 1
-    assert e.jacobian_transitions == (110 if params is None else 122)
+    assert e.jacobian_transitions == (116 if params is None else 128)
     e.reset(options={"face": 2})
     x = np.stack([e.get_state()] * 2)
     # the second point drives the motors at their speed limit: mjd_transitionFD nudges those
@@ -594,6 +621,137 @@ def test_random_actions_stay_finite_for_60s(env, seed, bang):
         assert np.all(np.isfinite(obs)) and np.isfinite(r)
         assert not info["sim_unstable"]
     assert info["tensions"].max() < env.params.max_tension
+
+
+# ----------------------------------------------------------------------------- contact, spin
+def _mujoco_default_contact():
+    """MuJoCo's own default geom solref / solimp (read from a compiled empty geom)."""
+    m = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='1'/></worldbody></mujoco>")
+    return {"contact_solref": tuple(m.geom_solref[0]), "contact_solimp": tuple(m.geom_solimp[0])}
+
+
+def _physics_watch(e, policy, steps):
+    """Drive e's MuJoCo model for ``steps`` control periods with rest-length targets
+    ``policy(k, data) -> (m,)``, one physics step at a time (the steps ``env.step`` takes, with
+    the motor law written out here); return the deepest contact penetration (m, from
+    ``data.contact.dist``), the fastest rod spin about its own axis (rad/s, ``qvel``'s body-z
+    rates) and MuJoCo's warning count."""
+    m, d = e.model, e.data
+    vmax, n = e.params.motor_speed, e.action_dim
+    pen = spin = 0.0
+    for k in range(steps):
+        d.ctrl[:n] = np.clip((policy(k, d) - d.act[:n]) / e.dt, -vmax, vmax)
+        for _ in range(e.frame_skip):
+            mujoco.mj_step(m, d)
+            if d.ncon:
+                pen = max(pen, -float(d.contact.dist[: d.ncon].min()))
+            spin = max(spin, float(np.abs(d.qvel[5::6]).max()))
+    return pen, spin, int(sum(w.number for w in d.warning))
+
+
+def _gait_targets(e):
+    """The scripted gait's rest-length targets as ``policy(k, data)``, reading the face on the
+    ground from the end-site positions."""
+    gait, last = ScriptedGait(e), [None]
+    tri = e.sb.topology.triangles
+
+    def policy(k, d):
+        P = d.site_xpos[e.sb.end_site]
+        last[0] = gait.target_rest_lengths(int(np.argmin(P[tri, 2].max(axis=1))), last[0])
+        return last[0]
+
+    return policy
+
+
+def test_contact_parameters_reach_every_rod_contact():
+    p = SuperballParams()
+    sm = SuperballModel(p)
+    m = sm.model
+    np.testing.assert_allclose(m.geom_solref, [p.contact_solref] * m.ngeom)  # floor + 6 rods
+    np.testing.assert_allclose(m.geom_solimp, [p.contact_solimp] * m.ngeom)
+    assert p.contact_solref[0] >= 2 * p.timestep  # MuJoCo would clamp a smaller time constant
+    with pytest.raises(ValueError, match="contact_solref"):
+        SuperballParams(contact_solref=(0.003, 1.0))  # < 2 * timestep
+    with pytest.raises(ValueError, match="contact_solimp"):
+        SuperballParams(contact_solimp=(0.99, 0.9, 0.001, 0.5, 2.0))  # dmin > dmax
+
+
+def test_ground_contact_is_stiff():
+    """Penetration at rest, rolling and under bang-bang actions stays far below what MuJoCo's
+    default contact softness gives (a rod end sinks about 1 cm while the robot rolls)."""
+    lo, hi = SuperballParams().rest_length_range
+    bang = np.random.default_rng(1).choice([lo, hi], (150, 12))  # 15 s, switching every 0.1 s
+    out = {}
+    for name, params in (("stiff", None), ("mujoco", _mujoco_default_contact())):
+        e = SuperballEnv(params)
+        out[name] = []
+        for policy, steps in ((lambda k, d, r=e.nominal_rest: r, 10), (_gait_targets(e), 100),
+                              (lambda k, d: bang[k], 150)):
+            e.reset(options={"face": 2})
+            pen, _, warnings = _physics_watch(e, policy, steps)
+            assert warnings == 0
+            out[name].append(pen)
+        e.close()
+    rest, gait, bangbang = out["stiff"]
+    assert rest < 1e-4  # < 0.1 mm (MuJoCo's default: 0.6 mm)
+    assert gait < 3e-3 and bangbang < 3e-3  # about 2 and 1 mm measured
+    # the test is sharp: the same runs sink 4-8 times deeper with MuJoCo's default softness
+    np.testing.assert_array_less(3 * np.array(out["stiff"]), out["mujoco"])
+    assert out["mujoco"][1] > 5e-3
+
+
+def test_spin_damper_acts_on_the_spin_only():
+    e = SuperballEnv()
+    m, c = e.model, e.params.spin_damping
+    ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"spin{i}") for i in range(6)]
+    assert ids == list(range(24, 30)) == e.sb.spin_actuator.tolist() and c > 0  # after cables
+    assert SuperballModel(SuperballParams(spin_damping=0.0)).spin_actuator.size == 0
+    d = mujoco.MjData(m)
+    qs, acts = e.sb.rest_poses()
+    d.qpos[:], d.act[:] = qs[0], acts[0]
+    d.qvel[:] = np.random.default_rng(1).normal(size=m.nv)
+    d.ctrl[ids] = 123.0  # gain 0: the control does nothing
+    mujoco.mj_forward(m, d)
+    moment = np.zeros((m.nu, m.nv))
+    mujoco.mju_sparse2dense(moment, d.actuator_moment, d.moment_rownnz, d.moment_rowadr,
+                            d.moment_colind)
+    spin_dof = 6 * np.arange(6) + 5  # free joint dofs: linear (world), angular (body frame)
+    np.testing.assert_array_equal(moment[ids], np.eye(m.nv)[spin_dof])
+    np.testing.assert_allclose(d.actuator_force[ids], -c * d.qvel[spin_dof], rtol=1e-12)
+    # the body z axis is the rod axis (the ends lie on it)
+    P = d.site_xpos[e.sb.end_site]
+    z = d.xmat[e.sb.rod_body].reshape(6, 3, 3)[:, :, 2]
+    np.testing.assert_allclose(np.cross(P[1::2] - P[0::2], z), 0.0, atol=1e-9)
+    e.close()
+
+
+def test_rod_spin_decays_and_stays_small_while_rolling():
+    """Cables attach on the rod axis, so only the spin damper resists a rod's spin: without
+    it a 40 rad/s spin of the rods in the air lasts, with it it is gone within 0.5 s; and the
+    gait's ground friction no longer spins rods up to tens of rad/s."""
+    left = {}
+    for c in (SuperballParams().spin_damping, 0.0):
+        e = SuperballEnv({"spin_damping": c})
+        x = e.reset(options={"face": 2})[1]["state"]
+        x[36 + 5:72:6] = 40.0
+        e.set_state(x)
+        _, _, _, _, info = e.step(_nominal_action(e))
+        for _ in range(4):
+            _, _, _, _, info = e.step(_nominal_action(e))
+        left[c] = np.abs(info["state"][36 + 5:72:6]).max()
+        e.close()
+    assert left[0.0] > 30.0
+    assert left[SuperballParams().spin_damping] < 1.0
+    e = SuperballEnv()
+    gait = ScriptedGait(e)
+    obs, info = e.reset(options={"face": 2})
+    state, fastest = None, 0.0
+    for _ in range(200):  # 20 s (the free-spin model reaches about 24 rad/s here)
+        a, state = gait.predict(obs, state)
+        obs, _, _, _, info = e.step(a)
+        fastest = max(fastest, np.abs(info["state"][36 + 5:72:6]).max())
+    assert fastest < 10.0
+    e.close()
 
 
 # ----------------------------------------------------------------------------- gait

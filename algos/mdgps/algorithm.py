@@ -27,12 +27,12 @@ from threadpoolctl import threadpool_limits
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.ilqr_policy import _time_indices
 from gpslab.algos.mdgps import dynamics as dyn
+from gpslab.algos.mdgps.checkpoint import MDGPSPersistence
 from gpslab.algos.mdgps.init import initial_controllers
 from gpslab.algos.mdgps.settings import MDGPSSettings
 from gpslab.algos.mdgps.traj_opt import TrajInfo, c_step, expected_cost, in_frame, kl_per_step
 from gpslab.lq import LinearGaussianController, LQApproximation
 from gpslab.sampling import sample
-from gpslab.serialization import PolicyFileError
 from gpslab.validation import as_array
 
 __all__ = ["MDGPS"]
@@ -54,7 +54,7 @@ def _observe(sim, X: np.ndarray) -> np.ndarray:
     return out.reshape(X.shape[:-1] + (out.shape[-1],))
 
 
-class MDGPS(BaseAlgorithm):
+class MDGPS(MDGPSPersistence, BaseAlgorithm):
     """MDGPS: a neural-network policy trained from local linear-Gaussian controllers.
 
     Parameters
@@ -105,6 +105,23 @@ class MDGPS(BaseAlgorithm):
         if _init_setup_model:
             self._setup_model()
 
+    def _canonical(self, x: np.ndarray) -> np.ndarray:
+        """States moved by the env's ``canonical_state`` (its symmetries), if it has one."""
+        fn = getattr(self.sim, "canonical_state", None)
+        return np.asarray(fn(x) if callable(fn) else x, dtype=float)
+
+    @property
+    def n_given_conditions(self) -> int:
+        """Conditions given by the user (the rest, with ``continue_conditions``, continue)."""
+        C = self.x0s.shape[0]
+        return C // 2 if self.settings.continue_conditions else C
+
+    def _continue(self, run) -> None:
+        """Continuing conditions start where sample 0 of their source condition just ended."""
+        C0 = self.n_given_conditions
+        if self.settings.continue_conditions:
+            self.x0s[C0:] = self._canonical(run.x[:C0, 0, -1])
+
     def _conditions(self, conditions: Any) -> np.ndarray:
         n = self.state_dim
         if isinstance(conditions, (int, np.integer)) and not isinstance(conditions, bool):
@@ -126,18 +143,35 @@ class MDGPS(BaseAlgorithm):
                                         activation=s.activation, seed=self.seed,
                                         action_low=self.action_low,
                                         action_high=self.action_high)
+        before = self.num_timesteps
         ctrls, spent, self.init_info = initial_controllers(self.sim.sim, self.x0s, T, s,
-                                                           seed=self.seed)
+                                                           seed=self.seed, counted=self.sim)
         self.sim.record(spent)  # the initial controllers' planners and iLQR runs
-        self.init_transitions = spent
+        if s.continue_conditions:
+            # one more condition per given one, starting where its reference ends (then, every
+            # iteration, where its sample 0 ended: _continue)
+            self.x0s = np.concatenate([self.x0s, self._canonical(
+                np.stack([ctrl.x_ref[-1] for ctrl in ctrls]))])
+            more, spent2, info2 = initial_controllers(self.sim.sim, self.x0s[len(ctrls):], T, s,
+                                                      seed=self.seed, counted=self.sim)
+            self.sim.record(spent2)
+            ctrls, self.init_info = ctrls + more, self.init_info + info2
+            C = self.x0s.shape[0]
+        self.init_transitions = self.num_timesteps - before
         self.controllers: list[LinearGaussianController] = ctrls
+        self._train_rng = np.random.default_rng(self.seed)
+        self._iterations_left = None
         self.eta = np.ones(C)
         self.step_mult = np.ones(C)
         self.dual = np.ones((C, T))
         self._prev: list[tuple[TrajInfo, LinearGaussianController] | None] = [None] * C
+        self._setup_priors()
+
+    def _setup_priors(self) -> None:
         # one prior for all conditions, keeping the newest max_samples trajectories of each
         # (the rows of an update are grouped by trajectory, so a capacity of fewer than C * S
         # would drop whole conditions)
+        s, C = self.settings, self.x0s.shape[0]
         prior = dict(max_clusters=s.max_clusters, min_samples_per_cluster=s.min_samples_per_cluster,
                      max_samples=s.max_samples * C, strength=s.prior_strength, max_iter=30)
         self._dyn_prior = dyn.GMMPrior(seed=self.seed, **prior)
@@ -171,7 +205,14 @@ class MDGPS(BaseAlgorithm):
 
     def _traj_info(self, Xc: np.ndarray, Uc: np.ndarray, dynamics) -> TrajInfo:
         """Reference, cost expansion and start distribution of one condition's samples."""
-        x_ref, u_ref = Xc.mean(axis=0), Uc.mean(axis=0)
+        n = Xc.shape[-1]
+        X0 = Xc[:, 0]
+        x0_cov = np.cov(X0.T, bias=True).reshape(n, n) + 1e-6 * np.eye(n)
+        return self._make_traj_info(dynamics.Fm, dynamics.fv, dynamics.dyn_cov, Xc.mean(axis=0),
+                                    Uc.mean(axis=0), X0.mean(axis=0), x0_cov)
+
+    def _make_traj_info(self, Fm, fv, dyn_cov, x_ref, u_ref, x0_mean, x0_cov) -> TrajInfo:
+        """A :class:`TrajInfo` with the cost expanded about ``(x_ref, u_ref)``."""
         T, n = u_ref.shape[0], x_ref.shape[1]
         cost = self.sim.cost
         rd = cost.running_derivatives(x_ref[:-1], u_ref, np.arange(T))
@@ -180,10 +221,8 @@ class MDGPS(BaseAlgorithm):
                              fu=np.zeros((T, n, u_ref.shape[1])), lx=rd.l_x, lu=rd.l_u,
                              lxx=rd.l_xx, luu=rd.l_uu, lux=rd.l_ux, vx=td.l_x[0],
                              vxx=td.l_xx[0], l=rd.l, l_final=float(td.l[0]))
-        X0 = Xc[:, 0]
-        x0_cov = np.cov(X0.T, bias=True).reshape(n, n) + 1e-6 * np.eye(n)
-        return TrajInfo(dynamics.Fm, dynamics.fv, dynamics.dyn_cov, x_ref, u_ref, lq,
-                        X0.mean(axis=0), x0_cov, self.action_low, self.action_high)
+        return TrajInfo(Fm, fv, dyn_cov, x_ref, u_ref, lq, x0_mean, x0_cov, self.action_low,
+                        self.action_high)
 
     def _linearize_policy(self, Xc: np.ndarray, info: TrajInfo) -> LinearGaussianController:
         """The network's linear-Gaussian approximation about the condition's samples.
@@ -236,19 +275,30 @@ class MDGPS(BaseAlgorithm):
         self.step_mult[c] = float(np.clip(mult * self.step_mult[c], s.min_step_mult,
                                           s.max_step_mult))
 
-    def _s_step(self, X: np.ndarray, weights: np.ndarray | None, rng: np.random.Generator
-                ) -> dict:
+    def _s_step(self, X: np.ndarray, weights: np.ndarray | None, rng: np.random.Generator,
+                refs: list[LinearGaussianController] | None = None) -> dict:
         """Fit the network to the controllers' means at the sampled states (Alg. 3 line 5),
-        each point weighted by its controller's precision."""
+        each point weighted by its controller's precision.
+
+        With ``s_step_targets="residual"`` and the C-step's references ``refs`` (the network's
+        linearisations), the target is the network's own action plus the C-step's change,
+        ``pi(o) + (mu_new(x) - mu_ref(x))``: the same as the controller's mean where the
+        linearisation is exact, and no pull towards the linearisation's error where it is not."""
         s, T, m = self.settings, self.horizon, self.action_dim
         C, S = X.shape[:2]
         obs = self._inputs(X[:, :, :T], np.arange(T))  # (C, S, T, d_in)
         targets = np.empty((C, S, T, m))
         prec = np.empty((C, S, T, m, m))
         diff = self.sim.state_difference
+        residual = refs is not None and s.s_step_targets == "residual"
+        if residual:
+            own = self.policy.act(obs.reshape(-1, obs.shape[-1])).reshape(C, S, T, m)
+        times = np.arange(T)
         for c, ctrl in enumerate(self.controllers):
             for j in range(S):
-                targets[c, j] = ctrl.mean(X[c, j, :T], np.arange(T), diff)
+                targets[c, j] = ctrl.mean(X[c, j, :T], times, diff)
+                if residual:
+                    targets[c, j] += own[c, j] - refs[c].mean(X[c, j, :T], times, diff)
             prec[c] = ctrl.inv_cov[None]
         w = None if weights is None else np.broadcast_to(weights[:, None, :], (C, S, T))
         return self.policy.fit(obs.reshape(-1, obs.shape[-1]), targets.reshape(-1, m),
@@ -270,6 +320,7 @@ class MDGPS(BaseAlgorithm):
         if not np.all(run.finite):
             raise RuntimeError(f"iteration {self.iteration_count}: non-finite samples in "
                                f"conditions {np.flatnonzero(~run.finite.all(axis=1)).tolist()}")
+        self._continue(run)
         times["sampling_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()  # line 3: dynamics from samples, never the simulator's
@@ -317,7 +368,7 @@ class MDGPS(BaseAlgorithm):
 
         t0 = time.perf_counter()
         if s.variant == "mdgps":  # line 5: the S-step
-            fit = self._s_step(X, self.dual if s.dual_variables else None, rng)
+            fit = self._s_step(X, self.dual if s.dual_variables else None, rng, refs)
             entry["policy_loss"] = float(fit["loss"])
             if s.dual_variables:  # line 6: lambda_{i,t} += alpha KL(p_i pi_theta || p_i)
                 for c in range(C):
@@ -335,15 +386,21 @@ class MDGPS(BaseAlgorithm):
     def learn(self, total_timesteps: int | None = None, callback: Any = None,
               progress_bar: bool = False, log_interval: int = 1) -> MDGPS:
         """Run ``settings.iterations`` iterations (or stop after the one that reaches
-        ``total_timesteps`` transitions). ``callback``: SB3's kinds; ``on_step()`` once per
-        iteration, False stops. Returns self."""
+        ``total_timesteps`` transitions); a model from :meth:`resume` runs the iterations its
+        interrupted run had left. ``callback``: SB3's kinds; ``on_step()`` once per
+        iteration, False stops. The random stream (sampling noise, fits) continues across
+        calls and through a checkpoint. Returns self."""
         if self.sim is None:
             raise ValueError("this model has no environment; pass env= to load() to train it")
-        rng = np.random.default_rng(self.seed)
-        callback = self._init_callback(callback, progress_bar, total=self.settings.iterations)
+        rng = self._train_rng
+        todo = self.settings.iterations if self._iterations_left is None else self._iterations_left
+        self._iterations_left = None
+        callback = self._init_callback(callback, progress_bar, total=todo)
         callback.on_training_start(locals(), globals())
-        start = time.perf_counter()
-        for _ in range(self.settings.iterations):
+        start = time.perf_counter() - (self.history[-1].get("wall_s", 0.0)
+                                       if self.history and todo < self.settings.iterations
+                                       else 0.0)
+        for _ in range(todo):
             # the fits multiply small matrices: one BLAS thread is much faster than a pool
             # (measured 15x on the GMM fit with the cores busy)
             with threadpool_limits(limits=1):
@@ -354,7 +411,7 @@ class MDGPS(BaseAlgorithm):
             keep_going = callback.on_step()  # may add evaluation figures to the entry
             self._log(entry, log_interval)
             if self.checkpoint is not None:
-                self.save(self.checkpoint)
+                self.save_checkpoint(self.checkpoint)
             if not keep_going:
                 break
             if total_timesteps is not None and self.num_timesteps >= total_timesteps:
@@ -421,42 +478,3 @@ class MDGPS(BaseAlgorithm):
                 "env_steps": int(self.num_timesteps),
                 "init_transitions": int(getattr(self, "init_transitions", 0)),
                 "horizon": int(self.horizon)}
-
-    # -- persistence ------------------------------------------------------------------------------
-    def _get_arrays(self) -> dict[str, np.ndarray]:
-        out = self.policy.to_arrays("policy.")
-        out.update({"x0s": self.x0s, "action_low": self.action_low,
-                    "action_high": self.action_high})
-        return out
-
-    def _extra_metadata(self) -> dict[str, Any]:
-        return {"policy": self.policy.config(), "obs_dim": self.obs_dim,
-                "state_dim": self.state_dim, "action_dim": self.action_dim,
-                "horizon": self.horizon, "history": self.history,
-                "iteration_count": self.iteration_count}
-
-    def _set_arrays(self, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
-        from gpslab.algos.mdgps.policy import GaussianMLPPolicy
-
-        res = metadata.get("results") or {}
-        for key in ("x0s", "action_low", "action_high"):
-            if key not in arrays:
-                raise PolicyFileError(f"MDGPS file lacks array {key!r}")
-        try:
-            self.policy = GaussianMLPPolicy.from_arrays(res.get("policy") or {}, arrays,
-                                                        "policy.")
-        except (TypeError, ValueError, KeyError) as exc:
-            raise PolicyFileError(f"MDGPS file: the policy does not load: {exc}") from exc
-        self.obs_dim = int(res.get("obs_dim", self.policy.obs_dim))
-        m = int(res.get("action_dim", arrays["action_low"].shape[0]))
-        if self.sim is not None and m != self.action_dim:
-            raise ValueError(f"env has {self.action_dim} controls, the saved policy {m}")
-        if self.sim is None:
-            self.action_dim = m
-            self.state_dim = int(res.get("state_dim", arrays["x0s"].shape[1]))
-            self.action_low = np.asarray(arrays["action_low"], dtype=float)
-            self.action_high = np.asarray(arrays["action_high"], dtype=float)
-        self.x0s = np.asarray(arrays["x0s"], dtype=float)
-        self.horizon = int(res.get("horizon", 1))
-        self.history = list(res.get("history") or [])
-        self.iteration_count = int(res.get("iteration_count", len(self.history)))

@@ -5,7 +5,11 @@
 - ``"ilqr"``: iLQR on the simulator from each condition (zero or constant initial controls),
   its controller ``u = u_bar + K (x - x_bar)`` with the same exploration noise;
 - ``"rrt"`` / ``"sst"``: the thesis setting (4.4.1): a kinodynamic plan from each condition
-  (padded or cut to the horizon) initialises iLQR.
+  (padded or cut to the horizon) initialises iLQR;
+- ``"baseline"``: the env's own controller (``sim.baseline_policy()``, a batched
+  ``f(x, t) -> u``; SUPERball: the scripted gait) rolled out once from each condition: its
+  states and controls are the reference and the mean (zero gains), with the same exploration
+  noise. The rollout goes through ``counted``, the algorithm's counted simulator.
 
 Every transition the planners and iLQR spend is counted and returned (MDGPS adds it to its
 ``num_timesteps``).
@@ -24,13 +28,15 @@ def _noise(T: int, m: int, var: float) -> np.ndarray:
     return np.broadcast_to(var * np.eye(m), (T, m, m)).copy()
 
 
-def initial_controllers(sim, x0s: np.ndarray, T: int, settings, *, seed: int | None = None
-                        ) -> tuple[list[LinearGaussianController], int, list[dict]]:
+def initial_controllers(sim, x0s: np.ndarray, T: int, settings, *, seed: int | None = None,
+                        counted=None) -> tuple[list[LinearGaussianController], int, list[dict]]:
     """Controllers for the conditions ``x0s`` (C, n) over T steps.
 
     ``sim`` is the raw simulator (each iLQR or planner counts its own transitions through its
-    own counted wrapper). Returns the controllers, the transitions spent and one info dict per
-    condition (cost, iterations, plan length).
+    own counted wrapper and they are returned as spent); ``counted`` the algorithm's counted
+    simulator, which the baseline rollout steps (it counts them itself). Returns the
+    controllers, the transitions spent outside ``counted`` and one info dict per condition
+    (cost, iterations, plan length).
     """
     s = settings
     C, n = x0s.shape
@@ -44,6 +50,18 @@ def initial_controllers(sim, x0s: np.ndarray, T: int, settings, *, seed: int | N
                                           np.repeat(x0[None], T + 1, axis=0), u, cov)
                  for x0 in x0s]
         return ctrls, 0, [{} for _ in range(C)]
+    if s.init == "baseline":
+        fn = getattr(sim, "baseline_policy", None)
+        if not callable(fn):
+            raise ValueError(f"init='baseline' needs the env's baseline_policy(); "
+                             f"{type(sim).__name__} has none")
+        from gpslab.sampling import sample
+
+        run = sample(counted if counted is not None else sim, fn(), x0s, n_samples=1,
+                     horizon=T, step_costs=False)
+        ctrls = [LinearGaussianController(np.zeros((T, m, n)), np.zeros((T, m)), run.x[c, 0],
+                                          run.u[c, 0], cov) for c in range(C)]
+        return ctrls, 0, [{"baseline_cost": float(run.cost[c, 0])} for c in range(C)]
     from gpslab.algos.ilqr import ILQR
 
     ctrls, spent, infos = [], 0, []

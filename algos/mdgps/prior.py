@@ -288,6 +288,57 @@ class GMMPrior:
             return mu0[0], phi[0], float(m), float(n0)
         return mu0, phi, float(m), float(n0)
 
+    # -- checkpoints -----------------------------------------------------------------------------
+    def state(self, prefix: str) -> tuple[dict[str, np.ndarray], dict]:
+        """Everything a later :meth:`update` depends on, as arrays and JSON: the kept
+        trajectories, the fitted mixture (its warm start) and the random stream."""
+        arrays: dict[str, np.ndarray] = {}
+        meta = {"rng": self._rng.bit_generator.state, "dim": self._dim,
+                "n_components": self.n_components, "n_iter": self.n_iter,
+                "converged": self.converged, "warm_started": self.warm_started,
+                "fitted": self._gmm is not None}
+        if self._trajectories:
+            arrays[prefix + "trajectories"] = np.stack(list(self._trajectories))
+        if self._gmm is not None:
+            g = self._gmm
+            arrays.update({prefix + "gmm.weights": g.weights_, prefix + "gmm.means": g.means_,
+                           prefix + "gmm.covariances": g.covariances_,
+                           prefix + "gmm.precisions_cholesky": g.precisions_cholesky_,
+                           prefix + "gmm.precisions": g.precisions_,
+                           prefix + "center": self._center, prefix + "scale": self._scale})
+        return arrays, meta
+
+    def restore(self, arrays: dict[str, np.ndarray], meta: dict, prefix: str) -> None:
+        """Inverse of :meth:`state` (on a prior made with the same settings)."""
+        from sklearn.mixture import GaussianMixture
+
+        self._rng.bit_generator.state = meta["rng"]
+        self._dim = meta["dim"]
+        self._trajectories.clear()
+        for traj in arrays.get(prefix + "trajectories", np.zeros((0, 1, 1))):
+            self._trajectories.append(np.array(traj, dtype=float))
+        self.n_components, self.n_iter = int(meta["n_components"]), int(meta["n_iter"])
+        self.converged, self.warm_started = bool(meta["converged"]), bool(meta["warm_started"])
+        if not meta["fitted"]:
+            return
+        g = GaussianMixture(n_components=self.n_components, covariance_type="full",
+                            reg_covar=self.reg_covar, tol=self.tol)
+        g.weights_ = np.array(arrays[prefix + "gmm.weights"], dtype=float)
+        g.means_ = np.array(arrays[prefix + "gmm.means"], dtype=float)
+        g.covariances_ = np.array(arrays[prefix + "gmm.covariances"], dtype=float)
+        g.precisions_cholesky_ = np.array(arrays[prefix + "gmm.precisions_cholesky"], dtype=float)
+        g.precisions_ = np.array(arrays[prefix + "gmm.precisions"], dtype=float)
+        g.n_iter_, g.converged_ = self.n_iter, self.converged
+        g.n_features_in_ = g.means_.shape[1]
+        center = np.array(arrays[prefix + "center"], dtype=float)
+        scale = np.array(arrays[prefix + "scale"], dtype=float)
+        s2 = np.outer(scale, scale)
+        self._gmm, self._center, self._scale = g, center, scale
+        self.weights = g.weights_.copy()
+        self.means = center + scale * g.means_
+        self.covariances = g.covariances_ * s2
+        self._precisions = g.precisions_ / s2
+
     def __repr__(self) -> str:
         return (f"GMMPrior(K={self.n_components}, trajectories={self.n_trajectories}/"
                 f"{self.max_samples}, d={self._dim}, strength={self.strength:g}, "

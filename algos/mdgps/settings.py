@@ -14,8 +14,10 @@ from gpslab.settings import Settings, check_bool, check_choice, check_float, che
 __all__ = ["INITS", "MDGPSSettings", "VARIANTS", "register_configs"]
 
 #: initial controllers: iLQR per condition (its transitions counted), the same from a
-#: planner's plan, or model-free (a constant control with exploration noise, no model)
-INITS = ("ilqr", "rrt", "sst", "modelfree")
+#: planner's plan, model-free (a constant control with exploration noise, no model), or the
+#: env's own baseline controller (``sim.baseline_policy()``, e.g. SUPERball's scripted gait)
+#: rolled out once per condition (counted) as the mean, with exploration noise
+INITS = ("ilqr", "rrt", "sst", "modelfree", "baseline")
 #: "mdgps": C-step against the global policy's linearisation, then the S-step (the default);
 #: "trajopt": trajectory optimisation only, C-step against the previous controller, no network
 VARIANTS = ("mdgps", "trajopt")
@@ -42,8 +44,14 @@ class MDGPSSettings(Settings):
         (0.2 suits the pendulum at 100 Hz; cbfinn/gps used 1.0 on SUPERball at 10 Hz).
     min_step_mult, max_step_mult : float > 0
         Bounds of the per-condition step multiplier adapted by Montgomery & Levine's rule.
-    init : "ilqr" | "rrt" | "sst" | "modelfree"
+    init : "ilqr" | "rrt" | "sst" | "modelfree" | "baseline"
         Initial controllers (see :data:`INITS`).
+    continue_conditions : bool
+        Add, for every given condition, one that starts where a sample of it ended in the
+        previous iteration (sample 0; at first where its initial controller's reference ends),
+        moved by the env's ``canonical_state`` when it has one (SUPERball: centroid back over
+        the origin). The policy then learns to keep going, not one episode from rest (Zhang et
+        al. 2017 trained SUPERball so: 6 reset + 6 continuing conditions).
     init_var : float > 0
         Variance (control units^2) of the initial controllers' exploration noise.
     init_value : float
@@ -72,6 +80,13 @@ class MDGPSSettings(Settings):
         (default): a memoryless policy of the observation alone (locomotion that keeps going).
     policy_linearization : "jacobian" | "regression"
         How the network is linearised for the C-step (see ``MDGPS._linearize_policy``).
+    s_step_targets : "controller" | "residual"
+        What the S-step regresses the network onto at the sampled states: the new local
+        controllers' means (``"controller"``, Algorithm 3 line 5, the default), or the network's
+        own action plus the change the C-step made to its linearisation (``"residual"``: for
+        a network that a time-varying linear controller approximates poorly, e.g. SUPERball's
+        face-switching gait, the plain targets drag the network towards the linearisation's
+        error; the residual ones keep what the network does well and add the improvement).
     dual_variables : bool
         Algorithm 3's dual-variable scheme (the S-step weights each (condition, t) by
         ``lambda_{i,t}``, incremented by ``dual_alpha * KL`` after every S-step) instead of MDGPS's
@@ -90,6 +105,7 @@ class MDGPSSettings(Settings):
     init: Any = "ilqr"
     init_var: Any = 1.0
     init_value: Any = 0.0
+    continue_conditions: Any = False
     init_ilqr_iterations: Any = 20
     planner_iterations: Any = 20000
     max_clusters: Any = 20
@@ -104,6 +120,7 @@ class MDGPSSettings(Settings):
     weight_decay: Any = 5e-3
     time_input: Any = False
     policy_linearization: Any = "jacobian"
+    s_step_targets: Any = "controller"
     dual_variables: Any = False
     dual_alpha: Any = 0.1
 
@@ -117,7 +134,7 @@ class MDGPSSettings(Settings):
             put(self, name, check_int(name, getattr(self, name), 1))
         put(self, "variant", check_choice("variant", self.variant, VARIANTS))
         put(self, "init", check_choice("init", self.init, INITS))
-        for name in ("on_policy", "dual_variables", "time_input"):
+        for name in ("on_policy", "dual_variables", "time_input", "continue_conditions"):
             put(self, name, check_bool(name, getattr(self, name)))
         for name in ("kl_step", "min_step_mult", "max_step_mult", "init_var", "prior_strength",
                      "lr", "dual_alpha"):
@@ -132,6 +149,8 @@ class MDGPSSettings(Settings):
             raise ValueError(f"hidden must be a list of layer widths, got {h!r}")
         put(self, "hidden", tuple(check_int(f"hidden[{i}]", v, 1) for i, v in enumerate(h)))
         put(self, "activation", check_choice("activation", self.activation, ("relu", "tanh")))
+        put(self, "s_step_targets", check_choice("s_step_targets", self.s_step_targets,
+                                                 ("controller", "residual")))
         put(self, "policy_linearization", check_choice(
             "policy_linearization", self.policy_linearization, ("jacobian", "regression")))
         if self.variant == "trajopt" and self.on_policy:

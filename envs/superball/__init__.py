@@ -3,9 +3,10 @@
 ``gymnasium.make("gpslab/SUPERball-MJCF-v0", **kwargs)`` makes :class:`SuperballEnv`; see
 ``docs/superball.md`` for the model, the env API and measured figures.
 
-- :class:`SuperballParams`, :class:`SuperballModel` (``model.py``): parameters, the MJCF built
-  with ``mujoco.MjSpec`` (``export_xml``), cached resting poses; :class:`Topology` and
-  :func:`ideal_nodes` (``topology.py``): the six-bar's geometry and combinatorics.
+- :class:`SuperballParams` (``params.py``): every physics parameter; :class:`SuperballModel`
+  (``model.py``): the MJCF built from them with ``mujoco.MjSpec`` (``export_xml``), cached
+  resting poses; :class:`Topology` and :func:`ideal_nodes` (``topology.py``): the six-bar's
+  geometry and combinatorics.
 - :class:`SuperballEnv` (``env.py``): the env (observation modes, reset, step, rendering) and
   the maps between observation and state and between action and control;
   :class:`SuperballCost` (``cost.py``): its task cost. The gpslab simulator interface

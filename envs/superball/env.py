@@ -13,7 +13,8 @@ Dynamics, observation, reward and episode end at a glance:
   centroid (m), their velocities (m/s), the motor positions = actuated rest lengths (m).
   ``obs="sensors"`` (12 + m): what the robot senses: the 6 bar angles to the vertical (rad,
   from end 2i to end 2i+1), the 6 axial accelerations of the rod IMUs (m/s^2, gravity included,
-  sampled in the last physics step) and the motor positions (m).
+  of the current state, as ``mj_forward`` computes them) and the motor positions (m).
+  :meth:`observation` maps simulator states to these observations (batched), for learning.
   ``obs="full_state"`` (``state_dim``, float64): the simulator state ``x`` itself (below), i.e.
   :meth:`get_state`. Only this mode's observation is the state (``observation_is_state``);
   ``"state"`` has the same size (84) but is a different vector: rod ends, not rod poses.
@@ -58,6 +59,7 @@ import numpy as np
 from gymnasium import spaces
 
 from gpslab.envs.superball.cost import SuperballCost
+from gpslab.envs.superball.learning import SuperballLearningMixin
 from gpslab.envs.superball.model import SuperballModel, SuperballParams
 from gpslab.envs.superball.rotations import _yaw_qpos
 from gpslab.envs.superball.simulator import SuperballSimulatorMixin
@@ -101,7 +103,7 @@ def _int_arg(name: str, value, low: int) -> int:
     return int(value)
 
 
-class SuperballEnv(SuperballSimulatorMixin, gym.Env):
+class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
     """SUPERball rolling locomotion (see the module docstring for the full specification).
 
     Parameters
@@ -133,7 +135,8 @@ class SuperballEnv(SuperballSimulatorMixin, gym.Env):
     jacobian_transitions : int
         Cost of ONE point of :meth:`dynamics_jacobians` (default arguments: forward
         differences) in control-period transitions' worth of physics steps:
-        ``1 + (2 nv + na) + nu + 1`` (110 for v1: nv = 36, na = 12, nu = 24). At each of the
+        ``1 + (2 nv + na) + nu + 1`` (116 for v1: nv = 36, na = 12, nu = 30: 24 cable actuators and
+        6 spin dampers, see ``SuperballParams.spin_damping``). At each of the
         ``frame_skip`` physics steps of the period, ``mjd_transitionFD`` steps once at the
         nominal point, once per state perturbation (``2 nv + na``) and once per control
         (``nu``; at a control limit it steps backwards instead of forwards, still once), and
@@ -309,6 +312,8 @@ class SuperballEnv(SuperballSimulatorMixin, gym.Env):
             self._set_raw(qpos0, qvel0, act0)
         else:
             self._x = self._chart_now()
+            if self.obs_mode == "sensors":  # the accelerometers of this state, not of the
+                mujoco.mj_forward(self.model, d)  # last physics step (= observation(x))
             self._refresh()
         truncated = bool(unstable or self._t >= self.horizon)
         info = self._info(unstable)

@@ -8,8 +8,10 @@ Geometry (the standard six-bar / expanded octahedron): three pairs of parallel r
 along each world axis, the rods of a pair ``pair_spacing`` apart (default half a rod length).
 Rod ``i`` has ends (nodes) ``2i`` and ``2i + 1``; rods 0, 1 lie along x (offset in z), 2, 3 along
 y (offset in x) and 4, 5 along z (offset in y). Each node is joined by cables to its four nearest
-nodes on non-parallel rods (ideal length ``sqrt(3/8) L``, 1.031 m for L = 1.684 m); its parallel
-partner's end is nearer (``pair_spacing``) but is not a cable. The 24 cables partition into the 8
+nodes on non-parallel rods (ideal length ``sqrt(3/8) L``, 1.031 m for L = 1.684 m), which lie on
+three other rods: both ends of one rod and one end of each rod of the remaining pair (node 0:
+both ends of rod 3, one end of rods 4 and 5); its parallel partner's end is nearer
+(``pair_spacing``) but is not a cable. The 24 cables partition into the 8
 *closed* triangular faces; the other 12 faces of the icosahedron are *open* (two cables and the
 gap between parallel rod ends).
 
@@ -28,18 +30,23 @@ Actuation follows SUPERball v1: two opposite closed faces are all-passive; the o
 faces form the *belt*, and the 12 cables between belt faces and the open faces of the belt are
 actuated (each belt face has 2 actuated cables and 1 passive). ``all_actuated=True`` actuates all
 24 cables (SUPERball v2).
+
+Contacts (rod-ground, rod-rod) use ``contact_solref`` / ``contact_solimp`` on the rod and floor
+geoms, much stiffer than MuJoCo's default (penetration about 2 mm while rolling instead of
+1 cm). The cables attach on the rod axis, so nothing but friction acts on a rod's spin about its
+own axis; six bias-only actuators after the cable actuators (``spin0``-``spin5``, gear on the
+free joint's body-z rotation) damp that spin, and nothing else, with ``spin_damping``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import os
-from dataclasses import dataclass
 from functools import cached_property
 
 import mujoco
 import numpy as np
 
+from gpslab.envs.superball.params import SuperballParams
 from gpslab.envs.superball.rotations import (
     _quat_from_matrix,
     _quat_mul,
@@ -48,112 +55,12 @@ from gpslab.envs.superball.rotations import (
     quat_to_zaxis,
 )
 from gpslab.envs.superball.topology import Topology, ideal_nodes
-from gpslab.validation import check_positive
 
-# Topology and ideal_nodes live in topology.py; they are re-exported here, where they were first
+# SuperballParams, Topology and ideal_nodes live in params.py / topology.py; they are re-exported
+# here, where they were first
 __all__ = ["SuperballParams", "Topology", "SuperballModel", "ideal_nodes"]
 
 _REST_CACHE: dict[SuperballParams, tuple[np.ndarray, np.ndarray]] = {}
-
-
-@dataclass(frozen=True)
-class SuperballParams:
-    """Physical and numerical parameters of the SUPERball model (SI units).
-
-    Defaults follow the published SUPERball v1 / NTRT models; see ``docs/superball.md``.
-
-    Attributes
-    ----------
-    rod_length : m, end-cap to end-cap (cable attachment points on the rod axis).
-    rod_radius : m, capsule radius (collision and inertia).
-    rod_mass : kg per rod (uniform capsule).
-    pair_spacing : m, distance between parallel rods; ``None`` means ``rod_length / 2``.
-    active_stiffness, passive_stiffness : N/m.
-    active_pretension, passive_pretension : N, tension at the ideal cable length; sets the
-        nominal rest length ``r0 = l_ideal - pretension / stiffness``.
-    cable_damping : N s/m, on every cable (acts only through the pull-only tension).
-    max_tension : N, largest cable tension (actuator force limit).
-    motor_speed : m/s, largest rest-length rate of an actuated cable.
-    rest_length_range : (min, max) m, rest-length range of actuated cables.
-    all_actuated : actuate all 24 cables (SUPERball v2) instead of the 12-cable belt.
-    passive_cable : ``"actuator"`` (pull-only spring-damper, default) or ``"tendon"`` (dead-band
-        tendon spring + tendon damping).
-    friction : sliding friction coefficient, rod-ground and rod-rod.
-    timestep : s, physics step.
-    rod_collisions : rods collide with each other as well as with the ground.
-    imu : add accelerometers (one per rod centre); costs a little physics time.
-    """
-
-    rod_length: float = 1.684
-    rod_radius: float = 0.031
-    rod_mass: float = 3.5
-    pair_spacing: float | None = None
-    active_stiffness: float = 3150.0
-    active_pretension: float = 126.0
-    passive_stiffness: float = 1000.0
-    passive_pretension: float = 40.0
-    cable_damping: float = 50.0
-    max_tension: float = 2500.0
-    motor_speed: float = 0.25
-    rest_length_range: tuple[float, float] = (0.6, 1.0)
-    all_actuated: bool = False
-    passive_cable: str = "actuator"
-    friction: float = 1.0
-    timestep: float = 0.002
-    rod_collisions: bool = True
-    imu: bool = True
-
-    def __post_init__(self):
-        for name in ("all_actuated", "rod_collisions", "imu"):
-            if hasattr(self, name) and not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        for name in ("rod_length", "rod_radius", "rod_mass", "active_stiffness",
-                     "passive_stiffness", "max_tension", "motor_speed", "timestep"):
-            check_positive(name, getattr(self, name))
-        for name in ("active_pretension", "passive_pretension", "cable_damping", "friction"):
-            check_positive(name, getattr(self, name), allow_zero=True)
-        if self.pair_spacing is not None:
-            check_positive("pair_spacing", self.pair_spacing)
-        lo, hi = (float(v) for v in self.rest_length_range)
-        if not (np.isfinite(lo) and np.isfinite(hi) and 0.0 < lo < hi):
-            raise ValueError(f"rest_length_range must be (min, max) with 0 < min < max, "
-                             f"got {self.rest_length_range!r}")
-        object.__setattr__(self, "rest_length_range", (lo, hi))
-        if self.passive_cable not in ("actuator", "tendon"):
-            raise ValueError(
-                f"passive_cable must be 'actuator' or 'tendon', got {self.passive_cable!r}")
-        if 2 * self.rod_radius >= self.spacing:
-            raise ValueError(f"rod_radius {self.rod_radius!r} too large for the pair spacing")
-        if not lo <= self.active_rest_length <= hi:
-            raise ValueError(
-                f"rest_length_range {self.rest_length_range!r} must contain the nominal active "
-                f"rest length {self.active_rest_length:.4f} m (set by active_pretension)")
-
-    @property
-    def spacing(self) -> float:
-        """m, distance between parallel rods."""
-        return self.rod_length / 2 if self.pair_spacing is None else float(self.pair_spacing)
-
-    @property
-    def ideal_cable_length(self) -> float:
-        """m, cable length in the ideal geometry (all cables equal)."""
-        L, s = self.rod_length, self.spacing
-        return float(np.sqrt((L / 2 - s / 2) ** 2 + (L / 2) ** 2 + (s / 2) ** 2))
-
-    @property
-    def active_rest_length(self) -> float:
-        """m, nominal rest length of an actuated cable."""
-        return self.ideal_cable_length - self.active_pretension / self.active_stiffness
-
-    @property
-    def passive_rest_length(self) -> float:
-        """m, rest length of a passive cable."""
-        return self.ideal_cable_length - self.passive_pretension / self.passive_stiffness
-
-    def replace(self, **changes) -> SuperballParams:
-        """A copy with some fields changed (validated)."""
-        return dataclasses.replace(self, **changes)
-
 
 
 _AXIS_QUAT = {  # body frame z -> rod direction (world axis k)
@@ -177,6 +84,7 @@ class SuperballModel:
     cable_actuated : (24,) bool, which cables are motor-driven in this model
     active_cables : (m,) cable indices of the actuated cables, in actuator order 0..m-1
     cable_actuator : (24,) actuator id of each cable (``passive_cable="actuator"``) or -1
+    spin_actuator : (6,) actuator ids of the rods' spin dampers (empty if ``spin_damping=0``)
     cable_tendon : (24,) tendon id of each cable
     nominal_rest : (24,) m, nominal rest lengths of all cables
     """
@@ -207,6 +115,9 @@ class SuperballModel:
             [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"rod{i}") for i in range(6)])
         self.rod_geom = np.array(
             [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"rod{i}") for i in range(6)])
+        self.spin_actuator = np.array(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, f"spin{i}") for i in range(6)]
+            if p.spin_damping > 0 else [], dtype=int)
 
     # -- sizes ---------------------------------------------------------------------------------
     @property
@@ -247,6 +158,8 @@ class SuperballModel:
         rod.geom.mass = p.rod_mass
         rod.geom.friction = [p.friction, 0.005, 0.0001]
         rod.geom.condim = 3
+        rod.geom.solref = list(p.contact_solref)
+        rod.geom.solimp = list(p.contact_solimp)
         rod.geom.contype = 1
         rod.geom.conaffinity = 1 if p.rod_collisions else 0  # the floor collides either way
         rod.geom.rgba = [0.82, 0.62, 0.25, 1.0]
@@ -291,6 +204,19 @@ class SuperballModel:
             pas_cls.tendon.damping = [p.cable_damping, 0.0, 0.0]
             pas_cls.tendon.springlength = [0.0, p.passive_rest_length]
 
+        # spin damper: a bias-only actuator on the free joint whose 6-d gear picks the body-z
+        # (rod axis) angular velocity, so its force is -spin_damping * spin and it acts on
+        # nothing else (pure MJCF: mujoco.rollout needs no callback)
+        spin = spec.add_default("spin", main)
+        sa = spin.actuator
+        sa.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        sa.gear = [0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+        sa.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        sa.gainprm[0] = 0.0
+        sa.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+        sa.biasprm[:3] = [0.0, 0.0, -p.spin_damping]
+        sa.ctrllimited = 0  # gain 0: its control does nothing
+
         # assets and scene
         spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
                          builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=512, height=512,
@@ -303,7 +229,8 @@ class SuperballModel:
         wb = spec.worldbody
         wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
                     material="grid", friction=[p.friction, 0.005, 0.0001], condim=3,
-                    contype=1, conaffinity=1)
+                    contype=1, conaffinity=1, solref=list(p.contact_solref),
+                    solimp=list(p.contact_solimp))
         wb.add_light(name="sun", pos=[0, 0, 6], dir=[0, 0, -1],
                      type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
                      castshadow=True)
@@ -337,6 +264,9 @@ class SuperballModel:
                 spec.add_actuator(default=act_cls, name=f"cable{k}", target=f"cable{k}")
             elif p.passive_cable == "actuator":
                 spec.add_actuator(default=pas_cls, name=f"cable{k}", target=f"cable{k}")
+        if p.spin_damping > 0:  # after the cables: torque -c w_z about the rod axis, nothing else
+            for i in range(6):
+                spec.add_actuator(default=spin, name=f"spin{i}", target=f"rod{i}")
 
         # sensors (motor positions are the actuator activations, data.act: no sensor reads them)
         for n in range(12):

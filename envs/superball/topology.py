@@ -1,7 +1,8 @@
 """Geometry and combinatorics of the ideal six-bar: node positions and :class:`Topology`.
 
 Rod ``i`` has ends (nodes) ``2i`` and ``2i + 1``; cables join each node to its four nearest
-nodes on non-parallel rods, and the 24 cables partition into the 8 closed faces of the
+nodes on non-parallel rods, which lie on three other rods (both ends of one rod, one end of each
+rod of the remaining pair), and the 24 cables partition into the 8 closed faces of the
 icosahedron (see :mod:`gpslab.envs.superball.model` for the full description).
 """
 

@@ -1,0 +1,232 @@
+"""SUPERball rolling evaluation and what ``gps-train experiment=superball`` writes (thesis
+4.4.2: the network rolls the robot "off-line", without planner or controller).
+
+- :class:`RollingEvaluation` (an experiment's ``rolling`` node): how long and from where a
+  policy is evaluated;
+- :func:`roll` / :func:`rolling_evaluation`: the policy alone, through ``predict`` and the env's
+  own ``step``, for ``seconds`` from each belt face, each passive face and ``noisy_resets``
+  held-out noisy resets (their own seed; never training conditions): distance along the
+  heading, mean speed, lateral drift, flops (closed-face to closed-face rolls);
+- :class:`RollingCurve`: the per-iteration callback (the network alone from every belt face,
+  ``curve_seconds`` each, on the batched simulator of a separate env: not counted as training
+  transitions) giving ``eval_speed`` / ``eval_flops_min`` in the iteration's log;
+- :func:`superball_report`: after training, the evaluation (with the scripted gait measured
+  alongside as the baseline), ``rolling.csv``, ``learning_curve.png``/``.csv``, the exported
+  MJCF and an mp4 of the network rolling the robot.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpslab.settings import Settings, check_float, check_int
+
+__all__ = ["RollingCurve", "RollingEvaluation", "count_flops", "roll", "rolling_evaluation",
+           "superball_report"]
+
+
+@dataclass(frozen=True)
+class RollingEvaluation(Settings):
+    """Rolling evaluation settings: ``seconds`` of simulated time per start; the belt and the
+    passive faces; ``noisy_resets`` resets on random faces with ``reset_noise_scale`` =
+    ``noise_scale`` drawn from ``seed``; ``curve_seconds`` per belt face after every training
+    iteration (0: no curve); an mp4 of ``video_seconds`` from the first belt face (0: none)."""
+
+    seconds: Any = 60.0
+    noisy_resets: Any = 10
+    noise_scale: Any = 0.02
+    seed: Any = 20261215
+    curve_seconds: Any = 20.0
+    video_seconds: Any = 20.0
+    baseline: Any = True
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        put = object.__setattr__
+        put(self, "seconds", check_float("rolling.seconds", self.seconds, low=0.0, low_open=True))
+        put(self, "noisy_resets", check_int("rolling.noisy_resets", self.noisy_resets, 0))
+        put(self, "noise_scale", check_float("rolling.noise_scale", self.noise_scale, low=0.0))
+        put(self, "seed", check_int("rolling.seed", self.seed, 0))
+        for name in ("curve_seconds", "video_seconds"):
+            put(self, name, check_float(f"rolling.{name}", getattr(self, name), low=0.0))
+        if not isinstance(self.baseline, bool):
+            raise ValueError(f"rolling.baseline must be true or false, got {self.baseline!r}")
+
+
+def count_flops(faces) -> int:
+    """Closed-face to closed-face rolls in a sequence of ground faces (0-19; >= 8 are open
+    faces, passed through mid-roll)."""
+    last, flops = None, 0
+    for f in faces:
+        f = int(f)
+        if f >= 8:
+            continue
+        if last is not None and f != last:
+            flops += 1
+        last = f
+    return flops
+
+
+def roll(env, policy, *, seconds: float, options: dict | None = None,
+         seed: int | None = None) -> dict[str, Any]:
+    """``policy`` alone (SB3 ``predict``) in ``env`` for ``seconds`` from
+    ``env.reset(seed=seed, options=options)``: distance along the heading (m), mean speed
+    (m/s), lateral drift (m), flops, the face it started on and whether the physics stayed
+    stable."""
+    sim = env.unwrapped
+    steps = int(round(seconds / sim.dt))
+    obs, info = env.reset(seed=seed, options=options)
+    c0, faces = info["centroid"][:2].copy(), [info["ground_triangle"]]
+    state, start, unstable = None, np.ones((1,), dtype=bool), False
+    for _ in range(steps):
+        action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+        start = np.zeros((1,), dtype=bool)
+        obs, _, _, truncated, info = env.step(action)
+        faces.append(info["ground_triangle"])
+        if info["sim_unstable"]:
+            unstable = True
+            break
+    disp = info["centroid"][:2] - c0
+    h = sim.heading
+    along = float(disp @ h)
+    return {"start_face": int(faces[0]), "distance": along, "speed": along / seconds,
+            "lateral": float(abs(disp @ np.array([-h[1], h[0]]))), "flops": count_flops(faces),
+            "stable": not unstable}
+
+
+def rolling_evaluation(make_env, policy, ev: RollingEvaluation) -> list[dict[str, Any]]:
+    """Rows of :func:`roll` from every belt face, every passive face and the noisy resets.
+    ``make_env(**overrides)`` makes the SUPERball env (its horizon is raised to the length)."""
+    steps = int(round(ev.seconds / make_env().unwrapped.dt)) + 1
+    env = make_env(horizon=steps)
+    sb = env.unwrapped
+    belt = [int(f) for f in sb.belt_faces]
+    passive = [f for f in range(8) if f not in belt]
+    rows = [{"start": "belt", **roll(env, policy, seconds=ev.seconds, options={"face": f})}
+            for f in belt]
+    rows += [{"start": "passive", **roll(env, policy, seconds=ev.seconds, options={"face": f})}
+             for f in passive]
+    if ev.noisy_resets:
+        noisy = make_env(horizon=steps, reset_noise_scale=ev.noise_scale)
+        rows += [{"start": "noisy", "seed": ev.seed + i,
+                  **roll(noisy, policy, seconds=ev.seconds, seed=ev.seed + i)}
+                 for i in range(ev.noisy_resets)]
+    return rows
+
+
+def summarize(rows: list[dict[str, Any]], prefix: str = "") -> dict[str, Any]:
+    """Per group (belt, passive, noisy): mean and minimum speed, minimum flops, mean drift; per
+    belt face its speed (flat keys, for sweep summaries)."""
+    out: dict[str, Any] = {}
+    for group in ("belt", "passive", "noisy"):
+        g = [r for r in rows if r["start"] == group]
+        if not g:
+            continue
+        sp = np.array([r["speed"] for r in g])
+        out.update({f"{prefix}{group}_speed_mean": float(sp.mean()),
+                    f"{prefix}{group}_speed_min": float(sp.min()),
+                    f"{prefix}{group}_flops_min": int(min(r["flops"] for r in g)),
+                    f"{prefix}{group}_lateral_mean": float(np.mean([r["lateral"] for r in g]))})
+    for r in rows:
+        if r["start"] in ("belt", "passive"):
+            out[f"{prefix}speed_face{r['start_face']}"] = r["speed"]
+    return out
+
+
+@dataclass
+class RollingCurve:
+    """Per-iteration callback (SB3's callable form): the network alone from every belt face
+    for ``ev.curve_seconds`` on the batched simulator of ``env`` (a separate env, so these
+    transitions are not training transitions); adds ``eval_speed`` (mean m/s along the
+    heading) and ``eval_flops_min`` to the iteration's log entry and keeps ``rows``."""
+
+    env: Any
+    ev: RollingEvaluation
+    rows: list = field(default_factory=list)
+
+    def __call__(self, locals_: dict, globals_: dict) -> bool:
+        from gpslab.sampling import sample
+
+        model, entry = locals_["self"], locals_["entry"]
+        if self.ev.curve_seconds <= 0:
+            return True
+        sb = self.env.unwrapped
+        x0s = np.stack([sb.reset(options={"face": int(f)})[1]["state"] for f in sb.belt_faces])
+        steps = int(round(self.ev.curve_seconds / sb.dt))
+
+        def act(x: np.ndarray, t: int) -> np.ndarray:
+            u = model.policy.act(sb.observation(x))
+            return np.clip(u, model.action_low, model.action_high)
+
+        run = sample(sb, act, x0s, n_samples=1, horizon=steps, cost=False)
+        X = run.x[:, 0]
+        c = X[:, :, :36].reshape(X.shape[0], X.shape[1], 6, 6)[..., :2].mean(axis=2)
+        speed = ((c[:, -1] - c[:, 0]) @ sb.heading) / self.ev.curve_seconds
+        flops = [count_flops(sb.ground_triangles(x)) for x in X]
+        entry["eval_speed"] = float(speed.mean())
+        entry["eval_flops_min"] = int(min(flops))
+        self.rows.append({"iteration": int(entry["iteration"]),
+                          "transitions": int(model.num_timesteps),
+                          "eval_speed": float(speed.mean()), "eval_speed_min": float(speed.min()),
+                          "eval_flops_min": int(min(flops)),
+                          "sample_cost": float(entry["cost_mean"])})
+        return True
+
+
+def _write_csv(path: Path, rows: list[dict]) -> Path:
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
+
+def superball_report(cfg, make_env, model, curve: RollingCurve | None, run_dir: Path,
+                     plots: bool, video: bool = True) -> dict[str, Any]:
+    """The rolling evaluation of ``model`` (and of the scripted gait, as the baseline), its
+    CSV, the learning curve, the MJCF and the mp4; returns the summary fields."""
+    from gpslab.envs.superball import ScriptedGait
+
+    ev = RollingEvaluation.from_dict(dict(cfg.rolling))
+    rows = rolling_evaluation(make_env, model, ev)
+    out: dict[str, Any] = summarize(rows)
+    if ev.baseline:
+        genv = make_env()
+        base = rolling_evaluation(make_env, ScriptedGait(genv), ev)
+        out.update(summarize(base, prefix="gait_"))
+        rows += [{"policy": "gait", **r} for r in base]
+    out["rolling_csv"] = str(_write_csv(run_dir / "rolling.csv", rows))
+    out["transitions"] = int(model.num_timesteps)
+    out["sampled_transitions"] = int(model.num_timesteps - getattr(model, "init_transitions", 0))
+    out["mjcf_path"] = str(make_env().unwrapped.export_xml(run_dir))
+    if curve is not None and curve.rows:
+        out["learning_curve"] = str(_write_csv(run_dir / "learning_curve.csv", curve.rows))
+        if plots:
+            from gpslab.plots import quality_curve_plot
+
+            quality_curve_plot([r["transitions"] for r in curve.rows],
+                               [r["eval_speed"] for r in curve.rows],
+                               ylabel=f"speed along heading, network alone, {ev.curve_seconds:g} s "
+                                      f"(m/s)", label="MDGPS network (mean over belt faces)",
+                               reference=out.get("gait_belt_speed_mean"),
+                               reference_label="scripted gait",
+                               path=run_dir / "learning_curve.png",
+                               title=f"{cfg.get('name')}: rolling speed vs transitions")
+    if video and ev.video_seconds > 0:
+        from gpslab.envs.rendering import record_video
+
+        sb = make_env().unwrapped
+        venv = make_env(render_mode="rgb_array",
+                        horizon=int(round(ev.video_seconds / sb.dt)) + 1)
+        out["video_path"] = str(record_video(venv, model, run_dir / "superball_offline.mp4",
+                                             seconds=ev.video_seconds,
+                                             options={"face": int(sb.belt_faces[0])}))
+    return out

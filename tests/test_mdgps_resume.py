@@ -1,0 +1,117 @@
+"""MDGPS training checkpoints: resume continues the interrupted run exactly; continuing
+conditions start where the previous samples ended; the logger appends after a resume."""
+
+from __future__ import annotations
+
+import csv
+
+import gymnasium
+import numpy as np
+import pytest
+
+import gpslab  # noqa: F401
+from gpslab.algos import MDGPS
+from gpslab.serialization import PolicyFileError
+
+T = 40
+CONDS = np.array([[np.pi / 2 - 0.2, 0.0], [np.pi / 2 + 0.2, 0.0]])
+SMALL = dict(samples_per_condition=3, policy_iterations=60, hidden=(16,), init="modelfree",
+             min_samples_per_cluster=10, seed=3)
+
+
+def make_env():
+    return gymnasium.make("gpslab/Pendulum-track-state-v0", cost="time_varying", horizon=T,
+                          max_torque=5.0)
+
+
+def _stop_after(n):
+    return lambda locals_, globals_: locals_["iteration"] < n - 1
+
+
+@pytest.mark.parametrize("variant", ["mdgps", "trajopt"])
+def test_resume_equals_the_uninterrupted_run(tmp_path, variant):
+    env = make_env()
+    full = MDGPS(env, CONDS, iterations=4, variant=variant, **SMALL).learn()
+    ck = tmp_path / "ck.safetensors"
+    part = MDGPS(env, CONDS, iterations=4, variant=variant, checkpoint=ck, **SMALL)
+    part.learn(callback=_stop_after(2))  # "killed" after iteration 1
+    assert part.iteration_count == 2
+    res = MDGPS.resume(ck, env=make_env())
+    assert res.iteration_count == 2 and res.num_timesteps == part.num_timesteps
+    res.learn()
+    assert res.iteration_count == 4
+    np.testing.assert_allclose([h["cost_mean"] for h in res.history],
+                               [h["cost_mean"] for h in full.history], rtol=1e-9)
+    np.testing.assert_allclose([h["kl"] for h in res.history],
+                               [h["kl"] for h in full.history], rtol=1e-7, atol=1e-10)
+    assert res.num_timesteps == full.num_timesteps
+    obs = np.random.default_rng(0).normal(size=(7, 3))
+    np.testing.assert_allclose(res.predict(obs)[0], full.predict(obs)[0], atol=1e-6)
+    for a, b in zip(res.controllers, full.controllers):
+        np.testing.assert_allclose(a.K, b.K, rtol=1e-7, atol=1e-9)
+
+
+def test_a_policy_file_is_not_a_checkpoint(tmp_path):
+    env = make_env()
+    model = MDGPS(env, CONDS, iterations=1, **SMALL).learn()
+    path = model.save(tmp_path / "policy")
+    MDGPS.load(path)  # a policy file loads as a policy ...
+    with pytest.raises(PolicyFileError, match="without training state"):
+        MDGPS.resume(path, env=env)  # ... but holds no training state
+
+
+def test_checkpoint_loads_as_a_policy(tmp_path):
+    env = make_env()
+    ck = tmp_path / "ck.safetensors"
+    model = MDGPS(env, CONDS, iterations=1, checkpoint=ck, **SMALL).learn()
+    loaded = MDGPS.load(ck)
+    obs = np.random.default_rng(1).normal(size=(4, 3))
+    np.testing.assert_allclose(loaded.predict(obs)[0], model.predict(obs)[0])
+
+
+def test_continuing_conditions_start_where_samples_ended():
+    env = make_env()
+    model = MDGPS(env, CONDS, iterations=2, continue_conditions=True, **SMALL)
+    assert model.x0s.shape == (4, 2)
+    # model-free references stay at their start: the continuing ones start there at first
+    np.testing.assert_allclose(model.x0s[2:], CONDS)
+    seen = []
+
+    def grab(locals_, globals_):
+        seen.append(locals_["self"].x0s.copy())
+        return True
+
+    model.learn(callback=grab)
+    # after every iteration the continuing starts are a final sampled state of their source
+    # (different from the source's own start), and the given starts never move
+    for x0s in seen:
+        np.testing.assert_allclose(x0s[:2], CONDS)
+        assert np.all(np.abs(x0s[2:] - CONDS) > 1e-6)
+    assert not np.allclose(seen[0][2:], seen[1][2:])
+
+
+def test_continuing_conditions_survive_resume(tmp_path):
+    env = make_env()
+    ck = tmp_path / "ck.safetensors"
+    full = MDGPS(env, CONDS, iterations=3, continue_conditions=True, **SMALL).learn()
+    part = MDGPS(env, CONDS, iterations=3, continue_conditions=True, checkpoint=ck, **SMALL)
+    part.learn(callback=_stop_after(2))
+    res = MDGPS.resume(ck, env=env).learn()
+    np.testing.assert_allclose(res.x0s, full.x0s)
+    np.testing.assert_allclose([h["cost_mean"] for h in res.history],
+                               [h["cost_mean"] for h in full.history], rtol=1e-9)
+
+
+def test_progress_csv_continues_after_resume(tmp_path):
+    env = make_env()
+    ck = tmp_path / "ck.safetensors"
+    part = MDGPS(env, CONDS, iterations=3, checkpoint=ck, log_dir=tmp_path, **SMALL)
+    part.learn(callback=_stop_after(2))
+    part.logger.close()
+    res = MDGPS.resume(ck, env=env, log_dir=tmp_path)
+    res.learn()
+    res.logger.close()
+    rows = list(csv.DictReader((tmp_path / "progress.csv").open()))
+    assert len(rows) == 3
+    np.testing.assert_allclose([float(r["train/cost"]) for r in rows],
+                               [h["cost_mean"] for h in res.history], rtol=1e-6)

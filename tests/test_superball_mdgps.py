@@ -1,0 +1,163 @@
+"""SUPERball learning maps (observation of states, canonical state, the gait on states) and
+MDGPS on SUPERball through gps-train: a reduced experiment end to end, resume, mode=eval."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from gpslab.envs.superball import ScriptedGait, SuperballEnv
+from gpslab.sampling import sample
+from gpslab.scripts.superball_report import count_flops
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = SuperballEnv(horizon=1000)
+    yield e
+    e.close()
+
+
+@pytest.mark.parametrize("obs", ["state", "sensors", "full_state"])
+def test_observation_of_states_is_what_step_returns(obs):
+    e = SuperballEnv(obs=obs, horizon=100)
+    o, info = e.reset(options={"face": 1})
+    rng = np.random.default_rng(0)
+    states, seen = [info["state"]], [o]
+    for _ in range(25):  # random bang-bang actions: flops, contacts, fast motors
+        o, _, _, _, info = e.step(rng.choice([-1.0, 1.0], size=e.action_dim).astype(np.float32))
+        states.append(info["state"])
+        seen.append(o)
+    got = e.observation(np.array(states))
+    np.testing.assert_allclose(got, np.array(seen), atol=1e-9)
+    np.testing.assert_allclose(e.observation(states[3]), seen[3], atol=1e-9)
+    with pytest.raises(ValueError, match="shape"):
+        e.observation(np.zeros(5))
+
+
+def test_canonical_state_is_a_symmetry(env):
+    _, info = env.reset(options={"face": 2})
+    x = info["state"].copy()
+    moved = x.copy()
+    pos = moved[:36].reshape(6, 6)
+    pos[:, :2] += np.array([3.0, -1.5])
+    c = env.canonical_state(moved)
+    np.testing.assert_allclose(c[:36].reshape(6, 6)[:, :2].mean(axis=0), 0.0, atol=1e-12)
+    np.testing.assert_allclose(env.canonical_state(x)[36:], x[36:])  # velocities, motors kept
+    u = np.tile(env.nominal_rest, (2, 1))
+    u[:, 3] = 0.7
+    nxt = env.step_state(np.stack([x, moved]), u)
+    # the physics does not see the translation: the same motion, shifted
+    np.testing.assert_allclose(env.canonical_state(nxt[0]), env.canonical_state(nxt[1]),
+                               atol=1e-6)
+    np.testing.assert_allclose(env.observation(nxt[0]), env.observation(nxt[1]), atol=1e-6)
+
+
+def test_baseline_policy_on_states_is_the_scripted_gait(env):
+    """The gait as a batched function of states rolls exactly as the env-driven gait."""
+    faces = [int(f) for f in env.belt_faces[:2]]
+    x0s = np.stack([env.reset(options={"face": f})[1]["state"] for f in faces])
+    run = sample(env, env.baseline_policy(), x0s, n_samples=1, horizon=60, cost=False)
+    gait = ScriptedGait(env)
+    for c, f in enumerate(faces):
+        obs, info = env.reset(options={"face": f})
+        state, tris = None, [info["ground_triangle"]]
+        for t in range(60):
+            a, state = gait.predict(obs, state)
+            np.testing.assert_allclose(env.action_to_control(a), run.u[c, 0, t], atol=1e-6)
+            obs, _, _, _, info = env.step(a)
+            tris.append(info["ground_triangle"])
+        np.testing.assert_array_equal(env.ground_triangles(run.x[c, 0]), tris)
+        assert count_flops(tris) >= 2  # it rolls: 6 s of gait, about 2.9 flops
+
+
+def test_count_flops():
+    assert count_flops([2, 2, 9, 9, 6, 6, 12, 7]) == 2
+    assert count_flops([3, 3, 3]) == 0
+    assert count_flops([10, 2, 11, 2]) == 0  # rocked back onto the same face
+
+
+CLI_SMALL = ["experiment=superball", "algo.iterations=2", "algo.samples_per_condition=2",
+             "algo.horizon=12", "conditions.resets=[{face:0},{face:5}]", "algo.hidden=[16]",
+             "algo.policy_iterations=40", "algo.min_samples_per_cluster=8", "algo.max_samples=2",
+             "rolling.seconds=3", "rolling.noisy_resets=1", "rolling.curve_seconds=2",
+             "rolling.video_seconds=1", "progress_bar=false", "verbose=0", "env.kwargs.nthread=1"]
+
+
+def _gps_train(*args, cwd, check=True):
+    env = dict(os.environ, MUJOCO_GL="egl")
+    return subprocess.run([sys.executable, "-m", "gpslab.scripts.train", *args], cwd=cwd,
+                          env=env, capture_output=True, text=True, check=check, timeout=900)
+
+
+@pytest.mark.slow
+def test_superball_experiment_killed_then_resumed_end_to_end(tmp_path):
+    """A reduced superball run is killed (SIGKILL) after its first checkpoint, resumed with
+    ``resume=<run dir>``, and finishes with every output; its saved policy drives the robot
+    alone in a fresh process."""
+    import signal
+    import time
+
+    run_dir = tmp_path / "run"
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.Popen([sys.executable, "-m", "gpslab.scripts.train", *CLI_SMALL,
+                             "algo.iterations=3", f"hydra.run.dir={run_dir}"], cwd=tmp_path,
+                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ck = run_dir / "checkpoint.safetensors"
+    deadline = time.monotonic() + 600
+    while not ck.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert ck.exists() and not (run_dir / "summary.json").exists()
+    res = _gps_train(f"resume={run_dir}", f"hydra.run.dir={tmp_path / 'resumed'}",
+                     cwd=tmp_path)
+    assert "resuming" in res.stderr + res.stdout
+    summary = json.loads((run_dir / "summary.json").read_text())
+    for name in ("policy.safetensors", "superball.xml", "learning_curve.png",
+                 "learning_curve.csv", "rolling.csv", "superball_offline.mp4", "progress.csv"):
+        assert (run_dir / name).is_file(), name
+    assert summary["iterations"] == 3
+    # 2 given + 2 continuing conditions x 2 samples x 12 steps x 3 iterations, plus the gait's
+    # rollouts that initialise the 4 conditions: nothing counted twice across the kill
+    assert summary["env_steps"] == 3 * 4 * 2 * 12 + 4 * 12
+    for key in ("belt_speed_min", "belt_flops_min", "passive_speed_mean", "noisy_speed_mean",
+                "gait_belt_speed_mean", "speed_face0", "speed_face5"):
+        assert key in summary
+    rows = list(csv.DictReader((run_dir / "progress.csv").open()))
+    assert len(rows) == 3
+    code = textwrap.dedent(f"""
+        import numpy as np, gymnasium, gpslab
+        from gpslab.algos import MDGPS
+        model = MDGPS.load({str(run_dir / 'policy.safetensors')!r})
+        env = gymnasium.make("gpslab/SUPERball-MJCF-v0", horizon=20)
+        obs, _ = env.reset(options={{"face": 2}})
+        for _ in range(20):
+            a, _ = model.predict(obs)
+            obs, r, term, trunc, info = env.step(a)
+        assert a.shape == (12,) and np.all(np.abs(a) <= 1)
+        print("ok")
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=300)
+    assert out.stdout.strip() == "ok"
+
+
+def test_resume_of_a_foreign_folder_is_a_config_error(tmp_path):
+    res = _gps_train(f"resume={tmp_path}", "experiment=superball", cwd=tmp_path, check=False)
+    assert res.returncode == 2
+    assert "resume=" in res.stderr and "run_config.yaml" in res.stderr
+
+
+def test_bad_reset_condition_is_named(tmp_path):
+    res = _gps_train("experiment=superball", "conditions.resets=[{face:9}]",
+                     f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path, check=False)
+    assert res.returncode == 2
+    assert "conditions.resets[0]" in res.stderr and "face" in res.stderr
