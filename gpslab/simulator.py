@@ -63,7 +63,13 @@ class Simulator(Protocol):
       where an observation does not determine the state), ``observation_is_state`` (bool),
       ``action_to_control(a (..., m)) -> u`` and ``control_to_action(u (..., m)) -> a`` (absent:
       the env's actions are the controls). A state-feedback policy never takes an observation
-      as a state unless one of these says it is.
+      as a state unless one of these says it is;
+    - for learning a policy on observations (MDGPS): ``observation(x (B, n)) -> (B, obs_dim)``,
+      the observation ``step`` returns in state x (batched); ``canonical_state(x)``: x moved by
+      a symmetry of the physics and the cost (SUPERball: horizontal translation), used where a
+      condition continues from where an earlier sample ended; ``baseline_policy() -> f(x (B, n),
+      t) -> u (B, m)``: the env's own controller (SUPERball: the scripted gait) for
+      ``init="baseline"``.
     """
 
     state_dim: int

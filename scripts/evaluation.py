@@ -160,4 +160,5 @@ class LearningCurve:
                           "success_rate": res["success_rate"], "held_out_cost": res["mean_cost"],
                           "sample_cost": float(entry["cost_mean"])})
         entry["held_out_success"] = res["success_rate"]
+        entry["held_out_cost"] = res["mean_cost"]
         return True

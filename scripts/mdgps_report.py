@@ -31,14 +31,19 @@ def mdgps_report(cfg, env, model, curve, run_dir: Path, plots: bool) -> dict[str
         res = evaluate(env, model, ev)
         out.update(held_out_success=res["success_rate"], held_out_successes=res["successes"],
                    held_out_starts=res["starts"], held_out_mean_cost=res["mean_cost"])
-    if curve is not None and curve.rows:
+    # from the log entries (a resumed run's are in its checkpoint), not the callback's memory
+    rows = [{"iteration": int(e["iteration"]), "transitions": int(e["num_timesteps"]),
+             "success_rate": e["held_out_success"], "held_out_cost": e.get("held_out_cost"),
+             "sample_cost": float(e["cost_mean"])}
+            for e in model.history if e.get("held_out_success") is not None]
+    if rows:
         path = run_dir / "learning_curve.csv"
         with path.open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(curve.rows[0]))
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
             w.writeheader()
-            w.writerows(curve.rows)
+            w.writerows(rows)
         out["learning_curve"] = str(path)
-        hit = [r["transitions"] for r in curve.rows if r["success_rate"] >= 0.9]
+        hit = [r["transitions"] for r in rows if r["success_rate"] >= 0.9]
         out["transitions_to_90pct"] = hit[0] if hit else None
     if plots and sim.state_dim == 2:
         from gpslab.plots import control_plot, learning_curve_plot, phase_plot
@@ -51,10 +56,10 @@ def mdgps_report(cfg, env, model, curve, run_dir: Path, plots: bool) -> dict[str
             control_plot(U[c], dt=sim.dt, limits=(sim.action_low, sim.action_high),
                          path=run_dir / f"controls_condition{c}.png",
                          title=f"{cfg.get('name')}: network controls, condition {c}")
-        if curve is not None and curve.rows:
-            learning_curve_plot([r["transitions"] for r in curve.rows],
-                                [r["success_rate"] for r in curve.rows],
-                                [r["held_out_cost"] for r in curve.rows],
+        if rows:
+            learning_curve_plot([r["transitions"] for r in rows],
+                                [r["success_rate"] for r in rows],
+                                [r["held_out_cost"] for r in rows],
                                 path=run_dir / "learning_curve.png",
                                 title=f"{cfg.get('name')}: held-out success vs transitions")
     return out

@@ -26,8 +26,8 @@ import numpy as np
 
 from gpslab.settings import Settings, check_float, check_int
 
-__all__ = ["RollingCurve", "RollingEvaluation", "count_flops", "roll", "rolling_evaluation",
-           "superball_report"]
+__all__ = ["RollingCurve", "RollingEvaluation", "count_flops", "markdown_table", "roll",
+           "rolling_evaluation", "summarize", "superball_report"]
 
 
 @dataclass(frozen=True)
@@ -101,22 +101,39 @@ def roll(env, policy, *, seconds: float, options: dict | None = None,
 
 def rolling_evaluation(make_env, policy, ev: RollingEvaluation) -> list[dict[str, Any]]:
     """Rows of :func:`roll` from every belt face, every passive face and the noisy resets.
-    ``make_env(**overrides)`` makes the SUPERball env (its horizon is raised to the length)."""
+    ``make_env(**overrides)`` makes the SUPERball env (its horizon is raised to the length);
+    ``policy`` has SB3's ``predict``, or is a function ``env -> policy`` for a policy that
+    reads the env it drives (e.g. :class:`~gpslab.envs.superball.ScriptedGait`)."""
     steps = int(round(ev.seconds / make_env().unwrapped.dt)) + 1
     env = make_env(horizon=steps)
+    bound = isinstance(policy, type) or not hasattr(policy, "predict")
+    bind = policy if bound else (lambda _env: policy)
     sb = env.unwrapped
     belt = [int(f) for f in sb.belt_faces]
     passive = [f for f in range(8) if f not in belt]
-    rows = [{"start": "belt", **roll(env, policy, seconds=ev.seconds, options={"face": f})}
+    pol = bind(env)
+    rows = [{"start": "belt", **roll(env, pol, seconds=ev.seconds, options={"face": f})}
             for f in belt]
-    rows += [{"start": "passive", **roll(env, policy, seconds=ev.seconds, options={"face": f})}
+    rows += [{"start": "passive", **roll(env, pol, seconds=ev.seconds, options={"face": f})}
              for f in passive]
     if ev.noisy_resets:
         noisy = make_env(horizon=steps, reset_noise_scale=ev.noise_scale)
+        pol = bind(noisy)
         rows += [{"start": "noisy", "seed": ev.seed + i,
-                  **roll(noisy, policy, seconds=ev.seconds, seed=ev.seed + i)}
+                  **roll(noisy, pol, seconds=ev.seconds, seed=ev.seed + i)}
                  for i in range(ev.noisy_resets)]
     return rows
+
+
+def markdown_table(rows: list[dict[str, Any]]) -> str:
+    """The rows of :func:`rolling_evaluation` as a Markdown table (one line per start)."""
+    lines = ["| start | face | distance (m) | speed (m/s) | lateral drift (m) | flops |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        start = r["start"] + (f" (seed {r['seed']})" if "seed" in r else "")
+        lines.append(f"| {start} | {r['start_face']} | {r['distance']:.2f} | {r['speed']:.3f} | "
+                     f"{r['lateral']:.2f} | {r['flops']} |")
+    return "\n".join(lines)
 
 
 def summarize(rows: list[dict[str, Any]], prefix: str = "") -> dict[str, Any]:
@@ -143,11 +160,17 @@ class RollingCurve:
     """Per-iteration callback (SB3's callable form): the network alone from every belt face
     for ``ev.curve_seconds`` on the batched simulator of ``env`` (a separate env, so these
     transitions are not training transitions); adds ``eval_speed`` (mean m/s along the
-    heading) and ``eval_flops_min`` to the iteration's log entry and keeps ``rows``."""
+    heading), ``eval_speed_min`` (the slowest face) and ``eval_flops_min`` to the iteration's
+    log entry and keeps ``rows``. With ``best_path`` it also saves the network of the iteration
+    whose slowest face is fastest (a face that does not roll scores 0), as SB3's
+    ``EvalCallback`` keeps its best model: the selection sees only the training faces."""
 
     env: Any
     ev: RollingEvaluation
     rows: list = field(default_factory=list)
+    best_path: Any = None
+    best_score: float = -np.inf
+    best_iteration: int | None = None
 
     def __call__(self, locals_: dict, globals_: dict) -> bool:
         from gpslab.sampling import sample
@@ -168,14 +191,31 @@ class RollingCurve:
         c = X[:, :, :36].reshape(X.shape[0], X.shape[1], 6, 6)[..., :2].mean(axis=2)
         speed = ((c[:, -1] - c[:, 0]) @ sb.heading) / self.ev.curve_seconds
         flops = [count_flops(sb.ground_triangles(x)) for x in X]
-        entry["eval_speed"] = float(speed.mean())
-        entry["eval_flops_min"] = int(min(flops))
-        self.rows.append({"iteration": int(entry["iteration"]),
-                          "transitions": int(model.num_timesteps),
-                          "eval_speed": float(speed.mean()), "eval_speed_min": float(speed.min()),
-                          "eval_flops_min": int(min(flops)),
-                          "sample_cost": float(entry["cost_mean"])})
+        entry.update(eval_speed=float(speed.mean()), eval_speed_min=float(speed.min()),
+                     eval_flops_min=int(min(flops)))
+        self.rows.append(curve_row(entry))
+        score = float(speed.min()) if min(flops) > 0 else 0.0
+        if self.best_iteration is None:  # a resumed run: the best so far is in the log
+            done = {e["iteration"]: e for e in model.history[:-1]}
+            last = next((e.get("best_iteration") for e in reversed(model.history[:-1])), None)
+            if last is not None and last in done:
+                b = done[last]
+                self.best_iteration = int(last)
+                self.best_score = b["eval_speed_min"] if b["eval_flops_min"] > 0 else 0.0
+        if self.best_path is not None and score > self.best_score:
+            self.best_score, self.best_iteration = score, int(entry["iteration"])
+            model.save(self.best_path)
+        entry["best_iteration"] = self.best_iteration
         return True
+
+
+def curve_row(entry: dict) -> dict[str, Any]:
+    """A learning-curve row from an iteration's log entry (so a resumed run's curve is whole:
+    the entries are in the checkpoint)."""
+    return {"iteration": int(entry["iteration"]), "transitions": int(entry["num_timesteps"]),
+            "eval_speed": entry.get("eval_speed"), "eval_speed_min": entry.get("eval_speed_min"),
+            "eval_flops_min": entry.get("eval_flops_min"),
+            "sample_cost": float(entry["cost_mean"]), "wall_s": entry.get("wall_s")}
 
 
 def _write_csv(path: Path, rows: list[dict]) -> Path:
@@ -196,24 +236,33 @@ def superball_report(cfg, make_env, model, curve: RollingCurve | None, run_dir: 
     from gpslab.envs.superball import ScriptedGait
 
     ev = RollingEvaluation.from_dict(dict(cfg.rolling))
-    rows = rolling_evaluation(make_env, model, ev)
+    rows = [{"policy": "network", **r} for r in rolling_evaluation(make_env, model, ev)]
     out: dict[str, Any] = summarize(rows)
+    best = getattr(curve, "best_path", None)
+    if best is not None and Path(best).is_file():
+        best_model = type(model).load(best, env=make_env())
+        rb = rolling_evaluation(make_env, best_model, ev)
+        out.update(summarize(rb, prefix="best_"))
+        out.update(best_policy_path=str(best), best_iteration=curve.best_iteration)
+        rows += [{"policy": "best", **r} for r in rb]
     if ev.baseline:
-        genv = make_env()
-        base = rolling_evaluation(make_env, ScriptedGait(genv), ev)
+        base = rolling_evaluation(make_env, ScriptedGait, ev)
         out.update(summarize(base, prefix="gait_"))
         rows += [{"policy": "gait", **r} for r in base]
     out["rolling_csv"] = str(_write_csv(run_dir / "rolling.csv", rows))
     out["transitions"] = int(model.num_timesteps)
+    if model.history:  # across resumes: the log entries' clock continues from the checkpoint
+        out["train_wall_s"] = float(model.history[-1].get("wall_s", 0.0))
     out["sampled_transitions"] = int(model.num_timesteps - getattr(model, "init_transitions", 0))
     out["mjcf_path"] = str(make_env().unwrapped.export_xml(run_dir))
-    if curve is not None and curve.rows:
-        out["learning_curve"] = str(_write_csv(run_dir / "learning_curve.csv", curve.rows))
+    curve_rows = [curve_row(e) for e in model.history if e.get("eval_speed") is not None]
+    if curve_rows:
+        out["learning_curve"] = str(_write_csv(run_dir / "learning_curve.csv", curve_rows))
         if plots:
             from gpslab.plots import quality_curve_plot
 
-            quality_curve_plot([r["transitions"] for r in curve.rows],
-                               [r["eval_speed"] for r in curve.rows],
+            quality_curve_plot([r["transitions"] for r in curve_rows],
+                               [r["eval_speed"] for r in curve_rows],
                                ylabel=f"speed along heading, network alone, {ev.curve_seconds:g} s "
                                       f"(m/s)", label="MDGPS network (mean over belt faces)",
                                reference=out.get("gait_belt_speed_mean"),

@@ -202,7 +202,7 @@ def _energy_passive(env, x_final: np.ndarray, run_dir: Path, plots: bool,
 ANALYSES = {"energy_passive": _energy_passive}
 
 
-def _mdgps_curve(cfg: DictConfig):
+def _mdgps_curve(cfg: DictConfig, run_dir: Path):
     """The per-iteration evaluation callback of an MDGPS experiment: held-out success
     (``evaluation`` node, the pendulum) or rolling speed (``rolling`` node, SUPERball)."""
     try:
@@ -210,7 +210,7 @@ def _mdgps_curve(cfg: DictConfig):
             from gpslab.scripts.superball_report import RollingCurve, RollingEvaluation
 
             ev = RollingEvaluation.from_dict(OmegaConf.to_container(cfg.rolling, resolve=True))
-            return RollingCurve(make_env(cfg), ev)
+            return RollingCurve(make_env(cfg), ev, best_path=run_dir / "best_policy.safetensors")
         if cfg.get("evaluation") is not None:
             from gpslab.scripts.evaluation import Evaluation, LearningCurve
 
@@ -242,6 +242,9 @@ def evaluate_episodes(cfg: DictConfig, env, algo, run_dir: Path) -> dict[str, An
                                   RollingEvaluation.from_dict(
                                       OmegaConf.to_container(cfg.rolling, resolve=True)))
         summary.update(summarize(rows), rolling=rows)
+        from gpslab.scripts.superball_report import markdown_table
+
+        log.info("rolling evaluation, the policy alone:\n%s", markdown_table(rows))
     summary.update(episodes=episodes, returns=returns, return_mean=float(r.mean()),
                    return_median=float(np.median(r)), return_std=float(r.std()),
                    final_cost=float(-r.mean()), wall_time_s=round(time.perf_counter() - t0, 4))
@@ -289,7 +292,7 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         init_kwargs = {"checkpoint": run_dir / "checkpoint.safetensors"}
         if resume is None:
             init_kwargs["conditions"] = build_conditions(cfg, env)
-        curve = _mdgps_curve(cfg)
+        curve = _mdgps_curve(cfg, run_dir)
     else:
         init_kwargs, plan_horizon = build_init(cfg, env)
         if "init_value" in init_kwargs:

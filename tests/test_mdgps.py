@@ -158,3 +158,29 @@ def test_bad_settings_and_conditions_are_named():
         MDGPS(make_env(), np.zeros((2, 3)))
     with pytest.raises(ValueError, match="on_policy"):
         MDGPS(make_env(), CONDS, variant="trajopt", on_policy=True)
+
+
+def test_a_failed_c_step_keeps_the_reference_and_says_so(monkeypatch):
+    """Fault injection: the C-step of condition 1 finds no eta (CStepError) in iteration 1.
+    The iteration goes on, that condition keeps its reference (the network's linearisation:
+    its S-step targets are the network itself), the log and a warning name it."""
+    from gpslab.algos.mdgps import algorithm
+    from gpslab.algos.mdgps.traj_opt import CStepError, c_step
+
+    calls = {"n": 0}
+
+    def flaky(info, ref, epsilon, *, eta=1.0, condition=0, **kw):
+        calls["n"] += 1
+        if condition == 1 and calls["n"] > 2:
+            raise CStepError(f"condition {condition}: Q_uu is not positive definite at time "
+                             "step 3 (injected)")
+        return c_step(info, ref, epsilon, eta=eta, condition=condition, **kw)
+
+    monkeypatch.setattr(algorithm, "c_step", flaky)
+    model = MDGPS(make_env(), CONDS, seed=0, **SMALL)
+    with pytest.warns(RuntimeWarning, match="iteration 1: condition 1: .*keeps its reference"):
+        model.learn()
+    first, second = model.history
+    assert first["c_step_kept_reference"] == [] and second["c_step_kept_reference"] == [1]
+    assert second["kl"][1] == 0.0 and second["kl"][0] > 0.0
+    assert np.all(np.isfinite(model.controllers[1].K))

@@ -141,3 +141,31 @@ def test_c_step_never_returns_nan_gains(seed, T, n, m, eps):
     for a in (res.controller.K, res.controller.k, res.controller.cov):
         assert np.all(np.isfinite(a))
     assert np.all(np.linalg.eigvalsh(res.controller.cov) > 0)
+
+
+@pytest.mark.parametrize("gain", [1e4, 1e7])
+def test_large_reference_gains_keep_quu_definite(gain):
+    """A reference with huge gains on a state the dynamics hold still (a steep network's
+    linearisation along an observation of tiny spread): the KL term's K' P K and -P K must not
+    cancel into an indefinite Q_uu. The C-step meets its target, and with a tight constraint
+    its controller is the reference itself."""
+    info, *_ = linear_problem(11, T=10, n=6, m=3)
+    T, m = info.u_ref.shape
+    n = info.x_ref.shape[1]
+    info.Fm[:, 0, :] = 0.0
+    info.Fm[:, 0, 0] = 1.0                    # x_0 stays where it is ...
+    info.dyn_cov[:, 0, :] = info.dyn_cov[:, :, 0] = 0.0
+    info.dyn_cov[:, 0, 0] = 1e-14
+    info.x0_mean[0] = 0.0                     # ... at the reference, with a tiny spread
+    info.x0_cov[0, :] = info.x0_cov[:, 0] = 0.0
+    info.x0_cov[0, 0] = 1e-14
+    rng = np.random.default_rng(5)
+    Kr = 0.1 * rng.standard_normal((T, m, n))
+    Kr[:, :, 0] = gain * rng.standard_normal((T, m))
+    ref = (Kr, rng.standard_normal((T, m)), np.broadcast_to(1e-2 * np.eye(m), (T, m, m)).copy())
+    res = c_step(info, ref, 0.05)
+    assert abs(res.kl - 0.05) <= 0.1 * 0.05
+    tight = c_step(info, ref, 1e-6)
+    K, k, _ = in_frame(tight.controller, info)
+    np.testing.assert_allclose(K, Kr, rtol=1e-4, atol=1e-2)
+    np.testing.assert_allclose(k, ref[1], atol=1e-2)

@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -121,7 +122,9 @@ def test_superball_experiment_killed_then_resumed_end_to_end(tmp_path):
                      cwd=tmp_path)
     assert "resuming" in res.stderr + res.stdout
     summary = json.loads((run_dir / "summary.json").read_text())
-    for name in ("policy.safetensors", "superball.xml", "learning_curve.png",
+    assert summary["best_iteration"] in (0, 1, 2) and "best_belt_speed_min" in summary
+    for name in ("policy.safetensors", "best_policy.safetensors", "superball.xml",
+                 "learning_curve.png",
                  "learning_curve.csv", "rolling.csv", "superball_offline.mp4", "progress.csv"):
         assert (run_dir / name).is_file(), name
     assert summary["iterations"] == 3
@@ -133,6 +136,14 @@ def test_superball_experiment_killed_then_resumed_end_to_end(tmp_path):
         assert key in summary
     rows = list(csv.DictReader((run_dir / "progress.csv").open()))
     assert len(rows) == 3
+    # the learning curve is whole across the kill: one row per iteration, transitions growing
+    curve = list(csv.DictReader((run_dir / "learning_curve.csv").open()))
+    assert [int(r["iteration"]) for r in curve] == [0, 1, 2]
+    assert [int(r["transitions"]) for r in curve] == [4 * 12 + 4 * 2 * 12 * (i + 1)
+                                                      for i in range(3)]
+    rolled = list(csv.DictReader((run_dir / "rolling.csv").open()))
+    assert {r["policy"] for r in rolled} == {"network", "gait"}
+    assert {r["start"] for r in rolled} == {"belt", "passive", "noisy"}
     code = textwrap.dedent(f"""
         import numpy as np, gymnasium, gpslab
         from gpslab.algos import MDGPS
@@ -161,3 +172,75 @@ def test_bad_reset_condition_is_named(tmp_path):
                      f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path, check=False)
     assert res.returncode == 2
     assert "conditions.resets[0]" in res.stderr and "face" in res.stderr
+
+
+SWEEP_SMALL = [a for a in CLI_SMALL if not a.startswith(("algo.iterations", "algo.horizon",
+                                                          "rolling."))] + [
+    "algo.iterations=1", "rolling.seconds=2", "rolling.noisy_resets=0", "rolling.curve_seconds=0",
+    "rolling.video_seconds=0", "rolling.baseline=false", "algo.horizon=8,12"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_horizon_sweep_writes_one_summary(tmp_path, launcher):
+    """``gps-train -m experiment=superball algo.horizon=...`` through the local launcher and
+    the cluster engine's local executor: one summary row per job with the speed per face, the
+    transitions and the wall time; each job ran with 1 thread (2 jobs on 2 cores)."""
+    if launcher == "submitit_local":
+        pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+        extra = ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"]
+    else:
+        extra = ["hydra.launcher.n_jobs=2"]
+    sweep = tmp_path / "sweep"
+    _gps_train("-m", *SWEEP_SMALL, f"hydra.sweep.dir={sweep}", *extra, cwd=tmp_path)
+    rows = list(csv.DictReader((sweep / "summary.csv").open()))
+    assert sorted(int(r["horizon"]) for r in rows) == [8, 12]
+    for r in rows:
+        h = int(r["horizon"])
+        # 2 given + 2 continuing conditions x 2 samples x h steps, plus the gait initialisation
+        assert int(r["env_steps"]) == 4 * 2 * h + 4 * h
+        assert float(r["wall_time_s"]) > 0 and int(r["threads"]) == 1
+        for face in (0, 5, 3, 4):  # the two training faces and the two passive faces
+            float(r[f"speed_face{face}"])
+        assert (sweep / r["job"] / "policy.safetensors").is_file()
+
+
+def test_rolling_evaluation_of_the_gait_rolls():
+    """The evaluation drives each policy on the env it steps: the scripted gait (which reads
+    the env's state) rolls from every belt face and not from the passive ones."""
+    import gymnasium
+
+    import gpslab  # noqa: F401
+    from gpslab.scripts.superball_report import RollingEvaluation, rolling_evaluation, summarize
+
+    def make_env(**kw):
+        return gymnasium.make("gpslab/SUPERball-MJCF-v0", **{"horizon": 50, **kw})
+
+    ev = RollingEvaluation(seconds=8.0, noisy_resets=1)
+    rows = rolling_evaluation(make_env, ScriptedGait, ev)
+    s = summarize(rows)
+    assert s["belt_flops_min"] >= 2 and s["belt_speed_min"] > 0.15
+    assert s["passive_flops_min"] == 0 and abs(s["passive_speed_mean"]) < 0.02
+    assert len(rows) == 6 + 2 + 1
+
+
+SHIPPED = Path(__file__).resolve().parents[1] / "policies" / "superball_mdgps.safetensors"
+
+
+def test_shipped_policy_rolls_faster_than_the_gait():
+    """The policy in the repository (README's figures come from it) drives the robot alone, in
+    a fresh env without its training env, and rolls faster than the scripted gait, side by
+    side from the same belt faces for 15 s."""
+    import gymnasium
+
+    import gpslab  # noqa: F401
+    from gpslab.algos import MDGPS
+    from gpslab.scripts.superball_report import roll
+
+    model = MDGPS.load(SHIPPED)
+    env = gymnasium.make("gpslab/SUPERball-MJCF-v0", horizon=200)
+    for face in (1, 6):
+        net = roll(env, model, seconds=15.0, options={"face": face})
+        gait = roll(env, ScriptedGait(env), seconds=15.0, options={"face": face})
+        assert net["stable"] and net["flops"] >= 5
+        assert net["speed"] > gait["speed"] > 0.2, (face, net, gait)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,7 @@ from gpslab.algos.mdgps import dynamics as dyn
 from gpslab.algos.mdgps.checkpoint import MDGPSPersistence
 from gpslab.algos.mdgps.init import initial_controllers
 from gpslab.algos.mdgps.settings import MDGPSSettings
-from gpslab.algos.mdgps.traj_opt import TrajInfo, c_step, expected_cost, in_frame, kl_per_step
+from gpslab.algos.mdgps.traj_opt import CStepError, TrajInfo, c_step, expected_cost, in_frame, kl_per_step
 from gpslab.lq import LinearGaussianController, LQApproximation
 from gpslab.sampling import sample
 from gpslab.validation import as_array
@@ -355,15 +356,30 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
             refs = list(self.controllers)
         times["policy_linearization_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        new, kls, etas = [], [], []
+        new, kls, etas, kept = [], [], [], []
         for c in range(C):  # line 4: the C-step, one condition at a time
-            res = c_step(infos[c], in_frame(refs[c], infos[c], self.sim.state_difference),
-                         s.kl_step * self.step_mult[c], eta=self.eta[c], condition=c)
+            ref = in_frame(refs[c], infos[c], self.sim.state_difference)
+            try:
+                res = c_step(infos[c], ref, s.kl_step * self.step_mult[c], eta=self.eta[c],
+                             condition=c)
+            except CStepError as exc:
+                # no eta gave a positive definite Q_uu (in floating point: the KL term's
+                # K' P K and -P K cancel for large network gains). The C-step's limit as eta
+                # grows is the reference itself: keep it, say so, and count it in the log.
+                warnings.warn(f"iteration {self.iteration_count}: {exc}; condition {c} keeps "
+                              f"its reference this iteration", RuntimeWarning, stacklevel=2)
+                kept.append(c)
+                ctrl = LinearGaussianController(*ref[:2], infos[c].x_ref, infos[c].u_ref, ref[2])
+                new.append(ctrl)
+                kls.append(0.0)
+                etas.append(float(self.eta[c]))
+                continue
             new.append(res.controller)
             self.eta[c] = res.eta
             kls.append(res.kl)
             etas.append(res.eta)
         self.controllers = new
+        entry["c_step_kept_reference"] = kept
         times["c_step_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -406,6 +422,8 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
             with threadpool_limits(limits=1):
                 entry = self.iteration(rng)
             entry["wall_s"] = time.perf_counter() - start
+            entry["iteration_s"] = sum(entry[k] for k in entry if k.endswith("_s")
+                                       and k != "wall_s")
             self.history.append(entry)
             callback.update_locals({"iteration": entry["iteration"], "entry": entry})
             keep_going = callback.on_step()  # may add evaluation figures to the entry
@@ -430,8 +448,10 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         lg.record("train/step_mult", float(np.mean(entry["step_mult"])))
         if "policy_loss" in entry:
             lg.record("train/policy_loss", entry["policy_loss"])
-        if "held_out_success" in entry:
-            lg.record("eval/held_out_success", entry["held_out_success"])
+        for key, value in entry.items():  # what evaluation callbacks added (held_out_success,
+            if key.startswith(("held_out_", "eval_")):  # eval_speed, ...)
+                lg.record(f"eval/{key.removeprefix('eval_')}", value)
+        lg.record("time/iteration_s", entry.get("iteration_s", 0.0))
         for key in ("sampling_s", "dynamics_s", "policy_linearization_s", "c_step_s", "s_step_s"):
             lg.record(f"time/{key}", entry[key])
         lg.record("time/total_timesteps", int(self.num_timesteps))

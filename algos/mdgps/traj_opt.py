@@ -162,21 +162,34 @@ def kl_per_step(info: TrajInfo, new: tuple, ref: tuple) -> np.ndarray:
 
 
 def _augmented_lq(info: TrajInfo, ref: tuple, eta: float) -> LQApproximation:
-    """The LQ problem of cost ``l / eta - log p_ref(u | x)`` in deviations (1/2 convention)."""
+    """The LQ problem of cost ``l / eta - log p_ref(u | x)`` (1/2 convention), written in the
+    control relative to the reference, ``v = du - (Kr dx + kr)``.
+
+    Substituting ``du = v + Kr dx + kr`` is exact: ``-log p_ref`` becomes ``1/2 v' P v`` (no
+    cross terms), the dynamics ``dx' = (fx + fu Kr) dx + fu v + (fc + fu kr)``, and the cost's
+    expansion picks up the reference's gains. In the plain form the KL term's ``Kr' P Kr`` and
+    ``-P Kr`` cancel in the value function (analytically ``V = 0`` as eta grows); with a
+    network's large gains that cancellation left ``Q_uu`` indefinite in floating point. Here
+    the limit is exact: ``Q_uu = P``. ``u_ref`` is the reference's mean control, so the box
+    limits act on the absolute control as before."""
     Kr, kr, covr = ref
     c = info.cost
     P = np.linalg.inv(covr)  # (T, m, m)
-    PK = P @ Kr  # (T, m, n)
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))
     fx, fu, fc = info.deviation_dynamics()
-    # -log N(du; Kr dx + kr, covr) = 1/2 (du - Kr dx - kr)' P (du - Kr dx - kr) + const
+    KrT = np.swapaxes(Kr, 1, 2)
+    luu_kr = np.einsum("tij,tj->ti", c.luu, kr)
+    luu_Kr = c.luu @ Kr  # (T, m, n)
+    lux_v = c.lux + luu_Kr
+    lxx = c.lxx + KrT @ luu_Kr + KrT @ c.lux + np.swapaxes(c.lux, 1, 2) @ Kr
+    lx = c.lx + np.einsum("tmn,tm->tn", Kr, c.lu + luu_kr) \
+        + np.einsum("tmn,tm->tn", c.lux, kr)
     return LQApproximation(
-        x_ref=info.x_ref, u_ref=info.u_ref, fx=fx, fu=fu, fc=fc,
-        lx=c.lx / eta + np.einsum("tmn,tm->tn", PK, kr),
-        lu=c.lu / eta - np.einsum("tij,tj->ti", P, kr),
-        lxx=c.lxx / eta + np.swapaxes(Kr, 1, 2) @ PK,
-        luu=c.luu / eta + P,
-        lux=c.lux / eta - PK,
-        vx=c.vx / eta, vxx=c.vxx / eta)
+        x_ref=info.x_ref, u_ref=info.u_ref + kr, fx=fx + fu @ Kr, fu=fu,
+        fc=fc + np.einsum("tnm,tm->tn", fu, kr),
+        lx=lx / eta, lu=(c.lu + luu_kr) / eta,
+        lxx=0.5 * (lxx + np.swapaxes(lxx, 1, 2)) / eta, luu=c.luu / eta + P,
+        lux=lux_v / eta, vx=c.vx / eta, vxx=c.vxx / eta)
 
 
 def _solve(info: TrajInfo, ref: tuple, eta: float):
@@ -195,7 +208,8 @@ def _solve(info: TrajInfo, ref: tuple, eta: float):
         return None, int(bad[-1])
     cov = np.linalg.inv(res.Quu)
     cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    return (res.K, res.k, cov), -1
+    Kr, kr, _ = ref
+    return (res.K + Kr, res.k + kr, cov), -1
 
 
 def c_step(info: TrajInfo, ref: tuple, epsilon: float, *, eta: float = 1.0,

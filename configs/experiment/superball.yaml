@@ -25,7 +25,7 @@ algo:
   on_policy: true
   s_step_targets: residual
   iterations: 15
-  samples_per_condition: 5
+  samples_per_condition: 10
   kl_step: 0.2
   max_step_mult: 2.0
   hidden: [64, 64, 64]
@@ -43,4 +43,5 @@ rolling:
   seed: 20261215
   curve_seconds: 20.0
   video_seconds: 20.0
+  baseline: true             # also evaluate the scripted gait, the baseline to beat
 progress_bar: true

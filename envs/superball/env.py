@@ -97,6 +97,14 @@ def _as_params(params) -> SuperballParams:
     raise TypeError(f"params must be a SuperballParams or a mapping, got {type(params).__name__}")
 
 
+def _default_threads() -> int:
+    n = min(os.cpu_count() or 1, 8)
+    try:
+        return max(1, min(n, int(os.environ.get("OMP_NUM_THREADS", n))))
+    except ValueError:
+        return n
+
+
 def _int_arg(name: str, value, low: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
@@ -122,7 +130,9 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
     velocity_weight, ctrl_cost_weight : float, the cost weights (see :class:`SuperballCost`).
     reset_noise_scale : float >= 0, uniform noise half-width on reset (m, m/s).
     render_mode : None or ``"rgb_array"``; ``width``, ``height`` in pixels.
-    nthread : int, threads of the ``mujoco.rollout`` pool (default: CPU count, at most 8).
+    nthread : int, threads of the ``mujoco.rollout`` pool (default: the CPU count, at most 8
+        and at most ``OMP_NUM_THREADS`` when that is set, as gps-train's ``threads`` does for
+        each job of a parallel sweep).
     xml_dir : path, optional; if given the MJCF (with the resting poses as keyframes) is
         written there on construction (see :meth:`export_xml`).
 
@@ -195,7 +205,7 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         self.heading = h / np.linalg.norm(h)
         self.width = _int_arg("width", width, 1)
         self.height = _int_arg("height", height, 1)
-        self.nthread = (min(os.cpu_count() or 1, 8) if nthread is None
+        self.nthread = (_default_threads() if nthread is None
                         else _int_arg("nthread", nthread, 1))
 
         # model and data
