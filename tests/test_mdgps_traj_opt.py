@@ -148,7 +148,7 @@ def test_large_reference_gains_keep_quu_definite(gain):
     """A reference with huge gains on a state the dynamics hold still (a steep network's
     linearisation along an observation of tiny spread): the KL term's K' P K and -P K must not
     cancel into an indefinite Q_uu. The C-step meets its target, and with a tight constraint
-    its controller is the reference itself."""
+    its controller acts as the reference."""
     info, *_ = linear_problem(11, T=10, n=6, m=3)
     T, m = info.u_ref.shape
     n = info.x_ref.shape[1]
@@ -167,5 +167,6 @@ def test_large_reference_gains_keep_quu_definite(gain):
     assert abs(res.kl - 0.05) <= 0.1 * 0.05
     tight = c_step(info, ref, 1e-6)
     K, k, _ = in_frame(tight.controller, info)
-    np.testing.assert_allclose(K, Kr, rtol=1e-4, atol=1e-2)
+    # (the gains on x_0 are free: a state without spread makes them cost no KL)
+    np.testing.assert_allclose(K[:, :, 1:], Kr[:, :, 1:], atol=1e-2)
     np.testing.assert_allclose(k, ref[1], atol=1e-2)

@@ -142,7 +142,7 @@ def test_superball_experiment_killed_then_resumed_end_to_end(tmp_path):
     assert [int(r["transitions"]) for r in curve] == [4 * 12 + 4 * 2 * 12 * (i + 1)
                                                       for i in range(3)]
     rolled = list(csv.DictReader((run_dir / "rolling.csv").open()))
-    assert {r["policy"] for r in rolled} == {"network", "gait"}
+    assert {r["policy"] for r in rolled} == {"network", "best", "gait"}
     assert {r["start"] for r in rolled} == {"belt", "passive", "noisy"}
     code = textwrap.dedent(f"""
         import numpy as np, gymnasium, gpslab
