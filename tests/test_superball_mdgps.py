@@ -181,14 +181,19 @@ SWEEP_SMALL = [a for a in CLI_SMALL if not a.startswith(("algo.iterations", "alg
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local", "ray"])
 def test_horizon_sweep_writes_one_summary(tmp_path, launcher):
     """``gps-train -m experiment=superball algo.horizon=...`` through the local launcher and
-    the cluster engine's local executor: one summary row per job with the speed per face, the
+    the cluster engines (Slurm's submitit in its local executor, a local Ray instance): one summary row per job with the speed per face, the
     transitions and the wall time; each job ran with 1 thread (2 jobs on 2 cores)."""
     if launcher == "submitit_local":
         pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
         extra = ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"]
+    elif launcher == "ray":  # a local Ray instance of 2 CPUs, started by the launcher
+        pytest.importorskip("hydra_plugins.hydra_ray_launcher")
+        extra = ["hydra/launcher=ray", "hydra.launcher.ray.init.address=local",
+                 "+hydra.launcher.ray.init.num_cpus=2",
+                 "+hydra.launcher.ray.init.include_dashboard=false"]
     else:
         extra = ["hydra.launcher.n_jobs=2"]
     sweep = tmp_path / "sweep"

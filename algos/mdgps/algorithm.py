@@ -39,22 +39,6 @@ from gpslab.validation import as_array
 __all__ = ["MDGPS"]
 
 
-def _observe(sim, X: np.ndarray) -> np.ndarray:
-    """The env's observations of states X (..., n), by its ``observation`` map (batched)."""
-    if getattr(sim, "observation_is_state", False):
-        return np.asarray(X, dtype=float)
-    fn = getattr(sim, "observation", None)
-    if not callable(fn):
-        raise ValueError(f"{type(sim).__name__} has no observation(x) map from states to "
-                         "observations; the network cannot be trained on it")
-    X = np.asarray(X, dtype=float)
-    flat = X.reshape(-1, X.shape[-1])
-    out = np.asarray(fn(flat), dtype=float)
-    if out.ndim != 2 or out.shape[0] != flat.shape[0]:  # a per-state map
-        out = np.stack([np.asarray(fn(x), dtype=float) for x in flat])
-    return out.reshape(X.shape[:-1] + (out.shape[-1],))
-
-
 class MDGPS(MDGPSPersistence, BaseAlgorithm):
     """MDGPS: a neural-network policy trained from local linear-Gaussian controllers.
 
@@ -101,7 +85,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         if self.horizon is None:
             raise ValueError("horizon must be given: the env has no 'horizon' attribute")
         self.x0s = self._conditions(conditions)
-        obs = _observe(sim, self.x0s[:1])
+        obs = dyn.observe(sim, self.x0s[:1])
         self.obs_dim = int(obs.shape[-1])  # the env's observation; the network may add time
         if _init_setup_model:
             self._setup_model()
@@ -182,7 +166,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
     def _inputs(self, X: np.ndarray, t: np.ndarray | int) -> np.ndarray:
         """Network inputs (..., d_in) of states X (..., n) at time steps t (broadcast against
         X's leading shape): the env's observation, plus ``t / T`` with ``time_input``."""
-        obs = _observe(self.sim, X)
+        obs = dyn.observe(self.sim, X)
         return self._with_time(obs, t)
 
     def _with_time(self, obs: np.ndarray, t) -> np.ndarray:
@@ -443,6 +427,9 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
             return
         lg = self.logger
         lg.record("train/cost", entry["cost_mean"])
+        for c, (cost, kl) in enumerate(zip(entry["cost"], entry["kl"])):  # per condition
+            lg.record(f"condition/cost_{c}", float(cost))
+            lg.record(f"condition/kl_{c}", float(kl))
         lg.record("train/kl", float(np.mean(entry["kl"])))
         lg.record("train/eta", float(np.mean(entry["eta"])))
         lg.record("train/step_mult", float(np.mean(entry["step_mult"])))

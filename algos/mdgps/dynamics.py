@@ -54,6 +54,7 @@ __all__ = [
     "fit_dynamics",
     "fit_linear_gaussian",
     "fit_policy_linearization",
+    "observe",
     "policy_tuples",
     "transition_tuples",
     "unwrap",
@@ -463,3 +464,19 @@ def fit_policy_linearization(X: np.ndarray, U_pol: np.ndarray, pol_var: np.ndarr
     idx = np.arange(m)
     cov[:, idx, idx] += pol_var
     return np.ascontiguousarray(K), k, cov
+
+
+def observe(sim, X: np.ndarray) -> np.ndarray:
+    """The env's observations of states X (..., n), by its ``observation`` map (batched)."""
+    if getattr(sim, "observation_is_state", False):
+        return np.asarray(X, dtype=float)
+    fn = getattr(sim, "observation", None)
+    if not callable(fn):
+        raise ValueError(f"{type(sim).__name__} has no observation(x) map from states to "
+                         "observations; the network cannot be trained on it")
+    X = np.asarray(X, dtype=float)
+    flat = X.reshape(-1, X.shape[-1])
+    out = np.asarray(fn(flat), dtype=float)
+    if out.ndim != 2 or out.shape[0] != flat.shape[0]:  # a per-state map
+        out = np.stack([np.asarray(fn(x), dtype=float) for x in flat])
+    return out.reshape(X.shape[:-1] + (out.shape[-1],))
