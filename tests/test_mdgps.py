@@ -184,3 +184,24 @@ def test_a_failed_c_step_keeps_the_reference_and_says_so(monkeypatch):
     assert first["c_step_kept_reference"] == [] and second["c_step_kept_reference"] == [1]
     assert second["kl"][1] == 0.0 and second["kl"][0] > 0.0
     assert np.all(np.isfinite(model.controllers[1].K))
+
+
+@pytest.mark.slow
+def test_pendulum_experiment_reaches_the_success_bar(tmp_path):
+    """The thesis-setting experiment (RRT plans -> iLQR -> MDGPS), small: 3 of its conditions,
+    4 iterations. The network alone, through predict, brings >= 90 % of 10 held-out starts in
+    the same range (their own seed, never a training condition) upright."""
+    import os
+
+    run = tmp_path / "run"
+    subprocess.run([sys.executable, "-m", "gpslab.scripts.train", "experiment=pendulum_mdgps",
+                    "seed=0", "conditions=[[1.37,0.0],[1.57,0.0],[1.77,0.0]]",
+                    "evaluation.low=[1.37,0.0]", "evaluation.high=[1.77,0.0]",
+                    "evaluation.starts=10", "algo.iterations=4", "output.plots=false",
+                    "verbose=0", f"hydra.run.dir={run}"], check=True, cwd=tmp_path,
+                   env=dict(os.environ, MUJOCO_GL="egl"), capture_output=True, timeout=900)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["held_out_starts"] == 10
+    assert summary["held_out_success"] >= 0.9, summary["held_out_success"]
+    # honest accounting: the planners' and iLQR's transitions are in the total
+    assert summary["transitions"] > summary["sampled_transitions"] == 4 * 3 * 5 * 180
