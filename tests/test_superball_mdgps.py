@@ -184,8 +184,9 @@ SWEEP_SMALL = [a for a in CLI_SMALL if not a.startswith(("algo.iterations", "alg
 @pytest.mark.parametrize("launcher", ["joblib", "submitit_local", "ray"])
 def test_horizon_sweep_writes_one_summary(tmp_path, launcher):
     """``gps-train -m experiment=superball algo.horizon=...`` through the local launcher and
-    the cluster engines (Slurm's submitit in its local executor, a local Ray instance): one summary row per job with the speed per face, the
-    transitions and the wall time; each job ran with 1 thread (2 jobs on 2 cores)."""
+    the cluster engines (Slurm's submitit in its local executor, a local Ray instance): one
+    summary row per job with the speed per face, the transitions and the wall time; each job
+    ran with 1 thread (2 jobs on 2 cores)."""
     if launcher == "submitit_local":
         pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
         extra = ["hydra/launcher=submitit_local", "hydra.launcher.timeout_min=10"]
