@@ -250,3 +250,24 @@ def test_shipped_policy_rolls_faster_than_the_gait():
         gait = roll(env, ScriptedGait(env), seconds=15.0, options={"face": face})
         assert net["stable"] and net["flops"] >= 5
         assert net["speed"] > gait["speed"] > 0.2, (face, net, gait)
+
+
+def test_state_observation_is_the_same_for_every_heading():
+    """``obs="state"`` is in the heading frame: the resting poses and every step after them
+    look the same along any heading, so the shipped policy (trained along +x) rolls along
+    another heading as it does along +x."""
+    import gymnasium
+
+    import gpslab  # noqa: F401
+    from gpslab.algos import MDGPS
+    from gpslab.scripts.superball_report import roll
+
+    e0 = SuperballEnv(horizon=20)
+    e1 = SuperballEnv(horizon=20, heading=2.2)
+    o0, _ = e0.reset(options={"face": 6})
+    o1, _ = e1.reset(options={"face": 6})
+    np.testing.assert_allclose(o1, o0, atol=1e-6)
+    model = MDGPS.load(SHIPPED)
+    env = gymnasium.make("gpslab/SUPERball-MJCF-v0", horizon=200, heading=-0.9)
+    net = roll(env, model, seconds=15.0, options={"face": 6})
+    assert net["flops"] >= 5 and net["speed"] > 0.3 and net["lateral"] < 2.0, net

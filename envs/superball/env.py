@@ -10,7 +10,9 @@ Dynamics, observation, reward and episode end at a glance:
   The motors move at most ``motor_speed``: in ``rest_length`` mode the motor velocity for a period
   is ``clip((target - r) / control_period, -motor_speed, motor_speed)``.
 - **Observation** ``obs="state"`` (default, 72 + m): the 12 rod-end positions relative to the
-  centroid (m), their velocities (m/s), the motor positions = actuated rest lengths (m).
+  centroid (m), their velocities (m/s), both in the heading frame (x along ``heading``, y to
+  its left, z up: the same observation for every heading, so a policy learnt for one heading
+  rolls along any), and the motor positions = actuated rest lengths (m).
   ``obs="sensors"`` (12 + m): what the robot senses: the 6 bar angles to the vertical (rad,
   from end 2i to end 2i+1), the 6 axial accelerations of the rod IMUs (m/s^2, gravity included,
   of the current state, as ``mj_forward`` computes them) and the motor positions (m).
@@ -203,6 +205,11 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
             raise ValueError(f"heading must be an angle (rad) or a non-zero (2,) vector, "
                              f"got {heading!r}")
         self.heading = h / np.linalg.norm(h)
+        # world -> heading frame (x along the heading, y to its left, z up): the "state"
+        # observation is the same for every heading, as the physics is
+        self._heading_frame = np.array([[self.heading[0], self.heading[1], 0.0],
+                                        [-self.heading[1], self.heading[0], 0.0],
+                                        [0.0, 0.0, 1.0]])
         self.width = _int_arg("width", width, 1)
         self.height = _int_arg("height", height, 1)
         self.nthread = (_default_threads() if nthread is None
@@ -422,8 +429,8 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
             return self._x.copy()
         d = self.data
         act = d.act[: self.action_dim]
-        if self.obs_mode == "state":
-            P, V = self._P, self._V
+        if self.obs_mode == "state":  # in the heading frame (see the module docstring)
+            P, V = self._P @ self._heading_frame.T, self._V @ self._heading_frame.T
             return np.concatenate([(P - P.sum(axis=0) / 12.0).ravel(), V.ravel(), act])
         angles = np.arccos(np.clip(self._zax[:, 2], -1.0, 1.0))
         axial = d.sensordata[self._imu].reshape(6, 3)[:, 2]

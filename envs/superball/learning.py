@@ -75,6 +75,7 @@ class SuperballLearningMixin:
             out = X.copy()
         elif self.obs_mode == "state":
             P, V, _ = self.end_kinematics(X)
+            P, V = P @ self._heading_frame.T, V @ self._heading_frame.T
             rel = P - P.mean(axis=1, keepdims=True)
             out = np.concatenate([rel.reshape(-1, 36), V.reshape(-1, 36),
                                   X[:, 36 + self._nv:36 + self._nv + m]], axis=1)
