@@ -238,7 +238,7 @@ def superball_report(cfg, make_env, model, curve: RollingCurve | None, run_dir: 
     ev = RollingEvaluation.from_dict(dict(cfg.rolling))
     rows = [{"policy": "network", **r} for r in rolling_evaluation(make_env, model, ev)]
     out: dict[str, Any] = summarize(rows)
-    best = getattr(curve, "best_path", None)
+    best, best_model = getattr(curve, "best_path", None), None
     if best is not None and Path(best).is_file():
         best_model = type(model).load(best, env=make_env())
         rb = rolling_evaluation(make_env, best_model, ev)
@@ -275,7 +275,8 @@ def superball_report(cfg, make_env, model, curve: RollingCurve | None, run_dir: 
         sb = make_env().unwrapped
         venv = make_env(render_mode="rgb_array",
                         horizon=int(round(ev.video_seconds / sb.dt)) + 1)
-        out["video_path"] = str(record_video(venv, model, run_dir / "superball_offline.mp4",
+        shown = best_model if best_model is not None else model  # the best network, if kept
+        out["video_path"] = str(record_video(venv, shown, run_dir / "superball_offline.mp4",
                                              seconds=ev.video_seconds,
                                              options={"face": int(sb.belt_faces[0])}))
     return out
