@@ -60,6 +60,28 @@ def training_state(model) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     return arrays, meta
 
 
+def _check_arrays(arrays: dict[str, np.ndarray], model, C: int, where: str) -> None:
+    """Every ``train.`` array is float64 of the shape this model's training state has (an
+    edited header cannot turn gains into integers or change a size unnoticed)."""
+    T, n, m = model.horizon, model.state_dim, model.action_dim
+    fixed = {"train.eta": (C,), "train.step_mult": (C,), "train.dual": (C, T),
+             "train.x0s": (C, n)}
+    per = {"K": (T, m, n), "k": (T, m), "x_ref": (T + 1, n), "u_ref": (T, m), "cov": (T, m, m),
+           "Fm": (T, n, n + m), "fv": (T, n), "dyn_cov": (T, n, n), "x0_mean": (n,),
+           "x0_cov": (n, n)}
+    for key, a in arrays.items():
+        if not key.startswith("train."):
+            continue
+        if a.dtype != np.float64:
+            raise PolicyFileError(f"{where}: array {key!r} has dtype {a.dtype}, expected float64")
+        want = fixed.get(key)
+        if want is None and key.count(".") == 2 and not key.startswith(("train.dyn_prior.",
+                                                                        "train.pol_prior.")):
+            want = per.get(key.rsplit(".", 1)[1])
+        if want is not None and a.shape != want:
+            raise PolicyFileError(f"{where}: array {key!r} has shape {a.shape}, expected {want}")
+
+
 def restore_training_state(model, path: str | os.PathLike) -> None:
     """Put the training state of the checkpoint ``path`` into ``model`` (made by ``load``)."""
     arrays, meta = load_arrays(path, kind=type(model).__name__)
@@ -68,6 +90,9 @@ def restore_training_state(model, path: str | os.PathLike) -> None:
     if not isinstance(train, dict):
         raise PolicyFileError(f"{where} is a policy file without training state (written by "
                               f"save(), not a checkpoint); it cannot be resumed")
+    if not isinstance(train.get("conditions"), int) or train["conditions"] < 1:
+        raise PolicyFileError(f"{where}: training state has no valid 'conditions' count")
+    _check_arrays(arrays, model, int(train["conditions"]), where)
     try:
         C = int(train["conditions"])
         model.x0s = np.array(arrays["train.x0s"], dtype=float)
