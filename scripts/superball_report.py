@@ -182,8 +182,8 @@ class RollingCurve:
         x0s = np.stack([sb.reset(options={"face": int(f)})[1]["state"] for f in sb.belt_faces])
         steps = int(round(self.ev.curve_seconds / sb.dt))
 
-        def act(x: np.ndarray, t: int) -> np.ndarray:
-            u = model.policy.act(sb.observation(x))
+        def act(x: np.ndarray, t: int) -> np.ndarray:  # the network's inputs, as in training
+            u = model.policy.act(model._inputs(x, t))
             return np.clip(u, model.action_low, model.action_high)
 
         run = sample(sb, act, x0s, n_samples=1, horizon=steps, cost=False)

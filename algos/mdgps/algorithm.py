@@ -38,6 +38,9 @@ from gpslab.validation import as_array
 
 __all__ = ["MDGPS"]
 
+#: the parts of an iteration's wall time, as logged
+_TIME_SPLIT = ("sampling_s", "dynamics_s", "policy_linearization_s", "c_step_s", "s_step_s")
+
 
 class MDGPS(MDGPSPersistence, BaseAlgorithm):
     """MDGPS: a neural-network policy trained from local linear-Gaussian controllers.
@@ -393,21 +396,20 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         if self.sim is None:
             raise ValueError("this model has no environment; pass env= to load() to train it")
         rng = self._train_rng
-        todo = self.settings.iterations if self._iterations_left is None else self._iterations_left
+        resumed = self._iterations_left is not None
+        todo = self._iterations_left if resumed else self.settings.iterations
         self._iterations_left = None
         callback = self._init_callback(callback, progress_bar, total=todo)
         callback.on_training_start(locals(), globals())
-        start = time.perf_counter() - (self.history[-1].get("wall_s", 0.0)
-                                       if self.history and todo < self.settings.iterations
-                                       else 0.0)
+        # a resumed run's clock continues from its checkpoint
+        start = time.perf_counter() - (self.history[-1]["wall_s"] if resumed else 0.0)
         for _ in range(todo):
             # the fits multiply small matrices: one BLAS thread is much faster than a pool
             # (measured 15x on the GMM fit with the cores busy)
             with threadpool_limits(limits=1):
                 entry = self.iteration(rng)
             entry["wall_s"] = time.perf_counter() - start
-            entry["iteration_s"] = sum(entry[k] for k in entry if k.endswith("_s")
-                                       and k != "wall_s")
+            entry["iteration_s"] = sum(entry[k] for k in _TIME_SPLIT)
             self.history.append(entry)
             callback.update_locals({"iteration": entry["iteration"], "entry": entry})
             keep_going = callback.on_step()  # may add evaluation figures to the entry
@@ -439,7 +441,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
             if key.startswith(("held_out_", "eval_")):  # eval_speed, ...)
                 lg.record(f"eval/{key.removeprefix('eval_')}", value)
         lg.record("time/iteration_s", entry.get("iteration_s", 0.0))
-        for key in ("sampling_s", "dynamics_s", "policy_linearization_s", "c_step_s", "s_step_s"):
+        for key in _TIME_SPLIT:
             lg.record(f"time/{key}", entry[key])
         lg.record("time/total_timesteps", int(self.num_timesteps))
         if (entry["iteration"] + 1) % log_interval == 0:
