@@ -1,5 +1,5 @@
 """Algorithms of gpslab: the LQR family (``gpslab.algos.lqr``), iLQR/DDP, receding-horizon
-iLQR (MPC), planners, MDGPS.
+iLQR (MPC), planners, MDGPS, and PPO (stable-baselines3) as the direct-policy-search baseline.
 
 ``ILQR``, ``ILQRSettings``, ``ILQRDivergenceError``, ``MPC``, ``MPCSettings``,
 ``SimulatorAdapter``, ``MujocoAdapter`` and ``RewardCost`` are imported lazily
@@ -10,7 +10,7 @@ numba kernels.
 from __future__ import annotations
 
 __all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings", "MDGPS", "MDGPSSettings", "MPC",
-           "MPCSettings", "MujocoAdapter", "RewardCost", "SimulatorAdapter"]
+           "MPCSettings", "MujocoAdapter", "PPO", "PPOSettings", "RewardCost", "SimulatorAdapter"]
 
 _LAZY = {
     "ILQR": "gpslab.algos.ilqr",
@@ -20,6 +20,8 @@ _LAZY = {
     "MDGPSSettings": "gpslab.algos.mdgps.settings",
     "MPC": "gpslab.algos.mpc",
     "MPCSettings": "gpslab.algos.mpc_settings",
+    "PPO": "gpslab.algos.ppo",
+    "PPOSettings": "gpslab.algos.ppo_settings",
     "SimulatorAdapter": "gpslab.algos.adapters",
     "MujocoAdapter": "gpslab.algos.adapters",
     "RewardCost": "gpslab.algos.adapters",

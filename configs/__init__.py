@@ -12,11 +12,13 @@ def _register() -> None:
     from gpslab.algos.mdgps.settings import register_configs as register_mdgps
     from gpslab.algos.mpc_settings import register_configs as register_mpc
     from gpslab.algos.planners.settings import register_configs as register_planners
+    from gpslab.algos.ppo_settings import register_configs as register_ppo
 
     register_ilqr()
     register_mdgps()
     register_mpc()
     register_planners()
+    register_ppo()
 
 
 _register()

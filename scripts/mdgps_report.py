@@ -5,7 +5,6 @@ cost against simulator transitions, also as ``learning_curve.csv``)."""
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 from typing import Any
 
@@ -17,10 +16,28 @@ __all__ = ["mdgps_report"]
 def mdgps_report(cfg, env, model, curve, run_dir: Path, plots: bool) -> dict[str, Any]:
     """Evaluate ``model`` and write the figures; return the summary fields."""
     from gpslab.scripts.evaluation import Evaluation, evaluate, policy_rollouts
+    from gpslab.scripts.superball_report import _write_csv
 
     out: dict[str, Any] = {"transitions": int(model.num_timesteps),
                            "sampled_transitions": int(model.num_timesteps
                                                       - getattr(model, "init_transitions", 0))}
+    if cfg.get("returns") is not None:  # an env gpslab did not write (its own resets): returns
+        from gpslab.scripts.ppo_report import ReturnEvaluation, curve_row, evaluate_returns
+
+        ev = ReturnEvaluation.from_dict(dict(cfg.returns))
+        out.update({f"held_out_{k}": v for k, v in evaluate_returns(env, model, ev).items()})
+        rows = [curve_row(e) for e in model.history if e.get("return_mean") is not None]
+        if rows:
+            out["learning_curve"] = str(_write_csv(run_dir / "learning_curve.csv", rows))
+            if plots:
+                from gpslab.plots import quality_curve_plot
+
+                quality_curve_plot([r["transitions"] for r in rows],
+                                   [r["return_mean"] for r in rows],
+                                   ylabel="mean episode return, held-out seeds",
+                                   label="MDGPS network", path=run_dir / "learning_curve.png",
+                                   title=f"{cfg.get('name')}: return vs transitions")
+        return out
     sim = env.unwrapped
     X, U = policy_rollouts(env, model, model.x0s)  # the network alone from each condition
     goal = np.asarray(getattr(sim, "goal", np.zeros(sim.state_dim)), dtype=float)
@@ -34,14 +51,10 @@ def mdgps_report(cfg, env, model, curve, run_dir: Path, plots: bool) -> dict[str
     # from the log entries (a resumed run's are in its checkpoint), not the callback's memory
     rows = [{"iteration": int(e["iteration"]), "transitions": int(e["num_timesteps"]),
              "success_rate": e["held_out_success"], "held_out_cost": e.get("held_out_cost"),
-             "sample_cost": float(e["cost_mean"])}
+             "sample_cost": float(e["cost_mean"]), "wall_s": e.get("wall_s")}
             for e in model.history if e.get("held_out_success") is not None]
     if rows:
-        path = run_dir / "learning_curve.csv"
-        with path.open("w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        path = _write_csv(run_dir / "learning_curve.csv", rows)
         out["learning_curve"] = str(path)
         hit = [r["transitions"] for r in rows if r["success_rate"] >= 0.9]
         out["transitions_to_90pct"] = hit[0] if hit else None

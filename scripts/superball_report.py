@@ -26,7 +26,7 @@ import numpy as np
 
 from gpslab.settings import Settings, check_float, check_int
 
-__all__ = ["RollingCurve", "RollingEvaluation", "count_flops", "markdown_table", "roll",
+__all__ = ["RollingCurve", "RollingEvaluation", "belt_speeds", "count_flops", "markdown_table", "roll",
            "rolling_evaluation", "summarize", "superball_report"]
 
 
@@ -155,6 +155,21 @@ def summarize(rows: list[dict[str, Any]], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def belt_speeds(env, act, seconds: float) -> tuple[np.ndarray, list[int]]:
+    """A batched policy ``act(x (B, n), t) -> u (B, m)`` (controls) from every belt face for
+    ``seconds``, on the batched simulator of ``env`` (not a training env: not counted):
+    the speed along the heading (m/s) and the flops, per belt face."""
+    from gpslab.sampling import sample
+
+    sb = env.unwrapped
+    x0s = np.stack([sb.reset(options={"face": int(f)})[1]["state"] for f in sb.belt_faces])
+    steps = int(round(seconds / sb.dt))
+    X = sample(sb, act, x0s, n_samples=1, horizon=steps, cost=False).x[:, 0]
+    c = X[:, :, :36].reshape(X.shape[0], X.shape[1], 6, 6)[..., :2].mean(axis=2)
+    speed = ((c[:, -1] - c[:, 0]) @ sb.heading) / seconds
+    return speed, [count_flops(sb.ground_triangles(x)) for x in X]
+
+
 @dataclass
 class RollingCurve:
     """Per-iteration callback (SB3's callable form): the network alone from every belt face
@@ -173,24 +188,14 @@ class RollingCurve:
     best_iteration: int | None = None
 
     def __call__(self, locals_: dict, globals_: dict) -> bool:
-        from gpslab.sampling import sample
-
         model, entry = locals_["self"], locals_["entry"]
         if self.ev.curve_seconds <= 0:
             return True
-        sb = self.env.unwrapped
-        x0s = np.stack([sb.reset(options={"face": int(f)})[1]["state"] for f in sb.belt_faces])
-        steps = int(round(self.ev.curve_seconds / sb.dt))
-
         def act(x: np.ndarray, t: int) -> np.ndarray:  # the network's inputs, as in training
             u = model.policy.act(model._inputs(x, t))
             return np.clip(u, model.action_low, model.action_high)
 
-        run = sample(sb, act, x0s, n_samples=1, horizon=steps, cost=False)
-        X = run.x[:, 0]
-        c = X[:, :, :36].reshape(X.shape[0], X.shape[1], 6, 6)[..., :2].mean(axis=2)
-        speed = ((c[:, -1] - c[:, 0]) @ sb.heading) / self.ev.curve_seconds
-        flops = [count_flops(sb.ground_triangles(x)) for x in X]
+        speed, flops = belt_speeds(self.env, act, self.ev.curve_seconds)
         entry.update(eval_speed=float(speed.mean()), eval_speed_min=float(speed.min()),
                      eval_flops_min=int(min(flops)))
         self.rows.append(curve_row(entry))

@@ -44,6 +44,16 @@ ALGORITHMS = {
     "ilqr": "gpslab.algos.ilqr:ILQR",
     "mdgps": "gpslab.algos.mdgps:MDGPS",
     "mpc": "gpslab.algos.mpc:MPC",
+    "ppo": "gpslab.algos.ppo:PPO",
+}
+
+#: the light settings classes of the algorithms (no torch or numba import), for
+#: :func:`drop_foreign_keys`
+SETTINGS = {
+    "ilqr": "gpslab.algos.ilqr_settings:ILQRSettings",
+    "mdgps": "gpslab.algos.mdgps.settings:MDGPSSettings",
+    "mpc": "gpslab.algos.mpc_settings:MPCSettings",
+    "ppo": "gpslab.algos.ppo_settings:PPOSettings",
 }
 
 #: the resolved configuration of a run, in its folder (``resume=`` reads it back)
@@ -69,6 +79,35 @@ def build_settings(algo_cls, algo_cfg: dict[str, Any]):
         return algo_cls.settings_class.from_dict(algo_cfg, where="algo.")
     except (TypeError, ValueError) as exc:
         raise ConfigError(str(exc)) from None
+
+
+def drop_foreign_keys(name: str, algo_cfg: dict[str, Any]) -> dict[str, Any]:
+    """``algo_cfg`` without the keys that are options of another registered algorithm but not
+    of ``name`` (logged): ``gps-train experiment=superball algo=ppo`` keeps the experiment's
+    task (env, conditions, evaluation, shared options such as ``horizon``) and leaves its
+    MDGPS options out. A key no algorithm knows still fails, naming it."""
+    own = set(_resolve(SETTINGS[name]).field_names()) if name in SETTINGS else set(algo_cfg)
+    foreign = set().union(*(_resolve(spec).field_names() for other, spec in SETTINGS.items()
+                            if other != name)) - own
+    dropped = sorted(k for k in algo_cfg if k in foreign)
+    if dropped:
+        log.info("algo=%s: the experiment's options %s belong to other algorithms and are not "
+                 "used", name, ", ".join(f"algo.{k}" for k in dropped))
+    return {k: v for k, v in algo_cfg.items() if k not in dropped}
+
+
+def build_reset_options(cfg: DictConfig, env) -> list[dict[str, Any]] | None:
+    """The reset distribution of the experiment's ``conditions`` for a policy-search
+    algorithm: ``{resets: [options, ...]}`` as given, a list of states as ``{"state": x}``
+    options (checked as :func:`build_conditions` checks them); None without ``conditions``
+    (the env's own reset distribution, e.g. Gymnasium's ``Pendulum-v1``)."""
+    raw = cfg.get("conditions")
+    if raw is None:
+        return None
+    if isinstance(raw, DictConfig) and "resets" in raw:
+        build_conditions(cfg, env)  # the same checks: every option resets the env
+        return [dict(o) for o in OmegaConf.to_container(raw.resets, resolve=True)]
+    return [{"state": x.tolist()} for x in build_conditions(cfg, env)]
 
 
 def make_env(cfg: DictConfig, **overrides):
@@ -150,7 +189,9 @@ def build_conditions(cfg: DictConfig, env) -> np.ndarray:
                          OmegaConf.to_container(raw, resolve=True), dtype=float)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"conditions must be a list of states (numbers): {exc}") from None
-    n = int(env.unwrapped.state_dim)
+    from gpslab.simulator import as_simulator
+
+    n = int(as_simulator(env).state_dim)  # through its adapter for an env gpslab did not write
     if x0s.ndim != 2 or x0s.shape[1] != n or not np.all(np.isfinite(x0s)):
         raise ConfigError(f"conditions must be a list of finite states of length {n}, got "
                           f"shape {x0s.shape}")
@@ -216,9 +257,33 @@ def _mdgps_curve(cfg: DictConfig, run_dir: Path):
 
             ev = Evaluation.from_dict(OmegaConf.to_container(cfg.evaluation, resolve=True))
             return LearningCurve(make_env(cfg), ev)
+        if cfg.get("returns") is not None:  # an env gpslab did not write: episode returns
+            from gpslab.scripts.ppo_report import MetricCurve, task_metric
+
+            return MetricCurve(task_metric(cfg, lambda **kw: make_env(cfg, **kw))[1])
     except (TypeError, ValueError) as exc:
         raise ConfigError(str(exc)) from None
     return None
+
+
+def _ppo_curve(cfg: DictConfig, algo, run_dir: Path):
+    """PPO's learning curve (:class:`gpslab.scripts.ppo_report.PPOCurve`) every
+    ``algo.eval_freq`` env steps on the experiment's measure; None when it has none. On
+    SUPERball the best policy so far is kept (``best_policy.zip``), as for MDGPS."""
+    from gpslab.scripts.ppo_report import PPOCurve, task_metric
+
+    try:
+        found = task_metric(cfg, lambda **kw: make_env(cfg, **kw))
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(str(exc)) from None
+    if found is None:
+        return None
+    key, metric = found
+    best = {}
+    if key == "eval_speed":  # the slowest belt face's speed, 0 if a face does not roll
+        best = {"best_path": run_dir / "best_policy.zip",
+                "score": lambda r: r["eval_speed_min"] if r["eval_flops_min"] > 0 else 0.0}
+    return PPOCurve(algo, metric, int(algo.settings.eval_freq), **best)
 
 
 def evaluate_episodes(cfg: DictConfig, env, algo, run_dir: Path) -> dict[str, Any]:
@@ -245,6 +310,21 @@ def evaluate_episodes(cfg: DictConfig, env, algo, run_dir: Path) -> dict[str, An
         from gpslab.scripts.superball_report import markdown_table
 
         log.info("rolling evaluation, the policy alone:\n%s", markdown_table(rows))
+    elif cfg.get("evaluation") is not None:  # held-out success, as after training
+        from gpslab.scripts.evaluation import Evaluation, evaluate
+
+        res = evaluate(env, algo, Evaluation.from_dict(
+            OmegaConf.to_container(cfg.evaluation, resolve=True)))
+        summary.update(held_out_success=res["success_rate"], held_out_successes=res["successes"],
+                       held_out_starts=res["starts"], held_out_mean_cost=res["mean_cost"])
+        log.info("held-out success of the policy alone: %d of %d", res["successes"],
+                 res["starts"])
+    elif cfg.get("returns") is not None:
+        from gpslab.scripts.ppo_report import ReturnEvaluation, evaluate_returns
+
+        res = evaluate_returns(env, algo, ReturnEvaluation.from_dict(
+            OmegaConf.to_container(cfg.returns, resolve=True)))
+        summary.update({f"held_out_{k}": v for k, v in res.items()})
     summary.update(episodes=episodes, returns=returns, return_mean=float(r.mean()),
                    return_median=float(np.median(r)), return_std=float(r.std()),
                    final_cost=float(-r.mean()), wall_time_s=round(time.perf_counter() - t0, 4))
@@ -274,6 +354,7 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         if isinstance(cfg.get(key), bool) or not isinstance(cfg.get(key), int):
             raise ConfigError(f"{key} must be an integer, got {cfg.get(key)!r}")
     algo_cls = _resolve(ALGORITHMS[name])
+    algo_cfg = drop_foreign_keys(name, algo_cfg)
     settings = build_settings(algo_cls, algo_cfg)  # checked before any env or planner work
     seed = int(cfg.seed)
     env = make_env(cfg)
@@ -288,7 +369,10 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     resume = cfg.get("resume")
     if resume is not None and name != "mdgps":
         raise ConfigError(f"resume is supported for algo=mdgps, got algo.name={name!r}")
-    if name == "mdgps":
+    if name == "ppo":
+        init_kwargs = {"reset_options": build_reset_options(cfg, env),
+                       "checkpoint": run_dir / "checkpoint.zip"}
+    elif name == "mdgps":
         init_kwargs = {"checkpoint": run_dir / "checkpoint.safetensors"}
         if resume is None:
             init_kwargs["conditions"] = build_conditions(cfg, env)
@@ -322,6 +406,8 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             raise ConfigError(str(exc)) from None
     if mode == "eval":
         return evaluate_episodes(cfg, env, algo, run_dir)
+    if name == "ppo":
+        curve = _ppo_curve(cfg, algo, run_dir)
 
     t0 = time.perf_counter()
     algo.learn(progress_bar=bool(cfg.progress_bar), callback=curve)
@@ -337,6 +423,11 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
 
         summary.update(superball_report(cfg, lambda **kw: make_env(cfg, **kw), algo, curve,
                                         run_dir, bool(cfg.output.plots)))
+    elif name == "ppo":
+        from gpslab.scripts.ppo_report import ppo_report
+
+        summary.update(ppo_report(cfg, lambda **kw: make_env(cfg, **kw), algo, curve, run_dir,
+                                  bool(cfg.output.plots)))
     elif name == "mdgps":
         from gpslab.scripts.mdgps_report import mdgps_report
 

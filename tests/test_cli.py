@@ -32,7 +32,8 @@ def test_every_experiment_composes(experiment):
     algo = OmegaConf.to_container(cfg.algo, resolve=True)
     settings = build_settings(_resolve(ALGORITHMS[algo.pop("name")]), algo)
     env = make_env(cfg)
-    assert env.unwrapped.horizon == settings.horizon  # the episode follows the horizon
+    # the episode follows the horizon (an env gpslab did not write: its own TimeLimit)
+    assert getattr(env.unwrapped, "horizon", env.spec.max_episode_steps) == settings.horizon
     init = OmegaConf.to_container(cfg.init, resolve=True)
     if init["kind"] in ("rrt", "sst"):
         from gpslab.algos.planners.settings import make_settings

@@ -1,0 +1,126 @@
+"""Settings of :class:`gpslab.algos.PPO` (stable-baselines3 PPO, the direct-policy-search
+baseline of thesis 4.3): every option's default, type and range, once.
+
+Light on purpose (no torch, no stable-baselines3): the Hydra configs import it to register the
+defaults as ``algo/ppo_settings``.
+
+The defaults start from rl-baselines3-zoo's tuned ``Pendulum-v1`` PPO (4 envs, n_steps 1024,
+gae_lambda 0.95, lr 1e-3, n_epochs 10, clip 0.2, gSDE with sde_sample_freq 4, reward
+normalisation) and change what gpslab's tasks need:
+
+- ``gamma`` 0.9 -> 0.99: Pendulum-v1 steps at 20 Hz with a per-step reward; gpslab's pendulum
+  steps at 100 Hz for 180 steps with most of its cost near and at the end of the horizon, so
+  a 10-step discount horizon (0.1 s) cannot see the goal; 0.99 sees about 1 s ahead;
+- ``batch_size`` 64 -> 256: the same number of epochs over each 4096-step rollout in a quarter
+  of the gradient steps, so each env step costs less wall time;
+- observations are not normalised (rl-zoo's ``normalize: true`` normalises both): the network
+  then reads the env's raw observation and the saved zip works with SB3's own ``PPO.load`` +
+  ``predict`` without a separate statistics file; rewards are still normalised during
+  training (``normalize_reward``), which does not touch the saved policy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
+
+__all__ = ["ACTIVATIONS", "PPOSettings", "register_configs"]
+
+#: activation names -> torch.nn class names
+ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU"}
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOSettings(Settings):
+    """Options of :class:`gpslab.algos.PPO` (names and meanings as stable-baselines3's PPO).
+
+    Attributes
+    ----------
+    horizon : int or None
+        Episode length in env steps (the env's ``horizon`` follows it in the configs); None: the
+        env's own.
+    total_timesteps : int >= 1
+        Env steps of training (``learn()`` without an argument); SB3 counts them where the
+        vectorised env is stepped.
+    n_envs : int >= 1
+        Parallel copies of the env (a ``DummyVecEnv``: one process, stepped in turn).
+    n_steps, batch_size, n_epochs : int >= 1
+        Rollout length per env, minibatch size and epochs per update; ``n_steps * n_envs`` must
+        be a multiple of ``batch_size``.
+    gamma, gae_lambda : float in (0, 1]
+    learning_rate, clip_range : float > 0
+    ent_coef, vf_coef : float >= 0
+    max_grad_norm : float > 0
+    use_sde : bool
+        Generalised state-dependent exploration (as rl-zoo's Pendulum settings).
+    sde_sample_freq : int >= -1
+        Resample the gSDE noise matrix every this many steps (-1: once per rollout).
+    log_std_init : float
+        Initial log standard deviation of the action noise.
+    net_arch : list of int
+        Hidden widths of the policy and value networks (separate networks, same widths).
+    activation : "tanh" | "relu"
+    normalize_reward : bool
+        Normalise rewards by a running estimate of the return's scale during training.
+    eval_freq : int >= 0
+        Env steps between two evaluations of the learning curve (0: only after training).
+    checkpoint_freq : int >= 0
+        Env steps between two checkpoints of the run (0: none).
+    """
+
+    horizon: Any = None
+    total_timesteps: Any = 1_000_000
+    n_envs: Any = 4
+    n_steps: Any = 1024
+    batch_size: Any = 256
+    n_epochs: Any = 10
+    gamma: Any = 0.99
+    gae_lambda: Any = 0.95
+    learning_rate: Any = 1e-3
+    clip_range: Any = 0.2
+    ent_coef: Any = 0.0
+    vf_coef: Any = 0.5
+    max_grad_norm: Any = 0.5
+    use_sde: Any = True
+    sde_sample_freq: Any = 4
+    log_std_init: Any = 0.0
+    net_arch: Any = (64, 64)
+    activation: Any = "tanh"
+    normalize_reward: Any = True
+    eval_freq: Any = 50_000
+    checkpoint_freq: Any = 100_000
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        put = object.__setattr__
+        put(self, "horizon", check_int("horizon", self.horizon, 1, optional=True))
+        for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs"):
+            put(self, name, check_int(name, getattr(self, name), 1))
+        for name in ("eval_freq", "checkpoint_freq"):
+            put(self, name, check_int(name, getattr(self, name), 0))
+        put(self, "sde_sample_freq", check_int("sde_sample_freq", self.sde_sample_freq, -1))
+        for name in ("gamma", "gae_lambda"):
+            put(self, name, check_float(name, getattr(self, name), low=0.0, high=1.0,
+                                        low_open=True))
+        for name in ("learning_rate", "clip_range", "max_grad_norm"):
+            put(self, name, check_float(name, getattr(self, name), low=0.0, low_open=True))
+        for name in ("ent_coef", "vf_coef"):
+            put(self, name, check_float(name, getattr(self, name), low=0.0))
+        put(self, "log_std_init", check_float("log_std_init", self.log_std_init))
+        for name in ("use_sde", "normalize_reward"):
+            put(self, name, check_bool(name, getattr(self, name)))
+        h = self.net_arch
+        if isinstance(h, (str, bytes)) or not hasattr(h, "__iter__"):
+            raise ValueError(f"net_arch must be a list of layer widths, got {h!r}")
+        put(self, "net_arch", tuple(check_int(f"net_arch[{i}]", v, 1) for i, v in enumerate(h)))
+        put(self, "activation", check_choice("activation", self.activation, tuple(ACTIVATIONS)))
+        if (self.n_steps * self.n_envs) % self.batch_size:
+            raise ValueError(f"n_steps * n_envs ({self.n_steps} * {self.n_envs}) must be a "
+                             f"multiple of batch_size ({self.batch_size})")
+
+
+def register_configs() -> None:
+    """Register ``algo/ppo_settings`` (the defaults above plus ``name: ppo``) with Hydra."""
+    register("algo", "ppo_settings", PPOSettings, name="ppo")

@@ -1,0 +1,329 @@
+"""GPS vs direct policy search (thesis 4.3): iLQR per condition, MDGPS and PPO on the same
+tasks, the same reset distributions and the same measures, in transitions and wall time.
+
+Usage::
+
+    python -m gpslab.scripts.compare                        # all tasks, seeds 0 1 2
+    python -m gpslab.scripts.compare --tasks pendulum --seeds 0 1 2 --jobs 2
+    python -m gpslab.scripts.compare --quick --work /tmp/cmp --table /tmp/cmp/results.md
+
+MDGPS and PPO run through ``gps-train -m ... seed=0,1,2`` (a Hydra multirun: the joblib
+launcher runs the seeds in parallel, ``--jobs`` at a time); each run writes ``summary.json``
+and ``learning_curve.csv`` (the measure against transitions, with wall time). iLQR per
+condition runs here, one solve per held-out start (no global policy: the lower bound on samples
+and the upper bound on quality; deterministic, so one run stands for every seed). The results
+go into one marked section of ``docs/results.md`` (one table per task: median and range over
+seeds of the transitions to reach the bar, the final measure and the wall time; the exact
+command of every row) and one figure per task (``docs/figures/compare/<task>.png``: the
+measure against transitions, log x-axis). ``--quick`` runs tiny settings (a smoke test of the
+whole pipeline; its numbers mean nothing).
+
+Tasks
+-----
+``pendulum``     the MDGPS model-free swing-up (``experiment=pendulum_mdgps_modelfree``): 9
+                 conditions, success on 20 held-out starts (0.1 rad, 0.5 rad/s), bar 90 %.
+``superball``    ``experiment=superball``: mean speed along the heading from the 6 belt faces
+                 (the learning curve: 20 s each; the final figure: 60 s each), flops.
+``pendulum_v1``  Gymnasium's own ``Pendulum-v1`` through its adapter
+                 (``experiment=pendulum_v1``): mean return of 20 held-out episodes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["TASKS", "Task", "collect", "main", "markdown", "run_sweep"]
+
+BEGIN, END = "<!-- compare:begin -->", "<!-- compare:end -->"
+
+
+@dataclass(frozen=True)
+class Task:
+    """One task of the comparison: its experiment, the curve's measure (``metric``, higher is
+    better), the final measure in ``summary.json`` (``final``), the bar (None: none), and the
+    ``gps-train`` overrides of each method (full and ``--quick`` settings)."""
+
+    experiment: str
+    metric: str
+    final: str
+    label: str
+    bar: float | None
+    methods: dict[str, list[str]]
+    quick: dict[str, list[str]] = field(default_factory=dict)
+
+
+TASKS: dict[str, Task] = {
+    "pendulum": Task(
+        "pendulum_mdgps_modelfree", "success_rate", "held_out_success",
+        "held-out success (20 starts)", 0.9,
+        {"mdgps": [], "ppo": ["algo=ppo", "algo.total_timesteps=1000000", "algo.eval_freq=20480"]},
+        {"mdgps": ["algo.iterations=2", "algo.samples_per_condition=2"],
+         "ppo": ["algo=ppo", "algo.total_timesteps=4096", "algo.eval_freq=2048",
+                 "algo.n_envs=2", "algo.n_steps=1024"]}),
+    "superball": Task(
+        "superball", "eval_speed", "belt_speed_mean", "speed along heading (m/s)", None,
+        {"mdgps": [], "ppo": ["algo=ppo", "algo.horizon=200", "algo.total_timesteps=400000",
+                              "algo.eval_freq=40960", "algo.n_steps=512", "algo.batch_size=256"]},
+        {"mdgps": ["algo.iterations=1", "algo.samples_per_condition=2", "algo.horizon=10",
+                   "algo.policy_iterations=50", "rolling.seconds=2", "rolling.curve_seconds=1",
+                   "rolling.noisy_resets=0", "rolling.video_seconds=0", "rolling.baseline=false"],
+         "ppo": ["algo=ppo", "algo.horizon=20", "algo.total_timesteps=2048", "algo.n_envs=2",
+                 "algo.n_steps=512", "algo.eval_freq=1024", "rolling.seconds=2",
+                 "rolling.curve_seconds=1", "rolling.noisy_resets=0", "rolling.video_seconds=0"]}),
+    "pendulum_v1": Task(
+        "pendulum_v1", "return_mean", "held_out_return_mean", "mean return (20 held-out episodes)",
+        None,
+        {"mdgps": [], "ppo": ["algo=ppo", "algo.total_timesteps=100000", "algo.eval_freq=10240"]},
+        {"mdgps": ["algo.iterations=2", "algo.samples_per_condition=2"],
+         "ppo": ["algo=ppo", "algo.total_timesteps=4096", "algo.eval_freq=2048",
+                 "algo.n_envs=2", "algo.n_steps=1024"]}),
+}
+
+
+def run_sweep(task: Task, method: str, seeds: list[int], work: Path, jobs: int,
+              quick: bool) -> tuple[Path, str]:
+    """``gps-train -m`` of one method on one task over ``seeds``; returns the sweep folder and
+    the command (as a user would type it)."""
+    over = (task.quick if quick else task.methods)[method]
+    sweep = work / task.experiment / method
+    args = [f"experiment={task.experiment}", *over, "seed=" + ",".join(str(s) for s in seeds)]
+    cmd = [sys.executable, "-m", "gpslab.scripts.train", "-m", *args, "verbose=0",
+           "progress_bar=false", f"hydra.sweep.dir={sweep}", f"hydra.launcher.n_jobs={jobs}"]
+    if quick:
+        cmd.append("output.video=false")
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr[-3000:]}")
+    return sweep, "gps-train -m " + " ".join(args)
+
+
+def _read_curve(path: Path) -> list[dict[str, float]]:
+    if not path.is_file():
+        return []
+    with path.open() as fh:
+        return [{k: float(v) for k, v in r.items() if v not in ("", None)}
+                for r in csv.DictReader(fh)]
+
+
+def collect(task: Task, sweep: Path) -> list[dict[str, Any]]:
+    """One record per seed of a sweep: its summary, learning curve, transitions to the bar."""
+    runs = []
+    for summary in sorted(sweep.glob("*/summary.json")):
+        s = json.loads(summary.read_text())
+        curve = _read_curve(summary.parent / "learning_curve.csv")
+        hit = None
+        if task.bar is not None:
+            hit = next((r["transitions"] for r in curve if r.get(task.metric, -np.inf)
+                        >= task.bar), None)
+        runs.append({"seed": s.get("seed"), "final": s.get(task.final),
+                     "transitions": s.get("transitions", s.get("env_steps")),
+                     "sampled": s.get("sampled_transitions"), "to_bar": hit,
+                     "wall_s": s.get("train_wall_s", s.get("wall_time_s")), "curve": curve,
+                     "flops": s.get("belt_flops_min")})
+    return runs
+
+
+def _compose(task: Task, *overrides: str):
+    """The composed ``gps-train`` config of ``task``'s experiment (Hydra's compose API)."""
+    from hydra import compose, initialize_config_module
+
+    with initialize_config_module("gpslab.configs", version_base="1.3"):
+        return compose("train", overrides=[f"experiment={task.experiment}", *overrides])
+
+
+def ilqr_pendulum(task: Task, quick: bool) -> dict[str, Any]:
+    """iLQR (finite-difference derivatives, every transition counted) from each held-out start
+    of the pendulum task, on the experiment's own env, executed through its feedback policy
+    with the env's ``step``: success (as the GPS policies are scored) and transitions."""
+    from omegaconf import OmegaConf
+
+    from gpslab.algos import ILQR
+    from gpslab.scripts.evaluation import Evaluation, held_out_starts, run_episode
+    from gpslab.scripts.train import make_env
+
+    cfg = _compose(task, "algo=ilqr", "algo.horizon=180")
+    ev = Evaluation.from_dict(OmegaConf.to_container(cfg.evaluation, resolve=True))
+    starts = held_out_starts(ev)[: 2 if quick else None]
+    ok, trans, t0 = [], [], time.perf_counter()
+    for x0 in starts:
+        env = make_env(cfg, start=[float(v) for v in x0])
+        model = ILQR(env, horizon=180, derivatives="fd", max_iter=5 if quick else 100).learn()
+        ep = run_episode(env, model, options={"state": x0})
+        d = np.abs(env.unwrapped.state_difference(ep.x[-1], env.unwrapped.goal))
+        ok.append(bool(d[0] < ev.angle_tol and d[1] < ev.speed_tol))
+        trans.append(int(model.num_timesteps))
+    return {"final": float(np.mean(ok)), "transitions": int(np.median(trans)),
+            "transitions_total": int(np.sum(trans)), "wall_s": time.perf_counter() - t0,
+            "starts": len(starts),
+            "command": "python -m gpslab.scripts.compare --tasks pendulum (iLQR per start)"}
+
+
+def ilqr_pendulum_v1(task: Task, quick: bool) -> dict[str, Any]:
+    """Receding-horizon iLQR (MPC, :mod:`gpslab.scripts.mpc_returns`'s settings) from each
+    held-out episode's reset of ``Pendulum-v1``: full-horizon iLQR from zero controls sticks in
+    local optima there (docs/own_env.md), so the per-condition optimiser is MPC."""
+    from omegaconf import OmegaConf
+
+    from gpslab.algos import MPC
+    from gpslab.algos.adapters import make_adapter
+    from gpslab.scripts.mpc_returns import CONFIGS
+    from gpslab.scripts.ppo_report import ReturnEvaluation
+
+    cfg = _compose(task)
+    ev = ReturnEvaluation.from_dict(OmegaConf.to_container(cfg.returns, resolve=True))
+    sim = make_adapter("Pendulum-v1")
+    model = MPC(sim, **CONFIGS["Pendulum-v1"])
+    from gpslab.scripts.evaluation import run_episode
+
+    t0, rets = time.perf_counter(), []
+    for i in range(2 if quick else ev.episodes):
+        rets.append(run_episode(sim.env, model, seed=ev.seed + i,
+                                max_steps=10 if quick else None).ret)
+    n = 2 if quick else ev.episodes
+    return {"final": float(np.mean(rets)), "transitions": int(model.num_timesteps) // n,
+            "transitions_total": int(model.num_timesteps), "wall_s": time.perf_counter() - t0,
+            "starts": n, "command": "python -m gpslab.scripts.compare --tasks pendulum_v1 "
+                                    "(MPC per episode)"}
+
+
+ILQR = {"pendulum": ilqr_pendulum, "pendulum_v1": ilqr_pendulum_v1}
+
+
+def _stat(values: list[Any], fmt: str) -> str:
+    v = [x for x in values if x is not None]
+    if not v:
+        return "not reached"
+    med = float(np.median(v))
+    if len(v) == 1:
+        return format(med, fmt)
+    out = f"{format(med, fmt)} ({format(min(v), fmt)} - {format(max(v), fmt)})"
+    return out + (f", {len(v)} of {len(values)} seeds" if len(v) < len(values) else "")
+
+
+def markdown(name: str, task: Task, results: dict[str, Any], figure: str | None) -> str:
+    """One task's table (and figure link) as Markdown."""
+    lines = [f"### {name}: {task.label}", "",
+             "| method | seeds | transitions to the bar | final | transitions (total) | "
+             "wall (s) | command |", "|---|---|---|---|---|---|---|"]
+    for method, res in results.items():
+        if method == "ilqr":
+            lines.append(f"| iLQR per condition | deterministic ({res['starts']} starts) | "
+                         f"{res['transitions']:,} per start | {res['final']:.3g} | "
+                         f"{res['transitions_total']:,} | {res['wall_s']:.0f} | "
+                         f"`{res['command']}` |")
+            continue
+        runs, cmd = res["runs"], res["command"]
+        lines.append(f"| {method.upper() if method == 'ppo' else 'MDGPS'} | "
+                     f"{len(runs)} | {_stat([r['to_bar'] for r in runs], ',.0f')} | "
+                     f"{_stat([r['final'] for r in runs], '.3g')} | "
+                     f"{_stat([r['transitions'] for r in runs], ',.0f')} | "
+                     f"{_stat([r['wall_s'] for r in runs], '.0f')} | `{cmd}` |")
+    if figure:
+        lines += ["", f"![{name}]({figure})"]
+    return "\n".join(lines)
+
+
+def plot(name: str, task: Task, results: dict[str, Any], path: Path) -> Path:
+    """The measure against transitions (log x), every seed of every method."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    colors = {"mdgps": "C0", "ppo": "C1", "ilqr": "C2"}
+    for method, res in results.items():
+        if method == "ilqr":
+            ax.plot([res["transitions"]], [res["final"]], "*", ms=14, color=colors[method],
+                    label="iLQR per condition (per start)")
+            continue
+        for i, r in enumerate(res["runs"]):
+            c = [row for row in r["curve"] if task.metric in row]
+            if c:
+                ax.plot([max(row["transitions"], 1) for row in c], [row[task.metric] for row in c],
+                        "o-", ms=3, lw=1.2, color=colors[method], alpha=0.8,
+                        label=("PPO" if method == "ppo" else "MDGPS") if i == 0 else None)
+    if task.bar is not None:
+        ax.axhline(task.bar, color="k", ls=":", lw=1, label="bar")
+    ax.set_xscale("log")
+    ax.set_xlabel("simulator transitions (log scale)")
+    ax.set_ylabel(task.label)
+    ax.set_title(f"{name}: GPS vs PPO, every seed")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_section(table: Path, body: str) -> Path:
+    """Replace (or append) the marked comparison section of ``table``, keeping the rest."""
+    text = table.read_text() if table.is_file() else "# Results\n"
+    block = f"{BEGIN}\n{body}\n{END}"
+    if BEGIN in text and END in text:
+        head, rest = text.split(BEGIN, 1)
+        text = head + block + rest.split(END, 1)[1]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    table.parent.mkdir(parents=True, exist_ok=True)
+    table.write_text(text)
+    return table
+
+
+def main(argv: list[str] | None = None) -> int:
+    root = Path(__file__).resolve().parents[1]
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=list(TASKS))
+    p.add_argument("--methods", nargs="+", choices=["ilqr", "mdgps", "ppo"],
+                   default=["ilqr", "mdgps", "ppo"])
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--jobs", type=int, default=2, help="parallel seeds (joblib launcher)")
+    p.add_argument("--quick", action="store_true", help="tiny settings (a smoke test)")
+    p.add_argument("--work", type=Path, default=Path("multirun/compare"))
+    p.add_argument("--table", type=Path, default=root / "docs" / "results.md")
+    p.add_argument("--figures", type=Path, default=None,
+                   help="default: <table folder>/figures/compare")
+    args = p.parse_args(argv)
+    figures = args.figures or args.table.parent / "figures" / "compare"
+    sections = [
+        "## GPS vs direct policy search (thesis 4.3)", "",
+        "Regenerate: `python -m gpslab.scripts.compare" + (" --quick" if args.quick else "")
+        + f" --tasks {' '.join(args.tasks)} --seeds {' '.join(map(str, args.seeds))}`. "
+        "Transitions: every simulator transition a method used (MDGPS: the counted simulator, "
+        "initial rollouts included; PPO: SB3's env steps; iLQR: line searches and finite "
+        "differences). Final: the policy alone after training. Median (range) over seeds.", ""]
+    for name in args.tasks:
+        task = TASKS[name]
+        results: dict[str, Any] = {}
+        for method in args.methods:
+            if method == "ilqr":
+                if name in ILQR:
+                    results["ilqr"] = ILQR[name](task, args.quick)
+                continue
+            sweep, cmd = run_sweep(task, method, args.seeds, args.work, args.jobs, args.quick)
+            results[method] = {"runs": collect(task, sweep), "command": cmd}
+        fig = plot(name, task, results, figures / f"{name}.png")
+        rel = Path("figures") / "compare" / fig.name if args.figures is None else fig
+        sections += [markdown(name, task, results, str(rel)), ""]
+        (args.work / f"{name}.json").parent.mkdir(parents=True, exist_ok=True)
+        (args.work / f"{name}.json").write_text(json.dumps(results, indent=1, default=str))
+        print(markdown(name, task, results, None), flush=True)
+    write_section(args.table, "\n".join(sections).rstrip("\n"))
+    print(f"wrote {args.table} and {figures}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
