@@ -72,8 +72,9 @@ TASKS: dict[str, Task] = {
                  "algo.n_envs=2", "algo.n_steps=1024"]}),
     "superball": Task(
         "superball", "eval_speed", "belt_speed_mean", "speed along heading (m/s)", None,
-        {"mdgps": [], "ppo": ["algo=ppo", "algo.horizon=200", "algo.total_timesteps=400000",
-                              "algo.eval_freq=40960", "algo.n_steps=512", "algo.batch_size=256"]},
+        {"mdgps": ["rolling.video_seconds=0"],
+         "ppo": ["algo=ppo", "algo.horizon=200", "algo.total_timesteps=200000",
+                 "algo.eval_freq=20480", "algo.n_steps=512", "rolling.video_seconds=0"]},
         {"mdgps": ["algo.iterations=1", "algo.samples_per_condition=2", "algo.horizon=10",
                    "algo.policy_iterations=50", "rolling.seconds=2", "rolling.curve_seconds=1",
                    "rolling.noisy_resets=0", "rolling.video_seconds=0", "rolling.baseline=false"],
@@ -297,13 +298,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="default: <table folder>/figures/compare")
     args = p.parse_args(argv)
     figures = args.figures or args.table.parent / "figures" / "compare"
-    sections = [
-        "## GPS vs direct policy search (thesis 4.3)", "",
-        "Regenerate: `python -m gpslab.scripts.compare" + (" --quick" if args.quick else "")
-        + f" --tasks {' '.join(args.tasks)} --seeds {' '.join(map(str, args.seeds))}`. "
-        "Transitions: every simulator transition a method used (MDGPS: the counted simulator, "
-        "initial rollouts included; PPO: SB3's env steps; iLQR: line searches and finite "
-        "differences). Final: the policy alone after training. Median (range) over seeds.", ""]
+    args.work.mkdir(parents=True, exist_ok=True)
     for name in args.tasks:
         task = TASKS[name]
         results: dict[str, Any] = {}
@@ -314,12 +309,26 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             sweep, cmd = run_sweep(task, method, args.seeds, args.work, args.jobs, args.quick)
             results[method] = {"runs": collect(task, sweep), "command": cmd}
+        path = args.work / f"{name}.json"  # merged with what an earlier call measured
+        old = json.loads(path.read_text()) if path.is_file() else {}
+        path.write_text(json.dumps({**old, **results}, indent=1, default=str))
+        print(markdown(name, task, results, None), flush=True)
+    # the section holds every task measured in this work folder (a call may run one task)
+    sections = [
+        "## GPS vs direct policy search (thesis 4.3)", "",
+        "Regenerate: `python -m gpslab.scripts.compare" + (" --quick" if args.quick else "")
+        + "` (every task; `--tasks` picks some). Transitions: every simulator transition a "
+        "method used (MDGPS: the counted simulator, initial rollouts included; PPO: SB3's env "
+        "steps; iLQR: line searches and finite differences). Final: the policy alone after "
+        "training. Median (range) over seeds.", ""]
+    for name, task in TASKS.items():
+        path = args.work / f"{name}.json"
+        if not path.is_file():
+            continue
+        results = json.loads(path.read_text())
         fig = plot(name, task, results, figures / f"{name}.png")
         rel = Path("figures") / "compare" / fig.name if args.figures is None else fig
         sections += [markdown(name, task, results, str(rel)), ""]
-        (args.work / f"{name}.json").parent.mkdir(parents=True, exist_ok=True)
-        (args.work / f"{name}.json").write_text(json.dumps(results, indent=1, default=str))
-        print(markdown(name, task, results, None), flush=True)
     write_section(args.table, "\n".join(sections).rstrip("\n"))
     print(f"wrote {args.table} and {figures}")
     return 0

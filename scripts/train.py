@@ -448,7 +448,9 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         summary["plan_path"] = str(plan.save(run_dir / "plan.safetensors"))
     if cfg.output.save_policy:
         summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))
-    sim = env.unwrapped
+    from gpslab.simulator import as_simulator
+
+    sim = as_simulator(env)  # an env gpslab did not write: through its registered adapter
     if cfg.output.plots and sim.state_dim == 2 and "x" in data:
         from gpslab.plots import control_plot, cost_plot, phase_plot
 

@@ -208,8 +208,8 @@ def test_bad_options_raise_naming_the_option():
         MPC(env, terminal="lqr", goal=[0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="not held"):
         MPC(env, terminal="lqr", goal=[np.pi / 2, 0.0])  # gravity moves it
-    with pytest.raises(TypeError, match="make_adapter"):
-        MPC(gymnasium.make("Pendulum-v1"))
+    with pytest.raises(TypeError, match="make_adapter"):  # no registered adapter
+        MPC(gymnasium.make("MountainCarContinuous-v0"))
     # armijo = 0 (accept any improvement, Tassa's default) is allowed, in ILQR as in MPC
     assert MPCSettings(ilqr={"armijo": 0}).ilqr["armijo"] == 0.0
     assert ILQR(env, horizon=240, max_iter=3, armijo=0.0).learn().settings.armijo == 0.0

@@ -111,6 +111,10 @@ class MujocoAdapter:
         The map ``predict`` uses. Default: Gymnasium envs whose observation is exactly
         (qpos, qvel) (``observation_structure``) declare ``observation_is_state``; others
         have no map (use ``predict_state`` with :meth:`get_state`).
+    observation : callable (x (..., n)) -> obs (..., obs_dim), optional
+        The (flattened) observation the env's ``step`` returns in state x, batched over
+        leading dimensions: what MDGPS trains its network on where the observation is not the
+        state (not needed where ``observation_is_state``). Exposed as ``self.observation``.
     horizon : int, optional
         Default optimisation horizon; default the episode length (spec's
         ``max_episode_steps``, or dm_control's step limit: its time limit / control period).
@@ -130,7 +134,8 @@ class MujocoAdapter:
 
     def __init__(self, env: Any, *, cost: Cost | None = None, reward: Callable | None = None,
                  terminal_reward: Callable | None = None, batched_reward: bool = True,
-                 state_from_observation: Callable | None = None, horizon: int | None = None,
+                 state_from_observation: Callable | None = None,
+                 observation: Callable | None = None, horizon: int | None = None,
                  nthread: int = 0):
         gym_env, dm_env = _gym_mujoco_env(env), _dm_control_env(env)
         if gym_env is None and dm_env is None:
@@ -182,6 +187,11 @@ class MujocoAdapter:
                 horizon = int(limit) if np.isfinite(limit) else None
         self.horizon = None if horizon is None else check_horizon("horizon", horizon)
         self._setup_observation_map(gym_env, state_from_observation)
+        if observation is not None:
+            if not callable(observation):
+                raise TypeError(f"observation must be callable or None, got "
+                                f"{type(observation).__name__}")
+            self.observation = observation
         self.cost = self._make_cost(cost, reward, terminal_reward, batched_reward)
         # the private pool: copies of the env's data (mocap, applied forces as they are now)
         self.nthread = int(nthread)

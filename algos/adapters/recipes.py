@@ -8,6 +8,11 @@ env id                             adapter             planning cost (reward = -
 ``dm_control/pendulum-swingup-v0`` MujocoAdapter       ``1 - cos(angle)`` plus small terms
 =================================  ==================  ==========================================
 
+Each recipe also gives the maps between states and the env's observations where they differ
+(``state_from_observation`` for ``predict``; ``observation(x)``, batched, for MDGPS's network,
+which is trained on the observations ``step`` would return at the sampled states).
+``InvertedPendulum-v5``'s observation is its state (``observation_is_state``).
+
 The last two tasks reward a flat survival bonus and an 8-degree indicator: gradient-based
 planners need the smooth costs below, and returns are scored with the task's own reward.
 ``make_adapter`` tags the simulator with ``adapter_id`` (the env id), which ``MPC.save`` stores
@@ -24,8 +29,9 @@ import numpy as np
 from gpslab.algos.adapters.simulator_adapter import SimulatorAdapter
 from gpslab.validation import wrap_angle
 
-__all__ = ["ADAPTERS", "Recipe", "dm_pendulum_reward", "inverted_pendulum_reward",
-           "make_adapter", "make_env", "pendulum_v1_reward"]
+__all__ = ["ADAPTERS", "Recipe", "dm_pendulum_observation", "dm_pendulum_reward",
+           "inverted_pendulum_reward", "make_adapter", "make_env", "pendulum_v1_observation",
+           "pendulum_v1_reward"]
 
 
 # -- planning rewards (batched: x (B, n), u (B, m) -> (B,)) ---------------------------------------
@@ -47,6 +53,22 @@ def dm_pendulum_reward(x: np.ndarray, u: np.ndarray) -> np.ndarray:
     return -((1.0 - np.cos(x[:, 0])) + 0.001 * x[:, 1] ** 2 + 0.001 * u[:, 0] ** 2)
 
 
+# -- the maps between states and the env's observations (batched over leading dimensions) ----------
+def pendulum_v1_observation(x: np.ndarray) -> np.ndarray:
+    """``Pendulum-v1``'s observation of states x (..., 2) = (theta, theta_dot): (cos theta,
+    sin theta, theta_dot) as float32, exactly as its ``step`` and ``reset`` compute it."""
+    x = np.asarray(x, dtype=float)
+    return np.stack([np.cos(x[..., 0]), np.sin(x[..., 0]), x[..., 1]], axis=-1).astype(np.float32)
+
+
+def dm_pendulum_observation(x: np.ndarray) -> np.ndarray:
+    """dm_control ``pendulum/swingup``'s flattened observation of states x (..., 2) = (hinge
+    angle, angular velocity): orientation (zz, xz) of the pole = (cos, sin) of the angle, then
+    the velocity, float64 (to MuJoCo's rounding of the pole's rotation matrix)."""
+    x = np.asarray(x, dtype=float)
+    return np.stack([np.cos(x[..., 0]), np.sin(x[..., 0]), x[..., 1]], axis=-1)
+
+
 def _pendulum_obs_to_state(o):
     o = np.asarray(o, dtype=float)
     return np.stack([np.arctan2(o[..., 1], o[..., 0]), o[..., 2]], axis=-1)
@@ -66,8 +88,12 @@ def _pendulum_v1(env: Any):
     sim = SimulatorAdapter(
         env, get_state=lambda: np.array(pend.state, dtype=float),
         set_state=lambda x: setattr(pend, "state", np.array(x, dtype=float)),
-        reward=pendulum_v1_reward, angle_dims=[0], state_from_observation=_pendulum_obs_to_state)
+        reward=pendulum_v1_reward, angle_dims=[0], state_from_observation=_pendulum_obs_to_state,
+        observation=pendulum_v1_observation)
     sim.goal = np.zeros(2)
+    # the state box for the planners (init="rrt"/"sst"): theta wraps, |theta_dot| <= max_speed
+    sim.state_low = np.array([-np.pi, -float(pend.max_speed)])
+    sim.state_high = np.array([np.pi, float(pend.max_speed)])
     return sim
 
 
@@ -83,7 +109,8 @@ def _dm_pendulum_swingup(env: Any):
     from gpslab.algos.adapters.mujoco_adapter import MujocoAdapter
 
     sim = MujocoAdapter(env, reward=dm_pendulum_reward,
-                        state_from_observation=_dm_pendulum_obs_to_state)
+                        state_from_observation=_dm_pendulum_obs_to_state,
+                        observation=dm_pendulum_observation)
     sim.goal = np.zeros(2)
     return sim
 

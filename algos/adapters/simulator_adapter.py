@@ -47,7 +47,10 @@ Example (Gymnasium's own ``Pendulum-v1``: its physics run by its own ``step``)::
         set_state=lambda x: setattr(pend, "state", np.array(x, dtype=float)),
         reward=reward, horizon=200, angle_dims=[0],
         state_from_observation=lambda o: np.stack(
-            [np.arctan2(o[..., 1], o[..., 0]), o[..., 2]], -1))
+            [np.arctan2(o[..., 1], o[..., 0]), o[..., 2]], -1),
+        # the observation step returns in state x (what MDGPS trains its network on)
+        observation=lambda x: np.stack(
+            [np.cos(x[..., 0]), np.sin(x[..., 0]), x[..., 1]], -1).astype(np.float32))
     # from rest at the bottom; a small torque breaks the symmetry (zero gradient at rest)
     model = ILQR(sim, x0=np.array([np.pi, 0.0]), init="constant", init_value=1.0).learn()
 """
@@ -152,8 +155,15 @@ class SimulatorAdapter:
         turns from the simulator's own unwrapped angle (Pendulum-v1's ``state[0]``).
     state_from_observation : callable (obs (..., obs_dim)) -> (..., n), optional
         So that ``predict`` can take the env's observations.
-    observation : callable (x (n,)) -> obs, optional
-        Observation of a state, for initialising iLQR from a policy.
+    observation : callable (x (..., n)) -> obs (..., obs_dim), optional
+        The observation the env's ``step`` returns in state x (same values and dtype), for
+        envs whose observation is not the state: MDGPS trains its network on it (the
+        network's inputs at the sampled states), iLQR's ``init=<policy>`` feeds it to the
+        policy. Batched over leading dimensions unless ``batched_observation=False`` (then a
+        per-state ``observation(x (n,)) -> (obs_dim,)``, looped over a batch). Exposed as
+        :meth:`observation` (taking (n,) or (..., n) either way); absent when not given.
+    batched_observation : bool
+        Whether ``observation`` takes batches (default) or single states.
 
     The adapter calls only the supplied functions; with the env's own ``step`` it restores
     the env's state after every batch, so :meth:`step_state` leaves the env as it was.
@@ -171,7 +181,7 @@ class SimulatorAdapter:
                  action_low=None, action_high=None, dt: float | None = None,
                  horizon: int | None = None, state_difference: Callable | None = None,
                  angle_dims=(), state_from_observation: Callable | None = None,
-                 observation: Callable | None = None):
+                 observation: Callable | None = None, batched_observation: bool = True):
         for name, fn in (("get_state", get_state), ("set_state", set_state)):
             if not callable(fn):
                 raise TypeError(f"{name} must be callable, got {type(fn).__name__}")
@@ -192,7 +202,9 @@ class SimulatorAdapter:
         if state_from_observation is not None:
             self.state_from_observation = state_from_observation
         if observation is not None:
-            self.observation = observation
+            self._observation_fn = observation
+            self._batched_observation = bool(batched_observation)
+            self.observation = self._observe  # the protocol's optional observation(x)
 
         x = as_array("get_state()", get_state(), ndim=1)
         self.state_dim = int(x.shape[0])
@@ -275,6 +287,24 @@ class SimulatorAdapter:
             if saved is not None:
                 self._set_state(saved)
         return out[0] if single else out
+
+    def _observe(self, x) -> np.ndarray:
+        """The env's observation of states x (n,) or (..., n) -> (obs_dim,) or (..., obs_dim),
+        by the supplied ``observation`` (its dtype kept: the env's own)."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 0 or x.shape[-1] != self.state_dim:
+            raise ValueError(f"x must have shape (..., {self.state_dim}), got {x.shape}")
+        flat = x.reshape(-1, self.state_dim)
+        fn = self._observation_fn
+        if self._batched_observation:
+            out = np.asarray(fn(flat))
+            if out.ndim != 2 or out.shape[0] != flat.shape[0]:
+                raise ValueError(f"observation(x) of a batch of {flat.shape[0]} states returned "
+                                 f"shape {out.shape}, expected ({flat.shape[0]}, obs_dim); give "
+                                 "batched_observation=False for a per-state map")
+        else:
+            out = np.stack([np.asarray(fn(xi.copy())).reshape(-1) for xi in flat])
+        return out.reshape(x.shape[:-1] + out.shape[-1:])
 
     def state_difference(self, x1, x0) -> np.ndarray:
         """``x1 - x0``: the supplied ``state_difference``, else subtraction with the

@@ -46,6 +46,7 @@ from collections.abc import Callable
 import numpy as np
 
 from gpslab.algos.mdgps.prior import GMMPrior, _limit_threads
+from gpslab.simulator import CountedSimulator
 from gpslab.validation import as_array, check_positive
 
 __all__ = [
@@ -472,8 +473,10 @@ def observe(sim, X: np.ndarray) -> np.ndarray:
         return np.asarray(X, dtype=float)
     fn = getattr(sim, "observation", None)
     if not callable(fn):
-        raise ValueError(f"{type(sim).__name__} has no observation(x) map from states to "
-                         "observations; the network cannot be trained on it")
+        inner = sim.sim if isinstance(sim, CountedSimulator) else sim  # name the env's own
+        raise ValueError(f"{type(inner).__name__} has no observation(x) map from states to "
+                         "observations (give it one, batched: the observation its step returns "
+                         "in state x); the network cannot be trained on it")
     X = np.asarray(X, dtype=float)
     flat = X.reshape(-1, X.shape[-1])
     out = np.asarray(fn(flat), dtype=float)
