@@ -262,7 +262,7 @@ class BaseAlgorithm:
                              "predict_state(x) with states")
         sfo = getattr(sim, "state_from_observation", None)
         if callable(sfo) or getattr(sim, "observation_is_state", False):
-            obs = np.asarray(observation, dtype=float)
+            obs = self._check_observation(observation)
             x = np.asarray(sfo(obs), dtype=float) if callable(sfo) else obs
             want = obs.shape[:-1] + (int(sim.state_dim),)
             if x.shape != want:
@@ -272,6 +272,32 @@ class BaseAlgorithm:
                          "declare observation_is_state, so its observations cannot be taken as "
                          "simulator states; call predict_state(x) with states (e.g. "
                          "env.unwrapped.get_state()), or give the simulator that map")
+
+    def _observation_shape(self) -> tuple[int, ...] | None:
+        """The shape of one observation: the env's ``observation_space.shape`` (or the bare
+        simulator's), None when neither declares one."""
+        for holder in (self.env, getattr(self.sim, "sim", None), self.sim):
+            shape = getattr(getattr(holder, "observation_space", None), "shape", None)
+            if shape:
+                return tuple(int(d) for d in shape)
+        return None
+
+    def _check_observation(self, observation) -> np.ndarray:
+        """``observation`` as a float array of shape ``obs_shape`` or ``(B, *obs_shape)``;
+        ``TypeError``/``ValueError`` naming ``observation`` and the expected shape otherwise
+        (a wrong size used to give an action, or an IndexError, from the env's map)."""
+        try:
+            obs = np.asarray(observation, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"observation must be an array of numbers, got "
+                            f"{type(observation).__name__}") from None
+        shape = self._observation_shape()
+        if shape is not None and (obs.ndim not in (len(shape), len(shape) + 1)
+                                  or obs.shape[obs.ndim - len(shape):] != shape):
+            one = "(" + ", ".join(map(str, shape)) + ("," if len(shape) == 1 else "") + ")"
+            raise ValueError(f"observation must have shape {one} or (B, {', '.join(map(str, shape))}) "
+                             f"(the env's observation_space), got {obs.shape}")
+        return obs
 
     def controls_to_actions(self, u: np.ndarray) -> np.ndarray:
         """Controls in simulator units (B, m) -> the env's actions, by its ``control_to_action``

@@ -82,7 +82,8 @@ class StateFeedbackPredict:
         and dtype.
         """
         self._check_ready()
-        obs2, single = _rows("observation", observation)
+        # the observation's own shape against the env's observation_space, before it is made 2-D
+        obs2, single = _rows("observation", self._check_observation(observation))
         x = self.states_from_observations(obs2)
         return self._act(x, state, episode_start, single)
 

@@ -35,7 +35,12 @@ class BackwardResult(NamedTuple):
     K (T, m, n), k (T, m) : gains and feed-forward steps.
     dV (2,) : ``(sum_t k'Q_u, sum_t 1/2 k'Q_uu k)``; the model's cost change for step size
         alpha is ``alpha dV[0] + alpha^2 dV[1]`` (3.15 summed, negative).
-    fail_t : -1, or the time step where a non-finite Q appeared (the pass stopped there).
+    fail_t : -1, or the time step where a non-finite Q appeared (the pass stopped there), or
+        where the gains themselves came out non-finite (a tiny ``lam`` on a singular Q_uu can
+        overflow k at t = 0, where no later step would see it), or 0 when only the predicted
+        change dV overflowed (a strongly indefinite Q_uu under a small ``lam`` makes V, and
+        with it the gains, grow geometrically backwards in time): a failed pass either way,
+        to be retried with a larger ``lam``.
     n_clamped : (t, i) controls clamped by the box QP.
     Quu (T, m, m) : the symmetrised Q_uu before regularisation (3.12); the KL-constrained
         C-step of MDGPS needs it to be positive definite and uses its inverse as the
@@ -71,16 +76,41 @@ def _no_defect(lq: LQApproximation) -> np.ndarray:
     return _EMPTY[key]
 
 
+def _check_lam(lam) -> float:
+    """``lam`` as a float; ``ValueError`` unless finite and > 0 (at 0 a singular Q_uu divides
+    by zero inside the kernel; below it the "regularised" Q_uu may be indefinite)."""
+    try:
+        value = float(lam)
+    except (TypeError, ValueError):
+        raise TypeError(f"lam must be a number, got {lam!r}") from None
+    if not (np.isfinite(value) and value > 0.0):
+        raise ValueError(f"lam must be finite and > 0, got {lam!r}")
+    return value
+
+
+def _gains_fail_t(K: np.ndarray, k: np.ndarray, dV: np.ndarray, fail_t: int) -> int:
+    """``fail_t``, or, when the pass reported none, the last step with non-finite gains, or 0
+    when only ``dV`` is non-finite (see :class:`BackwardResult`)."""
+    if fail_t >= 0 or np.isfinite(K.sum() + k.sum() + dV.sum()):
+        return fail_t
+    bad = ~(np.all(np.isfinite(K), axis=(1, 2)) & np.all(np.isfinite(k), axis=1))
+    if bad.any():
+        return int(np.flatnonzero(bad)[-1])
+    return 0 if not np.all(np.isfinite(dV)) else fail_t
+
+
 def backward_pass(lq: LQApproximation, lam: float, low: np.ndarray, high: np.ndarray, *,
                   mode: str = "boxqp", k_warm: np.ndarray | None = None) -> BackwardResult:
     """Compiled backward pass along ``lq`` (see the module docstring).
 
-    ``lam`` > 0 the regulariser; ``low``/``high`` (m,) control limits (box bounds on du are
-    ``low - u_ref_t <= du <= high - u_ref_t``; infinite limits are fine); ``mode`` "boxqp" or
-    "clamp"; ``k_warm`` (T, m) warm start of the box QP (the previous iteration's k).
+    ``lam`` > 0 the regulariser (``ValueError`` otherwise); ``low``/``high`` (m,) control
+    limits (box bounds on du are ``low - u_ref_t <= du <= high - u_ref_t``; infinite limits
+    are fine); ``mode`` "boxqp" or "clamp"; ``k_warm`` (T, m) warm start of the box QP (the
+    previous iteration's k).
     The DDP terms are used when ``lq`` has them, and the defect ``lq.fc`` (affine dynamics
     ``dx' = fx dx + fu du + fc``, e.g. dynamics fitted from samples) when it is not None.
     """
+    lam = _check_lam(lam)
     u_ref = lq.u_ref
     second = lq.fxx is not None
     fxx, fuu, fux = (lq.fxx, lq.fuu, lq.fux) if second else _second_order_arrays(lq)
@@ -97,9 +127,9 @@ def backward_pass(lq: LQApproximation, lam: float, low: np.ndarray, high: np.nda
     if type(high) is not np.ndarray or not high.flags.c_contiguous:
         high = np.ascontiguousarray(high, dtype=float)
     K, k, dV, fail_t, n_clamped, Quu = kernels.backward_pass(
-        lq.fx, lq.fu, lq.lx, lq.lu, lq.lxx, lq.luu, lq.lux, lq.vx, lq.vxx, float(lam), u_ref,
+        lq.fx, lq.fu, lq.lx, lq.lu, lq.lxx, lq.luu, lq.lux, lq.vx, lq.vxx, lam, u_ref,
         low, high, MODES[mode], k_warm, fxx, fuu, fux, second, fc, has_fc)
-    return BackwardResult(K, k, dV, fail_t, n_clamped, Quu)
+    return BackwardResult(K, k, dV, _gains_fail_t(K, k, dV, fail_t), n_clamped, Quu)
 
 
 # ------------------------------------------------------------------------------- reference ----
@@ -153,6 +183,7 @@ def backward_pass_reference(lq: LQApproximation, lam: float, low: np.ndarray, hi
                             *, mode: str = "boxqp", k_warm: np.ndarray | None = None
                             ) -> BackwardResult:
     """:func:`backward_pass` in plain numpy, one line per equation (slow; for reading/tests)."""
+    lam = _check_lam(lam)
     T, n, m = lq.horizon, lq.state_dim, lq.action_dim
     K = np.zeros((T, m, n))
     k = np.zeros((T, m))
@@ -196,4 +227,4 @@ def backward_pass_reference(lq: LQApproximation, lam: float, low: np.ndarray, hi
         Vxx = Qxx + Kt.T @ Quu @ Kt + Kt.T @ Qux + Qux.T @ Kt  # (3.17)
         Vxx = 0.5 * (Vxx + Vxx.T)
         K[t], k[t] = Kt, kt
-    return BackwardResult(K, k, dV, -1, n_clamped, Quu_all)
+    return BackwardResult(K, k, dV, _gains_fail_t(K, k, dV, -1), n_clamped, Quu_all)

@@ -14,9 +14,11 @@ __all__ = [
     "as_array",
     "check_horizon",
     "check_positive",
+    "SYM_RTOL",
     "check_pd",
     "check_psd",
     "check_shape",
+    "check_symmetric",
     "wrap_angle",
 ]
 
@@ -47,27 +49,99 @@ def check_shape(name: str, arr: np.ndarray, shape: Sequence[int | None]) -> None
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
 
 
-def check_psd(name: str, M: np.ndarray, *, tol: float = 1e-9) -> np.ndarray:
-    """Check that ``M`` (..., n, n) is symmetric positive semi-definite; return it as float array."""
+SYM_RTOL = 1e-9
+"""Largest asymmetry ``max |M - M^T|`` accepted as round-off, relative to ``max |M|``.
+
+Matrices within it are symmetrised (``(M + M^T) / 2``), so solvers that insist on exact symmetry
+(scipy's Riccati solvers) never see round-off asymmetry; beyond it they are refused. 1e-9 keeps
+the inverse of an SPD matrix with condition number 1e8 (measured asymmetry ~7e-10) acceptable
+while a wrongly transposed or triangular matrix (asymmetry ~1) is not.
+"""
+
+
+def _worst(bad: np.ndarray, score: np.ndarray) -> tuple[tuple[int, ...], str]:
+    """Index of the worst offending matrix of a stack (by ``score``) and `` at index (...)``
+    to put in a message ('' for a single matrix)."""
+    if bad.ndim == 0:
+        return (), ""
+    i = tuple(int(j) for j in np.unravel_index(np.argmax(np.where(bad, score, -np.inf)),
+                                               bad.shape))
+    return i, f" at index {i}"
+
+
+def _ratio(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a / np.where(b > 0, b, 1.0)
+
+
+def check_symmetric(name: str, M, *, rtol: float = SYM_RTOL) -> np.ndarray:
+    """Return ``M`` (..., n, n) symmetrised, or raise ``ValueError`` naming ``name``.
+
+    Each matrix of a stack is judged against its own scale: ``max |M - M^T| <= rtol * max |M|``
+    is round-off and is removed (``(M + M^T) / 2``); anything larger is refused with the size of
+    the asymmetry. Scaling ``M`` by any positive factor never changes the verdict.
+    """
     M = as_array(name, M)
     if M.ndim < 2 or M.shape[-1] != M.shape[-2]:
         raise ValueError(f"{name} must be a square matrix, got shape {M.shape}")
-    scale = max(1.0, float(np.max(np.abs(M), initial=0.0)))
-    if not np.allclose(M, np.swapaxes(M, -1, -2), atol=tol * scale, rtol=0.0):
-        raise ValueError(f"{name} must be symmetric")
+    Mt = np.swapaxes(M, -1, -2)
+    asym = np.max(np.abs(M - Mt), axis=(-1, -2), initial=0.0)
+    scale = np.max(np.abs(M), axis=(-1, -2), initial=0.0)
+    bad = asym > rtol * scale
+    if np.any(bad):
+        i, where = _worst(bad, _ratio(asym, scale))
+        raise ValueError(
+            f"{name} must be symmetric{where}: max |{name} - {name}^T| = {asym[i]:.3g} "
+            f"exceeds {rtol:.0e} * max |{name}| = {rtol * scale[i]:.3g}")
+    return 0.5 * (M + Mt)
+
+
+def check_psd(name: str, M: np.ndarray, *, tol: float = 1e-9,
+              sym_rtol: float = SYM_RTOL) -> np.ndarray:
+    """Check that ``M`` (..., n, n) is symmetric positive semi-definite; return it symmetrised.
+
+    Symmetry as in :func:`check_symmetric`. Definiteness is relative to each matrix's own
+    scale: the smallest eigenvalue must be ``>= -tol * max |eigenvalue|``, so ``c M`` passes
+    exactly when ``M`` does, for any ``c > 0`` (1e-12 I is as PSD as I). Raises ``ValueError``
+    naming ``name``.
+    """
+    M = check_symmetric(name, M, rtol=sym_rtol)
     eig = np.linalg.eigvalsh(M)
-    if np.min(eig, initial=np.inf) < -tol * scale:
-        raise ValueError(f"{name} must be positive semi-definite (smallest eigenvalue {eig.min():.3g})")
+    lo, hi = eig[..., 0], np.max(np.abs(eig), axis=-1, initial=0.0)
+    bad = lo < -tol * hi
+    if np.any(bad):
+        i, where = _worst(bad, _ratio(-lo, hi))
+        raise ValueError(f"{name} must be positive semi-definite{where} (smallest eigenvalue "
+                         f"{lo[i]:.3g}, largest magnitude {hi[i]:.3g})")
     return M
 
 
-def check_pd(name: str, M: np.ndarray, *, tol: float = 1e-12) -> np.ndarray:
-    """Check that ``M`` (..., n, n) is symmetric positive definite; return it as float array."""
-    M = check_psd(name, M)
-    eig = np.linalg.eigvalsh(M)
-    if np.min(eig, initial=np.inf) <= tol * max(1.0, float(np.max(np.abs(M), initial=0.0))):
-        raise ValueError(f"{name} must be positive definite (smallest eigenvalue {eig.min():.3g})")
+def check_pd(name: str, M: np.ndarray, *, sym_rtol: float = SYM_RTOL) -> np.ndarray:
+    """Check that ``M`` (..., n, n) is symmetric positive definite; return it symmetrised.
+
+    Definite means that the Cholesky factorisation of the (symmetrised) matrix exists in
+    floating point, LAPACK's own test: independent of the scale of ``M`` (1e-12 I passes as I
+    does) and of its spread (diag(1e-8, 1e8) passes), while a zero, singular or indefinite
+    matrix fails. Raises ``ValueError`` naming ``name``.
+    """
+    M = check_symmetric(name, M, rtol=sym_rtol)
+    try:
+        np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        stack = M.reshape(-1, *M.shape[-2:])
+        bad = np.array([not _has_cholesky(Mi) for Mi in stack]).reshape(M.shape[:-2])
+        i, where = _worst(bad, np.zeros(bad.shape))
+        lo = np.linalg.eigvalsh(M[i])[0]
+        raise ValueError(f"{name} must be positive definite{where} (smallest eigenvalue "
+                         f"{lo:.3g})") from None
     return M
+
+
+def _has_cholesky(M: np.ndarray) -> bool:
+    try:
+        np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        return False
+    return True
 
 
 def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
@@ -84,7 +158,11 @@ def check_positive(name: str, value, *, allow_zero: bool = False) -> float:
 
 def check_horizon(name: str, value) -> int:
     """Return ``int(value)``; raise ``ValueError`` unless it is an integer >= 1."""
-    if isinstance(value, bool) or not float(value).is_integer() or int(value) < 1:
+    try:
+        ok = not isinstance(value, bool) and float(value).is_integer() and int(value) >= 1
+    except (TypeError, ValueError, OverflowError):  # 'abc', None, inf, nan
+        ok = False
+    if not ok:
         raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     return int(value)
 

@@ -123,7 +123,8 @@ def make_env(cfg: DictConfig, **overrides):
     try:
         return gymnasium.make(cfg.env.id, **kwargs)
     except (TypeError, ValueError) as exc:  # an unknown kwarg or a bad value
-        msg = str(exc)
+        # Gymnasium appends "was raised from the environment creator ... with kwargs (...)"
+        msg = str(exc).split(" was raised from the environment creator")[0]
         key = next((k for k in sorted(kwargs, key=len, reverse=True) if msg.startswith(f"{k} ")),
                    None)
         where = f"env.kwargs.{key}" if key else "env.kwargs"
@@ -367,8 +368,9 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         return evaluate_episodes(cfg, env, algo, run_dir)
     curve = None
     resume = cfg.get("resume")
-    if resume is not None and name != "mdgps":
-        raise ConfigError(f"resume is supported for algo=mdgps, got algo.name={name!r}")
+    if resume is not None and name not in ("mdgps", "ppo"):
+        raise ConfigError(f"resume is supported for algo=mdgps and algo=ppo, got "
+                          f"algo.name={name!r}")
     if name == "ppo":
         init_kwargs = {"reset_options": build_reset_options(cfg, env),
                        "checkpoint": run_dir / "checkpoint.zip"}
@@ -391,12 +393,15 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         from gpslab.serialization import PolicyFileError
 
         try:
-            algo = algo_cls.resume(run_dir, env=env, verbose=int(cfg.verbose),
+            where = run_dir / "checkpoint.zip" if name == "ppo" else run_dir
+            algo = algo_cls.resume(where, env=env, verbose=int(cfg.verbose),
                                    log_dir=str(run_dir))
         except (PolicyFileError, ValueError) as exc:
             raise ConfigError(f"resume={resume!s}: {exc}") from None
-        log.info("resuming %s at iteration %d of %d", run_dir, algo.iteration_count,
-                 algo.settings.iterations)
+        log.info("resuming %s at %s", run_dir,
+                 f"{algo.num_timesteps} of {algo.settings.total_timesteps} env steps"
+                 if name == "ppo" else
+                 f"iteration {algo.iteration_count} of {algo.settings.iterations}")
     else:
         (run_dir / RUN_CONFIG).write_text(OmegaConf.to_yaml(cfg, resolve=True))
         try:

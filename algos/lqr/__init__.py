@@ -55,6 +55,16 @@ model **with** 1/2 factors, ``l ~ 1/2 dz^T H dz + g^T dz`` with ``dz = [dx; du]`
 ``tests/test_lqr.py::test_ddp_convention_conversion`` checks these rules against a DDP
 backward pass written out in the test.
 
+Argument checks are relative to the problem's own scale (so multiplying Q and R by a common
+factor, or changing the units of an input, never changes a verdict or a gain): a weight is
+symmetric when ``max |M - M^T| <= 1e-9 max |M|`` and is then symmetrised (the same rule for
+every solver, :data:`gpslab.validation.SYM_RTOL`; beyond it ``ValueError`` names the argument
+and the asymmetry); PSD when its smallest eigenvalue is ``>= -1e-9`` times its largest
+magnitude; PD when its Cholesky factor exists; the PBH tests normalise B's (and, for
+detectability, Q's) columns and compare singular values relative to the largest. No solver
+returns NaN/inf: an overflowing recursion, a failed scipy solve or a non-stabilising result
+raises :class:`LQRConvergenceError`.
+
 Shapes follow the project: states ``(..., n)``, controls ``(..., m)``, time leads in sequences
 (``A`` of an LTV system is ``(N, n, n)``, gains ``(N, m, n)``). Units are those of the system
 the matrices describe; time is in steps for discrete problems and in seconds for continuous ones.

@@ -18,6 +18,8 @@ from gpslab.algos.lqr.riccati import (
     _augment,
     _check_infinite,
     _check_pbh,
+    _check_solution,
+    _equilibrate_inputs,
     _riccati,
     _sequence,
     _system,
@@ -90,13 +92,19 @@ def value_iteration_lqr(A, B, Q, R, *, P0=None, tol: float = 1e-12,
         Start of the iteration (default ``Q``). The thesis says "a random value"; any
         symmetric PSD start converges under the conditions above, an indefinite one need not.
     tol : float
-        Stop when ``max |P_new - P| <= tol * max(1, max |P_new|)``.
+        Stop when ``max |P_new - P| <= tol * max |P_new|`` and the gain stabilises A: relative,
+        so scaling Q and R by a common factor leaves the iterations and K unchanged; and the
+        stability test stops a start whose first steps barely move P (weights spanning many
+        decades) from passing for converged. An ill-conditioned ``R + B^T P B`` sets a
+        round-off floor on the change (~cond * eps); a ``tol`` below it ends in
+        :class:`LQRConvergenceError`, whose message gives the change reached.
     max_iter : int
         Raises :class:`LQRConvergenceError` when reached without convergence.
 
     Returns
     -------
     SteadyStateLQR with ``K`` (m, n), ``P`` (n, n) and ``n_iter``, the iterations to convergence.
+    Raises :class:`LQRConvergenceError` if P overflows or the result does not stabilise A.
     """
     A, B, n, m = _system(A, B)
     Q, R = _weights(Q, R, n, m)
@@ -109,13 +117,58 @@ def value_iteration_lqr(A, B, Q, R, *, P0=None, tol: float = 1e-12,
         Acl = A + B @ K
         P_new = Q + K.T @ R @ K + Acl.T @ P @ Acl
         P_new = 0.5 * (P_new + P_new.T)
+        if not np.all(np.isfinite(P_new)):
+            raise LQRConvergenceError(f"value iteration diverged (P overflowed float64) at "
+                                      f"iteration {it}")
+        scale = float(np.max(np.abs(P_new)))
         step = float(np.max(np.abs(P_new - P)))
+        rel = step / scale if scale > 0 else 0.0
         P = P_new
-        if step <= tol * max(1.0, float(np.max(np.abs(P)))):
-            return SteadyStateLQR(_dare_gain(A, B, R, P), P, it)
+        if rel <= tol:
+            K = _dare_gain(A, B, R, P)
+            if _spectral_radius(A + B @ K) < 1.0:
+                _check_solution(A, B, K, P, False, "value iteration")
+                return SteadyStateLQR(K, P, it)
     raise LQRConvergenceError(
         f"value iteration did not converge in max_iter={max_iter} iterations "
-        f"(last change {step:.3g}, tol={tol:.3g})")
+        f"(last relative change {rel:.3g}, tol={tol:.3g})")
+
+
+def _dare_residual(A, B, Q, R, P) -> float:
+    """``max |Q + A^T P (A + B K) - P| / max |P|`` with K the gain of P (0 for P = 0)."""
+    res = Q + A.T @ P @ (A + B @ _dare_gain(A, B, R, P)) - P
+    scale = float(np.max(np.abs(P)))
+    return float(np.max(np.abs(res))) / scale if scale > 0 else float(np.max(np.abs(res)))
+
+
+def _refine_dare(A, B, Q, R, P, steps: int = 2) -> np.ndarray:
+    """Polish a DARE solution by Newton (Hewer) steps, each kept only if it lowers the residual.
+
+    A Hewer step evaluates the gain K of P exactly, ``P' = (A+BK)^T P' (A+BK) + Q + K^T R K``
+    (a Lyapunov solve). scipy's pencil solver loses accuracy when Q and R differ by many
+    decades (measured: 1e-4 relative error in P for Q/R ~ 1e-12 in one dimension, where
+    one step brings it to 1e-8 and two to round-off)."""
+    res = _dare_residual(A, B, Q, R, P)
+    for _ in range(steps):
+        if res == 0.0:
+            break
+        K = _dare_gain(A, B, R, P)
+        if _spectral_radius(A + B @ K) >= 1.0:  # the Lyapunov step needs a stabilising K
+            break
+        try:
+            P_new = scipy.linalg.solve_discrete_lyapunov((A + B @ K).T, Q + K.T @ R @ K)
+        except (np.linalg.LinAlgError, ValueError):
+            break
+        P_new = 0.5 * (P_new + P_new.T)
+        res_new = _dare_residual(A, B, Q, R, P_new) if np.all(np.isfinite(P_new)) else np.inf
+        if not res_new < res:
+            break
+        P, res = P_new, res_new
+    return P
+
+
+def _spectral_radius(M: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
 def infinite_horizon_lqr(A, B, Q, R) -> SteadyStateLQR:
@@ -124,12 +177,21 @@ def infinite_horizon_lqr(A, B, Q, R) -> SteadyStateLQR:
     ``P = A^T P A - A^T P B (R + B^T P B)^-1 B^T P A + Q`` (``scipy.linalg.solve_discrete_are``),
     ``K = -(R + B^T P B)^-1 B^T P A``, policy ``u = K x``, ``V(x) = x^T P x``.
     A (n, n), B (n, m), Q (n, n) PSD, R (m, m) PD; raises ``ValueError`` unless (A, B) is
-    stabilisable and (Q, A) detectable. Returns :class:`SteadyStateLQR` (``n_iter = 0``).
+    stabilisable and (Q, A) detectable. The inputs are rescaled to unit diag(R) for the solve
+    (an exact change of units) and scipy's P is polished by Newton steps (``_refine_dare``).
+    Returns :class:`SteadyStateLQR` (``n_iter = 0``); raises :class:`LQRConvergenceError`
+    when no finite stabilising solution is found.
     """
     A, B, Q, R = _check_infinite(A, B, Q, R, continuous=False)
-    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
-    P = 0.5 * (P + P.T)
-    return SteadyStateLQR(_dare_gain(A, B, R, P), P, 0)
+    Bv, Rv, d = _equilibrate_inputs(B, R)  # an exact change of input units (P unchanged)
+    try:
+        P = scipy.linalg.solve_discrete_are(A, Bv, Q, Rv)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise LQRConvergenceError(f"scipy.linalg.solve_discrete_are failed: {exc}") from exc
+    P = _refine_dare(A, Bv, Q, Rv, 0.5 * (P + P.T))
+    K = d[:, None] * _dare_gain(A, Bv, Rv, P)
+    _check_solution(A, B, K, P, False, "scipy.linalg.solve_discrete_are")
+    return SteadyStateLQR(K, P, 0)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -31,7 +31,8 @@ class LinearizationWarning(UserWarning):
 
 
 class LQRConvergenceError(RuntimeError):
-    """An iterative Riccati solve did not converge within its iteration budget."""
+    """A Riccati solve failed: value iteration did not converge within its budget, a
+    recursion overflowed float64, or a solver found no finite stabilising solution."""
 
 
 class FiniteLQRResult(NamedTuple):

@@ -10,9 +10,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from gpslab.algos.lqr.results import LQRConvergenceError
 from gpslab.validation import as_array, check_pd, check_psd
 
 __all__ = ["is_detectable", "is_stabilizable"]
+
+PBH_RTOL = 1e-8
+"""Relative rank tolerance of the PBH tests (smallest / largest singular value of
+``[A - lambda I, B]``). About sqrt(eps): the computed eigenvalues of a defective A are only
+that accurate, so a smaller tolerance would miss uncontrollable Jordan blocks. What slips
+through is caught afterwards by :func:`_check_solution`."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -65,7 +72,21 @@ def _riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, Q_N: np
     K = np.empty((N, m, n))
     P = np.empty((N + 1, n, n))
     P[N] = Q_N
-    for t in range(N - 1, -1, -1):  # the recursion is inherently sequential
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported below
+        _backup(A, B, Q, R, S, K, P)
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(K))):
+        t = max(i for i in range(N) if not (np.all(np.isfinite(P[i])) and
+                                            np.all(np.isfinite(K[i]))))
+        raise LQRConvergenceError(
+            f"the Riccati recursion overflowed at t={t} of N={N} (cost-to-go beyond float64): "
+            "the horizon is too long for the uncontrolled growth of A; shorten it or make the "
+            "growing modes controllable")
+    return K, P
+
+
+def _backup(A, B, Q, R, S, K, P) -> None:
+    """The backward sweep of :func:`_riccati`, filling K (N, m, n) and P[:N] in place."""
+    for t in range(A.shape[0] - 1, -1, -1):  # the recursion is inherently sequential
         Pn = P[t + 1]
         BtP = B[t].T @ Pn
         G = BtP @ A[t] if S is None else BtP @ A[t] + S[t]
@@ -79,7 +100,6 @@ def _riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, Q_N: np
         if S is not None:
             Pt += K[t].T @ S[t] + S[t].T @ K[t]
         P[t] = 0.5 * (Pt + Pt.T)
-    return K, P
 
 
 def _augment(A: np.ndarray, B: np.ndarray, c: np.ndarray, Q: np.ndarray, Q_N: np.ndarray,
@@ -110,25 +130,46 @@ def _augment(A: np.ndarray, B: np.ndarray, c: np.ndarray, Q: np.ndarray, Q_N: np
 # ---------------------------------------------------------------------------------------------
 # PBH tests (conditions of the infinite-horizon solvers, 2.1.2 / 2.1.4)
 # ---------------------------------------------------------------------------------------------
+def _unit_columns(M: np.ndarray) -> np.ndarray:
+    """``M`` with every nonzero column scaled to unit 2-norm (zero columns stay zero).
+
+    Rescaling an input (a column of B) or a cost weight (a column of Q in the dual test)
+    changes neither stabilisability nor detectability, so the PBH tests below see only the
+    directions: B = [0, 1e-8]^T is as stabilising as [0, 1]^T, Q = 1e-8 I detects as I does.
+    """
+    norms = np.linalg.norm(M, axis=0)
+    return M / np.where(norms > 0, norms, 1.0)
+
+
 def _pbh_bad_modes(A: np.ndarray, B: np.ndarray, continuous: bool, tol: float) -> np.ndarray:
-    """Eigenvalues of A that are unstable (|lambda| >= 1, or Re >= 0) and uncontrollable by B."""
+    """Eigenvalues of A that are unstable (|lambda| >= 1, or Re >= 0) and uncontrollable by B.
+
+    PBH: a mode lambda is uncontrollable when ``[A - lambda I, B]`` loses rank; numerically,
+    when its smallest singular value is ``<= tol`` times its largest, with B's columns
+    normalised first (:func:`_unit_columns`). Both sides scale alike, so the verdict does not
+    depend on the units of u (or the scale of Q in the dual test).
+    """
     n = A.shape[0]
     lam = np.linalg.eigvals(A)
-    unstable = lam.real >= -tol if continuous else np.abs(lam) >= 1.0 - tol
+    if continuous:  # relative to the spectral radius: the time unit does not matter
+        unstable = lam.real >= -tol * np.max(np.abs(lam))
+    else:  # the unit circle is an absolute scale
+        unstable = np.abs(lam) >= 1.0 - tol
     lam = lam[unstable]
     if lam.size == 0:
         return lam
-    # PBH: rank [A - lambda I, B] < n, for all such eigenvalues in one batched SVD
+    # one batched SVD over all such eigenvalues
     M = np.concatenate([A[None] - lam[:, None, None] * np.eye(n), np.broadcast_to(
-        B.astype(complex), (lam.size, *B.shape))], axis=2)
-    smin = np.linalg.svd(M, compute_uv=False)[:, n - 1]
-    scale = max(1.0, float(np.linalg.norm(A, 2)), float(np.linalg.norm(B, 2)) if B.size else 0.0)
-    return lam[smin <= tol * scale]
+        _unit_columns(B).astype(complex), (lam.size, *B.shape))], axis=2)
+    sv = np.linalg.svd(M, compute_uv=False)
+    return lam[sv[:, n - 1] <= tol * sv[:, 0]]
 
 
 def is_stabilizable(A, B, *, continuous: bool = False, tol: float = 1e-8) -> bool:
     """PBH test: every mode of A with |lambda| >= 1 (discrete) or Re lambda >= 0 (continuous)
-    is controllable from B. A (n, n), B (n, m); ``tol`` is relative to the size of (A, B)."""
+    is controllable from B. A (n, n), B (n, m); ``tol`` bounds the smallest singular value of
+    ``[A - lambda I, B]`` relative to its largest, B's columns normalised: rescaling B's columns
+    (the inputs' units) never changes the answer."""
     A, B, _, _ = _system(A, B)
     return _pbh_bad_modes(A, B, continuous, tol).size == 0
 
@@ -137,7 +178,8 @@ def is_detectable(Q, A, *, continuous: bool = False, tol: float = 1e-8) -> bool:
     """PBH test: every unstable mode of A is seen by the state cost Q (n, n) PSD.
 
     Uses ``rank [A - lambda I; Q] = n`` (Q and its square root C, Q = C^T C, share a null
-    space), i.e. stabilisability of the dual pair (A^T, Q).
+    space), i.e. stabilisability of the dual pair (A^T, Q); relative like
+    :func:`is_stabilizable`, so ``c Q`` is detectable exactly when Q is, for any ``c > 0``.
     """
     A = _square("A", A)
     Q = check_psd("Q", as_array("Q", Q, shape=A.shape))
@@ -147,14 +189,43 @@ def is_detectable(Q, A, *, continuous: bool = False, tol: float = 1e-8) -> bool:
 def _check_pbh(A, B, Q, continuous: bool) -> None:
     """Raise ``ValueError`` unless (A, B) is stabilisable and (Q, A) detectable."""
     region = "Re(lambda) >= 0" if continuous else "|lambda| >= 1"
-    bad = _pbh_bad_modes(A, B, continuous, 1e-8)
+    bad = _pbh_bad_modes(A, B, continuous, PBH_RTOL)
     if bad.size:
         raise ValueError(f"(A, B) is not stabilisable: eigenvalue(s) {np.round(bad, 6)} of A "
                          f"with {region} are uncontrollable (PBH test)")
-    bad = _pbh_bad_modes(A.T, Q, continuous, 1e-8)
+    bad = _pbh_bad_modes(A.T, Q, continuous, PBH_RTOL)
     if bad.size:
         raise ValueError(f"(Q, A) is not detectable: eigenvalue(s) {np.round(bad, 6)} of A "
                          f"with {region} are not penalised by Q (PBH test)")
+
+
+def _equilibrate_inputs(B: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                 np.ndarray]:
+    """Rescale the inputs, ``u = D v`` with ``D = diag(R)^(-1/2)``: returns ``B D``, ``D R D``
+    (unit diagonal) and ``d = diag(D)``; the gain of the original problem is ``d[:, None] * K_v``.
+
+    An exact change of units that leaves the problem unchanged, but makes a diagonal R with
+    entries decades apart (diag(1e-8, 1e8), which scipy's CARE calls "numerically singular")
+    the identity."""
+    d = 1.0 / np.sqrt(np.diag(R))
+    return B * d, R * np.outer(d, d), d
+
+
+def _check_solution(A: np.ndarray, B: np.ndarray, K: np.ndarray, P: np.ndarray,
+                    continuous: bool, solver: str) -> None:
+    """Raise :class:`LQRConvergenceError` unless ``K``, ``P`` are finite and ``A + B K`` is
+    stable: the stabilising Riccati solution, never NaN/inf or a non-stabilising one."""
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(K))):
+        raise LQRConvergenceError(f"{solver} returned a non-finite solution (NaN or inf in P or "
+                                  "K): the problem is too ill-conditioned to solve in float64")
+    lam = np.linalg.eigvals(A + B @ K)
+    worst = float(np.max(lam.real)) if continuous else float(np.max(np.abs(lam)))
+    if (worst >= 0.0) if continuous else (worst >= 1.0):
+        what = "max Re(lambda)" if continuous else "spectral radius"
+        raise LQRConvergenceError(
+            f"{solver} returned a solution that is not stabilising ({what} of A + B K = "
+            f"{worst:.6g}): (A, B) is not stabilisable or (Q, A) not detectable to working "
+            "precision")
 
 
 def _check_infinite(A, B, Q, R, continuous: bool):

@@ -221,9 +221,10 @@ class CustomBehaviorCost(_PendulumCost):
 
     def __init__(self, *, horizon: int = 167, dt: float = 0.01, theta_band: float = np.pi / 4,
                  speed: float = 1.0, wp: float = 1000.0, wv: float = 10.0, wc: float = 0.01):
+        speed = check_positive("speed", speed, allow_zero=True)  # before it becomes the goal
         super().__init__(goal=(0.0, speed), horizon=horizon, dt=dt, wc=wc)
         self.theta_band = check_positive("theta_band", theta_band)
-        self.speed = check_positive("speed", speed, allow_zero=True)
+        self.speed = speed
         self.wp = check_positive("wp", wp, allow_zero=True)
         self.wv = check_positive("wv", wv, allow_zero=True)
 

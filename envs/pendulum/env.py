@@ -132,7 +132,13 @@ class PendulumEnv(gymnasium.Env):
     @staticmethod
     def state_from_observation(obs) -> np.ndarray:
         """(..., 3) observations [cos, sin, thd] -> (..., 2) states (theta, theta_dot)."""
-        obs = np.asarray(obs, dtype=float)
+        try:
+            obs = np.asarray(obs, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"obs must be an array of numbers, got {type(obs).__name__}") from None
+        if obs.ndim == 0 or obs.shape[-1] != 3:
+            raise ValueError(f"obs must have shape (..., 3) = [cos theta, sin theta, theta_dot], "
+                             f"got {obs.shape}")
         return np.stack([np.arctan2(obs[..., 1], obs[..., 0]), obs[..., 2]], axis=-1)
 
     def action_to_control(self, action) -> np.ndarray:
@@ -174,9 +180,19 @@ class PendulumEnv(gymnasium.Env):
         return self.observation(), {"state": self.get_state(), "t": 0}
 
     def step(self, action):
-        u = np.asarray(action, dtype=float).reshape(1, 1)
-        if not np.all(np.isfinite(u)):
+        """One control period with torque ``action`` (1,) in N m (a scalar or (1, 1) is taken
+        too), clipped to ``[-max_torque, max_torque]``; returns Gymnasium's 5-tuple."""
+        try:
+            a = np.asarray(action, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"action must be a number or an array of shape (1,), got "
+                            f"{action!r}") from None
+        if a.size != 1:
+            raise ValueError(f"action must have shape (1,) (one torque in N m), got shape "
+                             f"{a.shape}")
+        if not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {action!r}")
+        u = a.reshape(1, 1)
         u = np.clip(u, self.action_low, self.action_high)
         x = self._x[None]
         t = np.array([self._t])

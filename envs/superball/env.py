@@ -94,8 +94,20 @@ def _as_params(params) -> SuperballParams:
             raise ValueError(f"params has unknown field(s) {unknown}; known: {sorted(fields)}")
         kw = dict(params)
         if "rest_length_range" in kw:
-            kw["rest_length_range"] = tuple(kw["rest_length_range"])
-        return SuperballParams(**kw)
+            r = kw["rest_length_range"]
+            try:
+                if isinstance(r, (str, bytes)):
+                    raise TypeError
+                kw["rest_length_range"] = tuple(float(v) for v in r)
+            except (TypeError, ValueError):
+                raise ValueError(f"params.rest_length_range must be (min, max) in m, got "
+                                 f"{r!r}") from None
+        try:
+            return SuperballParams(**kw)
+        except (TypeError, ValueError) as exc:  # the field's own message, as params.<field>
+            msg = str(exc)
+            raise ValueError(f"params.{msg}" if msg.split(" ")[0] in fields else
+                             f"params: {msg}") from None
     raise TypeError(f"params must be a SuperballParams or a mapping, got {type(params).__name__}")
 
 
@@ -196,7 +208,11 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         self.horizon = check_horizon("horizon", horizon)
         self.reset_noise_scale = check_positive("reset_noise_scale", reset_noise_scale,
                                                 allow_zero=True)
-        h = np.asarray(heading, dtype=float)
+        try:
+            h = np.asarray(heading, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"heading must be an angle (rad) or a non-zero (2,) vector, "
+                             f"got {heading!r}") from None
         if h.ndim == 0:
             if not np.isfinite(h):
                 raise ValueError(f"heading must be finite, got {heading!r}")
@@ -449,7 +465,11 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
                 f"obs={self.obs_mode!r} observations are not the simulator state and cannot be "
                 f"inverted to it; make the env with obs='full_state', or read the state from "
                 f"info['state'] (reset and step) or env.unwrapped.get_state()")
-        x = np.array(observation, dtype=float)
+        try:
+            x = np.array(observation, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"observation must be an array of numbers, got "
+                            f"{type(observation).__name__}") from None
         if x.ndim == 0 or x.shape[-1] != self.state_dim:
             raise ValueError(f"observation must have shape (..., {self.state_dim}), got "
                              f"{x.shape}")
