@@ -167,7 +167,8 @@ class PPO:
     def __init__(self, env: Any, settings: PPOSettings | None = None, *,
                  reset_options: list[dict[str, Any]] | None = None, seed: int | None = None,
                  verbose: int = 0, log_dir: str | os.PathLike | None = None,
-                 checkpoint: str | os.PathLike | None = None, **overrides: Any):
+                 checkpoint: str | os.PathLike | None = None, _keep_log_rows: int | None = None,
+                 **overrides: Any):
         settings = settings or PPOSettings()
         self.settings = settings.replace(**overrides) if overrides else settings
         if seed is not None and (isinstance(seed, bool) or not float(seed).is_integer()):
@@ -194,6 +195,7 @@ class PPO:
             ConditionResets(env, self.reset_options)  # validates them now, not in the first reset
         self.results: dict[str, Any] = {}
         self.wall_time_s = 0.0
+        self._keep_log_rows = _keep_log_rows  # a resumed run appends to progress.csv
         self.model = self._make_model()
         self.policy = self.model.policy
 
@@ -220,7 +222,8 @@ class PPO:
         if self.log_dir is not None or self.verbose:
             from gpslab.logger import make_logger
 
-            model.set_logger(make_logger(self.log_dir, verbose=self.verbose))
+            model.set_logger(make_logger(self.log_dir, verbose=self.verbose,
+                                         keep_rows=self._keep_log_rows))
         return model
 
     @property
@@ -231,14 +234,20 @@ class PPO:
 
     def learn(self, total_timesteps: int | None = None, callback: Any = None,
               progress_bar: bool = False) -> PPO:
-        """Train for ``total_timesteps`` env steps (default ``settings.total_timesteps``), with
-        SB3's callbacks and progress bar; a checkpoint every ``checkpoint_freq`` steps and at
-        the end (``checkpoint.zip`` in ``log_dir``). Returns self."""
+        """Train for ``total_timesteps`` more env steps (default: up to
+        ``settings.total_timesteps`` in all), with SB3's callbacks and progress bar; a
+        checkpoint every ``checkpoint_freq`` steps and at the end (``checkpoint.zip`` in
+        ``log_dir``; :meth:`resume` continues from it). Returns self."""
         if self.model is None:
             raise RuntimeError("this PPO was loaded for inference (PPO.load); it cannot train")
         from stable_baselines3.common.callbacks import CallbackList
 
-        total = self.settings.total_timesteps if total_timesteps is None else int(total_timesteps)
+        # None: up to settings.total_timesteps in all (a resumed run does the rest); an integer:
+        # that many more steps (SB3's meaning with reset_num_timesteps=False)
+        total = (self.settings.total_timesteps - self.num_timesteps if total_timesteps is None
+                 else int(total_timesteps))
+        if total <= 0:
+            return self
         callbacks = [] if callback is None else (list(callback) if isinstance(callback, list)
                                                  else [callback])
         if self.checkpoint_path is not None and self.settings.checkpoint_freq:
@@ -292,7 +301,24 @@ class PPO:
                 "env_kwargs": _env_kwargs_json(self.env_kwargs), "seed": self.seed,
                 "observation_space": obs, "action_space": act,
                 "num_timesteps": self.num_timesteps,
-                "results": {**self.results, "final_cost": self.summary().get("final_cost")}}
+                "results": {**self.results, "final_cost": self.summary().get("final_cost")},
+                "train": self._training_state()}
+
+    def _training_state(self) -> dict[str, Any]:
+        """What :meth:`resume` needs besides the zip's tensors (weights and Adam's moments):
+        SB3's update count, the reward normaliser's running statistics, the reset options,
+        the wall time so far (JSON; no pickle)."""
+        if self.model is None:
+            return {}
+        out: dict[str, Any] = {"n_updates": int(self.model._n_updates),
+                               "wall_time_s": float(self.wall_time_s),
+                               "reset_options": _env_kwargs_json({"o": self.reset_options})}
+        vec = self.model.get_env()
+        rms = getattr(vec, "ret_rms", None)
+        if rms is not None:
+            out["ret_rms"] = {"mean": float(np.asarray(rms.mean)), "var": float(np.asarray(rms.var)),
+                              "count": float(rms.count)}
+        return out
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write SB3's zip plus ``gpslab.json`` (see the module docstring), atomically: a
@@ -387,9 +413,44 @@ class PPO:
         self.env_id, self.env_kwargs = meta.get("env_id"), dict(meta.get("env_kwargs") or {})
         self.results = dict(meta.get("results") or {})
         self.results["num_timesteps"] = int(meta.get("num_timesteps") or 0)
+        if isinstance(meta.get("train"), dict):
+            self.results["_meta_train"] = meta["train"]
         self.wall_time_s = 0.0
         self.model, self.policy = None, policy
         return self
+
+
+    @classmethod
+    def resume(cls, path: str | os.PathLike, env: Any, *, verbose: int = 0,
+               log_dir: str | os.PathLike | None = None) -> PPO:
+        """Continue a run from its checkpoint (``checkpoint.zip``, written by :meth:`save`
+        during :meth:`learn`): the weights and Adam's state (``torch.load(weights_only=True)``),
+        the env-step and update counts, the reward normaliser, the reset options, the wall time
+        and the results so far (e.g. the learning curve); ``learn()`` then trains up to
+        ``settings.total_timesteps``. The env copies start new episodes (one cut by a kill is
+        not continued) and the random streams restart from the seed, so a resumed run is not
+        bit-identical to an uninterrupted one (PPO is stochastic anyway); nothing completed is
+        lost. Every check of :meth:`load` applies."""
+        from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+        loaded = cls.load(path, env=env)
+        meta = loaded.results.pop("_meta_train", None) or {}
+        opts = (meta.get("reset_options") or {}).get("o")
+        n_updates = int(meta.get("n_updates", 0))
+        new = cls(env, loaded.settings, reset_options=opts, seed=loaded.seed, verbose=verbose,
+                  log_dir=log_dir, checkpoint=path,
+                  _keep_log_rows=n_updates // loaded.settings.n_epochs)  # one row per update
+        new.model.set_parameters(str(path), exact_match=True, device="cpu")  # tensors only
+        new.model.num_timesteps = int(loaded.results.pop("num_timesteps", 0))
+        new.model._n_updates = n_updates
+        new.wall_time_s = float(meta.get("wall_time_s", 0.0))
+        rms, vec = meta.get("ret_rms"), new.model.get_env()
+        if rms is not None and hasattr(vec, "ret_rms"):
+            r = RunningMeanStd(shape=())
+            r.mean, r.var, r.count = np.float64(rms["mean"]), np.float64(rms["var"]), rms["count"]
+            vec.ret_rms = r
+        new.results = loaded.results
+        return new
 
 
 def _env_kwargs_json(kwargs: dict) -> dict | None:
@@ -424,7 +485,8 @@ def _check_state_dict(state: Any, expected: dict, where: str) -> None:
 
 
 class _Checkpoints:
-    """SB3 callback factory: ``PPO.save(checkpoint_path)`` every ``every`` env steps."""
+    """SB3 callback factory: ``PPO.save(checkpoint_path)`` after the update that completes
+    ``every`` more env steps (SB3 calls ``on_rollout_start`` after each update)."""
 
     def __new__(cls, ppo: PPO, every: int):
         from stable_baselines3.common.callbacks import BaseCallback
@@ -434,10 +496,13 @@ class _Checkpoints:
                 super().__init__()
                 self.last = ppo.num_timesteps
 
-            def _on_step(self) -> bool:
+            def _on_rollout_start(self) -> None:
+                # between updates: the weights hold every completed rollout, nothing half-done
                 if self.num_timesteps - self.last >= every:
                     self.last = self.num_timesteps
                     ppo.save(ppo.checkpoint_path)
+
+            def _on_step(self) -> bool:
                 return True
 
         return _Save()

@@ -73,8 +73,10 @@ TASKS: dict[str, Task] = {
     "superball": Task(
         "superball", "eval_speed", "belt_speed_mean", "speed along heading (m/s)", None,
         {"mdgps": ["rolling.video_seconds=0"],
-         "ppo": ["algo=ppo", "algo.horizon=200", "algo.total_timesteps=200000",
-                 "algo.eval_freq=20480", "algo.n_steps=512", "rolling.video_seconds=0"]},
+         # PPO's budget: about the wall time of an MDGPS run (10-11 min on the busy reference
+         # machine); 20-s episodes from the belt faces (PPO sees rolling states in them)
+         "ppo": ["algo=ppo", "algo.horizon=200", "algo.total_timesteps=122880",
+                 "algo.eval_freq=12288", "algo.n_steps=512", "rolling.video_seconds=0"]},
         {"mdgps": ["algo.iterations=1", "algo.samples_per_condition=2", "algo.horizon=10",
                    "algo.policy_iterations=50", "rolling.seconds=2", "rolling.curve_seconds=1",
                    "rolling.noisy_resets=0", "rolling.video_seconds=0", "rolling.baseline=false"],
@@ -92,8 +94,9 @@ TASKS: dict[str, Task] = {
 
 
 def run_sweep(task: Task, method: str, seeds: list[int], work: Path, jobs: int,
-              quick: bool) -> tuple[Path, str]:
-    """``gps-train -m`` of one method on one task over ``seeds``; returns the sweep folder and
+              quick: bool, run: bool = True) -> tuple[Path, str]:
+    """``gps-train -m`` of one method on one task over ``seeds`` (``run=False``: only the
+    folder and the command, to collect a sweep that already ran); returns the sweep folder and
     the command (as a user would type it)."""
     over = (task.quick if quick else task.methods)[method]
     sweep = work / task.experiment / method
@@ -102,6 +105,8 @@ def run_sweep(task: Task, method: str, seeds: list[int], work: Path, jobs: int,
            "progress_bar=false", f"hydra.sweep.dir={sweep}", f"hydra.launcher.n_jobs={jobs}"]
     if quick:
         cmd.append("output.video=false")
+    if not run:
+        return sweep, "gps-train -m " + " ".join(args)
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{res.stderr[-3000:]}")
@@ -292,6 +297,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--jobs", type=int, default=2, help="parallel seeds (joblib launcher)")
     p.add_argument("--quick", action="store_true", help="tiny settings (a smoke test)")
+    p.add_argument("--collect", action="store_true",
+                   help="run nothing: tabulate the sweeps already in --work (iLQR reruns)")
     p.add_argument("--work", type=Path, default=Path("multirun/compare"))
     p.add_argument("--table", type=Path, default=root / "docs" / "results.md")
     p.add_argument("--figures", type=Path, default=None,
@@ -307,7 +314,8 @@ def main(argv: list[str] | None = None) -> int:
                 if name in ILQR:
                     results["ilqr"] = ILQR[name](task, args.quick)
                 continue
-            sweep, cmd = run_sweep(task, method, args.seeds, args.work, args.jobs, args.quick)
+            sweep, cmd = run_sweep(task, method, args.seeds, args.work, args.jobs, args.quick,
+                                   run=not args.collect)
             results[method] = {"runs": collect(task, sweep), "command": cmd}
         path = args.work / f"{name}.json"  # merged with what an earlier call measured
         old = json.loads(path.read_text()) if path.is_file() else {}

@@ -133,10 +133,11 @@ def curve_row(entry: dict[str, Any]) -> dict[str, Any]:
 
 
 class PPOCurve:
-    """SB3 callback (factory): ``metric(ppo)`` every ``every`` env steps, before the first
-    update and after the last; ``rows`` of (transitions, wall_s, the metric's fields). With
-    ``best_path`` and a ``score`` function it saves the policy whenever the score improves (as
-    SB3's ``EvalCallback`` keeps its best model; it sees only what the metric measures)."""
+    """SB3 callback (factory): ``metric(ppo)`` after the first update that completes ``every``
+    more env steps, before the first update and after the last; ``rows`` of (transitions,
+    wall_s, the metric's fields). With ``best_path`` and a ``score`` function it saves the
+    policy whenever the score improves (as SB3's ``EvalCallback`` keeps its best model; it sees
+    only what the metric measures)."""
 
     def __new__(cls, ppo, metric: Callable[[Any], dict[str, Any]], every: int, *,
                 best_path: str | Path | None = None,
@@ -146,8 +147,10 @@ class PPOCurve:
         class _Curve(BaseCallback):
             def __init__(self):
                 super().__init__()
-                self.rows: list[dict[str, Any]] = []
-                self.best_score, self.best_transitions = -np.inf, None
+                # a resumed run continues the curve and the best score its checkpoint holds
+                self.rows: list[dict[str, Any]] = list(ppo.results.get("learning_curve", []))
+                self.best_score = float(ppo.results.get("best_score", -np.inf))
+                self.best_transitions = ppo.results.get("best_transitions")
                 self.best_path = None if best_path is None else Path(best_path)
                 self._t0 = self._next = None
 
@@ -160,12 +163,14 @@ class PPOCurve:
                        "wall_s": round(ppo.wall_time_s + time.perf_counter() - self._t0, 3),
                        **res}
                 self.rows.append(row)
+                ppo.results["learning_curve"] = self.rows  # saved with every checkpoint
                 for k, v in res.items():
                     self.logger.record(f"eval/{k}", v)
                 if self.best_path is not None and score is not None:
                     s = float(score(res))
                     if s > self.best_score:
                         self.best_score, self.best_transitions = s, n
+                        ppo.results.update(best_score=s, best_transitions=n)
                         ppo.save(self.best_path)
 
             def _on_training_start(self) -> None:
@@ -173,10 +178,13 @@ class PPOCurve:
                 self._next = int(ppo.num_timesteps) + every if every else None
                 self._measure()
 
-            def _on_step(self) -> bool:
+            def _on_rollout_start(self) -> None:  # after an update: the policy as trained so far
                 if self._next is not None and self.num_timesteps >= self._next:
-                    self._next += every
+                    while self._next <= self.num_timesteps:
+                        self._next += every
                     self._measure()
+
+            def _on_step(self) -> bool:
                 return True
 
             def _on_training_end(self) -> None:

@@ -137,3 +137,50 @@ def test_comparison_command_writes_tables_and_figures(tmp_path):
                           str(tmp_path / "fig")], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     assert table.read_text().count("<!-- compare:begin -->") == 1
+
+
+def _wait_for(cond, proc, timeout=300):
+    import time
+
+    t0 = time.time()
+    while not cond():
+        assert proc.poll() is None, "the run ended before it could be killed"
+        assert time.time() - t0 < timeout, "timed out waiting for the run"
+        time.sleep(0.2)
+
+
+def _progress_steps(run):
+    with (run / "progress.csv").open() as fh:
+        return [int(float(r["time/total_timesteps"])) for r in csv.DictReader(fh)]
+
+
+@pytest.mark.slow
+def test_killed_ppo_run_resumes_without_losing_work(tmp_path):
+    import signal
+
+    from gpslab.algos import PPO
+
+    run = tmp_path / "run"
+    args = ["experiment=pendulum_mdgps_modelfree", "algo=ppo", "algo.total_timesteps=8192",
+            "algo.n_envs=2", "algo.n_steps=512", "algo.batch_size=256", "algo.eval_freq=2048",
+            "algo.checkpoint_freq=2048", "output.plots=false", "verbose=0"]
+    ck = run / "checkpoint.zip"
+    # killed twice (SIGKILL: no cleanup runs) at different moments, resumed after each
+    cmd = [sys.executable, "-m", "gpslab.scripts.train", *args, f"hydra.run.dir={run}"]
+    for kill_after_steps in (2048, 6144):
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _wait_for(lambda n=kill_after_steps: ck.is_file() and _progress_steps(run)[-1:] >= [n]
+                  and PPO.load(ck).num_timesteps >= n - 2048, proc)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        saved = PPO.load(ck)  # the checkpoint is whole (written atomically)
+        assert 0 < saved.num_timesteps < 8192
+        cmd = [sys.executable, "-m", "gpslab.scripts.train", f"resume={run}", "verbose=0"]
+    res = gps_train(f"resume={run}")
+    assert res.returncode == 0, res.stderr[-3000:]
+    s = json.loads((run / "summary.json").read_text())
+    assert s["env_steps"] == 8192
+    with (run / "learning_curve.csv").open() as fh:
+        assert [int(r["transitions"]) for r in csv.DictReader(fh)] == [0, 2048, 4096, 6144, 8192]
+    # one progress row per update, none lost or repeated across the two resumes
+    assert _progress_steps(run) == list(range(1024, 8193, 1024))
