@@ -172,6 +172,10 @@ class TimeVaryingPolicyMixin(StateFeedbackPredict):
         missing = [k for k in _ARRAYS if k not in arrays]
         if missing:
             raise PolicyFileError(f"{type(self).__name__} file lacks arrays {missing}")
+        for k in _ARRAYS:  # the bytes are only what the header says (an edited I64 reads 1e18)
+            if np.asarray(arrays[k]).dtype != np.float64:
+                raise PolicyFileError(f"{type(self).__name__} file: array {k!r} has dtype "
+                                      f"{np.asarray(arrays[k]).dtype}, expected float64")
         a = {k: np.ascontiguousarray(arrays[k], dtype=float) for k in _ARRAYS}
         T, m = a["u_bar"].shape if a["u_bar"].ndim == 2 else (-1, -1)
         n = a["x_bar"].shape[1] if a["x_bar"].ndim == 2 else -1

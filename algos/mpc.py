@@ -368,6 +368,9 @@ class MPC(StateFeedbackPredict, BaseAlgorithm):
             raise ValueError(f"env has state/action dims ({self.state_dim}, {self.action_dim}) "
                              f"but the saved model has ({n}, {m})")
         if "init" in arrays:
+            if np.asarray(arrays["init"]).dtype != np.float64:
+                raise PolicyFileError(f"MPC file: array 'init' has dtype "
+                                      f"{np.asarray(arrays['init']).dtype}, expected float64")
             init = np.asarray(arrays["init"], dtype=float)
             self._init = self._init_controls(init) if self.ilqr is not None else init
 

@@ -25,3 +25,17 @@ def count_rows(sim):
 def step_state_counter():
     """:func:`count_rows`, as a fixture."""
     return count_rows
+
+
+def edit_header(src, dst, key, **changes):
+    """Copy a safetensors file, changing one tensor's header entry (dtype or shape) in place:
+    the bytes stay, only what they are said to be changes."""
+    import json
+    import struct
+
+    raw = src.read_bytes()
+    (n,) = struct.unpack("<Q", raw[:8])
+    header = json.loads(raw[8:8 + n])
+    header[key].update(changes)
+    blob = json.dumps(header).encode()
+    dst.write_bytes(struct.pack("<Q", len(blob)) + blob + raw[8 + n:])

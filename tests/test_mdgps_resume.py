@@ -8,6 +8,7 @@ import csv
 import gymnasium
 import numpy as np
 import pytest
+from conftest import edit_header  # tests/ is on sys.path
 
 import gpslab  # noqa: F401
 from gpslab.algos import MDGPS
@@ -117,20 +118,6 @@ def test_progress_csv_continues_after_resume(tmp_path):
                                [h["cost_mean"] for h in res.history], rtol=1e-6)
 
 
-def _edit_header(src, dst, key, **changes):
-    """Copy a safetensors file, changing one tensor's header entry (dtype or shape) in place:
-    the bytes stay, only what they are said to be changes."""
-    import json
-    import struct
-
-    raw = src.read_bytes()
-    (n,) = struct.unpack("<Q", raw[:8])
-    header = json.loads(raw[8:8 + n])
-    header[key].update(changes)
-    blob = json.dumps(header).encode()
-    dst.write_bytes(struct.pack("<Q", len(blob)) + blob + raw[8 + n:])
-
-
 @pytest.mark.parametrize("key,change,message", [
     ("train.eta", {"dtype": "I64"}, "dtype int64, expected float64"),
     ("train.ctrl1.K", {"dtype": "I64"}, "dtype int64, expected float64"),
@@ -140,7 +127,7 @@ def test_edited_checkpoint_headers_are_refused(tmp_path, key, change, message):
     ck = tmp_path / "ck.safetensors"
     MDGPS(env, CONDS, iterations=1, checkpoint=ck, **SMALL).learn()
     bad = tmp_path / "bad.safetensors"
-    _edit_header(ck, bad, key, **change)
+    edit_header(ck, bad, key, **change)
     with pytest.raises(PolicyFileError, match=f"{key.replace('.', '[.]')}.*{message}"):
         MDGPS.resume(bad, env=env)
 
@@ -150,6 +137,6 @@ def test_checkpoint_with_a_reshaped_array_is_refused(tmp_path):
     ck = tmp_path / "ck.safetensors"
     MDGPS(env, CONDS, iterations=1, checkpoint=ck, **SMALL).learn()
     bad = tmp_path / "bad.safetensors"
-    _edit_header(ck, bad, "train.dual", shape=[2 * T])  # the same bytes, flattened
+    edit_header(ck, bad, "train.dual", shape=[2 * T])  # the same bytes, flattened
     with pytest.raises(PolicyFileError, match=r"train\.dual.*shape \(80,\), expected \(2, 40\)"):
         MDGPS.resume(bad, env=env)

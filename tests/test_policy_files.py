@@ -136,3 +136,20 @@ def test_failed_save_keeps_the_earlier_file(saved, tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert json.loads(json.dumps(load_arrays(target)[1]))  # metadata is plain JSON
+
+
+@pytest.mark.parametrize("key,change,message", [
+    ("K", {"dtype": "I64"}, "array 'K' has dtype int64, expected float64"),
+    ("x_bar", {"dtype": "F32", "shape": [82, 2]}, "array 'x_bar' has dtype float32"),
+    ("k", {"shape": [20, 2]}, "inconsistent shapes"),
+])
+def test_edited_headers_are_refused(saved, tmp_path, key, change, message):
+    """The bytes stay, only what the header says they are changes: before this check an I64
+    header on the gains loaded and gave gains of about 1e18."""
+    from conftest import edit_header  # tests/ is on sys.path
+
+    _, path = saved
+    bad = tmp_path / "edited.safetensors"
+    edit_header(path, bad, key, **change)
+    with pytest.raises(PolicyFileError, match=message):
+        ILQR.load(bad)
