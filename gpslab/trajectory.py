@@ -63,7 +63,14 @@ class Trajectory:
     @classmethod
     def load(cls, path) -> Trajectory:
         """Read a file written by :meth:`save`."""
-        from gpslab.serialization import load_arrays
+        from gpslab.serialization import PolicyFileError, load_arrays
 
         arrays, meta = load_arrays(path, kind="Trajectory")
+        for k in ("x", "u"):
+            if k not in arrays or arrays[k].dtype != np.float64 or arrays[k].ndim != 2:
+                got = "missing" if k not in arrays else f"{arrays[k].dtype} {arrays[k].shape}"
+                raise PolicyFileError(f"{str(path)!r}: Trajectory array {k!r} must be a float64 "
+                                      f"matrix, got {got}")
+        if not isinstance(meta, dict) or not isinstance(meta.get("dt"), (int, float)):
+            raise PolicyFileError(f"{str(path)!r}: Trajectory metadata lacks a numeric 'dt'")
         return cls(arrays["x"], arrays["u"], meta["dt"], meta.get("info", {}))

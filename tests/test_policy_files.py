@@ -153,3 +153,16 @@ def test_edited_headers_are_refused(saved, tmp_path, key, change, message):
     edit_header(path, bad, key, **change)
     with pytest.raises(PolicyFileError, match=message):
         ILQR.load(bad)
+
+
+def test_edited_plan_file_is_refused(tmp_path):
+    from conftest import edit_header  # tests/ is on sys.path
+
+    from gpslab.trajectory import Trajectory
+
+    path = Trajectory(np.zeros((11, 2)), np.ones((10, 1)), 0.01, {}).save(tmp_path / "plan")
+    assert np.array_equal(Trajectory.load(path).u, np.ones((10, 1)))
+    bad = tmp_path / "bad.safetensors"
+    edit_header(path, bad, "u", dtype="I64")
+    with pytest.raises(PolicyFileError, match="'u' must be a float64 matrix, got int64"):
+        Trajectory.load(bad)
