@@ -132,6 +132,7 @@ def collect(task: Task, sweep: Path) -> list[dict[str, Any]]:
             hit = next((r["transitions"] for r in curve if r.get(task.metric, -np.inf)
                         >= task.bar), None)
         runs.append({"seed": s.get("seed"), "final": s.get(task.final),
+                     "best": s.get(f"best_{task.final}"),
                      "transitions": s.get("transitions", s.get("env_steps")),
                      "sampled": s.get("sampled_transitions"), "to_bar": hit,
                      "wall_s": s.get("train_wall_s", s.get("wall_time_s")), "curve": curve,
@@ -217,21 +218,25 @@ def _stat(values: list[Any], fmt: str) -> str:
 
 
 def markdown(name: str, task: Task, results: dict[str, Any], figure: str | None) -> str:
-    """One task's table (and figure link) as Markdown."""
+    """One task's table (and figure link) as Markdown. "kept best network": the network a run
+    kept by its training-condition score (MDGPS on the pendulum; both on SUPERball)."""
     lines = [f"### {name}: {task.label}", "",
-             "| method | seeds | transitions to the bar | final | transitions (total) | "
-             "wall (s) | command |", "|---|---|---|---|---|---|---|"]
+             "| method | seeds | transitions to the bar | final | kept best network | "
+             "transitions (total) | wall (s) | command |", "|---|---|---|---|---|---|---|---|"]
     for method, res in results.items():
         if method == "ilqr":
             lines.append(f"| iLQR per condition | deterministic ({res['starts']} starts) | "
-                         f"{res['transitions']:,} per start | {res['final']:.3g} | "
+                         f"{res['transitions']:,} per start | {res['final']:.3g} | - | "
                          f"{res['transitions_total']:,} | {res['wall_s']:.0f} | "
                          f"`{res['command']}` |")
             continue
         runs, cmd = res["runs"], res["command"]
+        bests = [r.get("best") for r in runs]
+        best = _stat(bests, ".3g") if any(b is not None for b in bests) else "-"
         lines.append(f"| {method.upper() if method == 'ppo' else 'MDGPS'} | "
                      f"{len(runs)} | {_stat([r['to_bar'] for r in runs], ',.0f')} | "
                      f"{_stat([r['final'] for r in runs], '.3g')} | "
+                     f"{best} | "
                      f"{_stat([r['transitions'] for r in runs], ',.0f')} | "
                      f"{_stat([r['wall_s'] for r in runs], '.0f')} | `{cmd}` |")
     if figure:

@@ -142,11 +142,19 @@ def evaluate(env, model, ev: Evaluation, starts: np.ndarray | None = None) -> di
 class LearningCurve:
     """A callable callback (SB3's ``f(locals, globals) -> bool``) that evaluates the model on
     the held-out starts after every iteration: ``rows`` of (iteration, transitions, success
-    rate, mean held-out cost, mean training-sample cost)."""
+    rate, mean held-out cost, mean training-sample cost, wall time).
+
+    With ``best_path`` it also keeps the best network (as SB3's ``EvalCallback`` keeps its best
+    model), chosen on the **training conditions only** (the network alone from each, scored
+    like the held-out starts: success rate first, then lower cost), so the held-out figures of
+    the kept network are not selected on: ``train_success`` / ``best_iteration`` in the log."""
 
     env: Any
     ev: Evaluation
     rows: list = field(default_factory=list)
+    best_path: Any = None
+    best_score: tuple = (-np.inf, -np.inf)
+    best_iteration: int | None = None
 
     def __post_init__(self):
         self.starts = held_out_starts(self.ev)
@@ -155,10 +163,26 @@ class LearningCurve:
         model = locals_["self"]
         entry = locals_["entry"]
         res = evaluate(self.env, model, self.ev, self.starts)
+        entry["held_out_success"] = res["success_rate"]
+        entry["held_out_cost"] = res["mean_cost"]
+        if self.best_path is not None:
+            if self.best_iteration is None:  # a resumed run: the best so far is in the log
+                done = [e for e in model.history[:-1] if e.get("train_success") is not None]
+                last = next((e.get("best_iteration") for e in reversed(done)), None)
+                for e in done:
+                    if e["iteration"] == last:
+                        self.best_iteration = int(last)
+                        self.best_score = (e["train_success"], -e["train_cost"])
+            tr = evaluate(self.env, model, self.ev, np.asarray(model.x0s))
+            entry.update(train_success=tr["success_rate"], train_cost=tr["mean_cost"])
+            score = (tr["success_rate"], -tr["mean_cost"])
+            if score > self.best_score:
+                self.best_score, self.best_iteration = score, int(entry["iteration"])
+                model.save(self.best_path)
+            entry["best_iteration"] = self.best_iteration
         self.rows.append({"iteration": int(entry["iteration"]),
                           "transitions": int(model.num_timesteps),
                           "success_rate": res["success_rate"], "held_out_cost": res["mean_cost"],
-                          "sample_cost": float(entry["cost_mean"])})
-        entry["held_out_success"] = res["success_rate"]
-        entry["held_out_cost"] = res["mean_cost"]
+                          "sample_cost": float(entry["cost_mean"]),
+                          "wall_s": entry.get("wall_s")})
         return True

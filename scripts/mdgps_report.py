@@ -48,6 +48,12 @@ def mdgps_report(cfg, env, model, curve, run_dir: Path, plots: bool) -> dict[str
         res = evaluate(env, model, ev)
         out.update(held_out_success=res["success_rate"], held_out_successes=res["successes"],
                    held_out_starts=res["starts"], held_out_mean_cost=res["mean_cost"])
+        best = getattr(curve, "best_path", None)
+        if best is not None and Path(best).is_file():  # chosen on the training conditions
+            rb = evaluate(env, type(model).load(best, env=env), ev)
+            out.update(best_held_out_success=rb["success_rate"],
+                       best_held_out_mean_cost=rb["mean_cost"], best_policy_path=str(best),
+                       best_iteration=curve.best_iteration)
     # from the log entries (a resumed run's are in its checkpoint), not the callback's memory
     rows = [{"iteration": int(e["iteration"]), "transitions": int(e["num_timesteps"]),
              "success_rate": e["held_out_success"], "held_out_cost": e.get("held_out_cost"),

@@ -257,7 +257,7 @@ def _mdgps_curve(cfg: DictConfig, run_dir: Path):
             from gpslab.scripts.evaluation import Evaluation, LearningCurve
 
             ev = Evaluation.from_dict(OmegaConf.to_container(cfg.evaluation, resolve=True))
-            return LearningCurve(make_env(cfg), ev)
+            return LearningCurve(make_env(cfg), ev, best_path=run_dir / "best_policy.safetensors")
         if cfg.get("returns") is not None:  # an env gpslab did not write: episode returns
             from gpslab.scripts.ppo_report import MetricCurve, task_metric
 

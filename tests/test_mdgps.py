@@ -3,6 +3,7 @@ evaluate_policy, callbacks), honest transition counts, checkpoints, and files th
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -205,3 +206,27 @@ def test_pendulum_experiment_reaches_the_success_bar(tmp_path):
     assert summary["held_out_success"] >= 0.9, summary["held_out_success"]
     # honest accounting: the planners' and iLQR's transitions are in the total
     assert summary["transitions"] > summary["sampled_transitions"] == 4 * 3 * 5 * 180
+
+
+@pytest.mark.slow
+def test_model_free_experiment_reaches_the_bar_within_its_budget(tmp_path):
+    """The model-free experiment as configured (no planner, no derivatives: 9 conditions x 3
+    samples x 9 iterations = 43,740 transitions, under the 46k budget) on a seed and held-out
+    starts no issue names: the network kept by its training-condition score brings >= 90 % of
+    the held-out starts upright."""
+    import os
+
+    run = tmp_path / "run"
+    subprocess.run([sys.executable, "-m", "gpslab.scripts.train",
+                    "experiment=pendulum_mdgps_modelfree", "seed=4", "evaluation.seed=4242",
+                    "output.plots=false", "threads=1", "verbose=0", f"hydra.run.dir={run}"],
+                   check=True, cwd=tmp_path, env=dict(os.environ, MUJOCO_GL="egl"),
+                   capture_output=True, timeout=900)
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["transitions"] == summary["sampled_transitions"] == 9 * 3 * 9 * 180
+    assert summary["best_held_out_success"] >= 0.9, summary
+    # the kept network is the one the log names, chosen on the training conditions
+    log = list(csv.DictReader((run / "progress.csv").open()))
+    best = int(float(log[-1]["eval/best_iteration"]))
+    scores = [(float(r["eval/train_success"]), -float(r["eval/train_cost"])) for r in log]
+    assert scores[best] == max(scores)

@@ -438,7 +438,8 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         if "policy_loss" in entry:
             lg.record("train/policy_loss", entry["policy_loss"])
         for key, value in entry.items():  # what evaluation callbacks added (held_out_success,
-            if key.startswith(("held_out_", "eval_")):  # eval_speed, ...)
+            # eval_speed, train_success, best_iteration, ...)
+            if key.startswith(("held_out_", "eval_", "train_", "best_")) and value is not None:
                 lg.record(f"eval/{key.removeprefix('eval_')}", value)
         lg.record("time/iteration_s", entry.get("iteration_s", 0.0))
         for key in _TIME_SPLIT:
