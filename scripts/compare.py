@@ -60,6 +60,7 @@ class Task:
     bar: float | None
     methods: dict[str, list[str]]
     quick: dict[str, list[str]] = field(default_factory=dict)
+    bar_label: str = "bar"
 
 
 TASKS: dict[str, Task] = {
@@ -69,9 +70,11 @@ TASKS: dict[str, Task] = {
         {"mdgps": [], "ppo": ["algo=ppo", "algo.total_timesteps=1000000", "algo.eval_freq=20480"]},
         {"mdgps": ["algo.iterations=2", "algo.samples_per_condition=2"],
          "ppo": ["algo=ppo", "algo.total_timesteps=4096", "algo.eval_freq=2048",
-                 "algo.n_envs=2", "algo.n_steps=1024"]}),
+                 "algo.n_envs=2", "algo.n_steps=1024"]},
+        "the bar (90 % of the held-out starts)"),
     "superball": Task(
-        "superball", "eval_speed", "belt_speed_mean", "speed along heading (m/s)", None,
+        # the bar: the scripted gait's speed (0.293 m/s, measured by every MDGPS run's report)
+        "superball", "eval_speed", "belt_speed_mean", "speed along heading (m/s)", 0.293,
         {"mdgps": ["rolling.video_seconds=0"],
          # PPO's budget: about the wall time of an MDGPS run (10-11 min on the busy reference
          # machine); 20-s episodes from the belt faces (PPO sees rolling states in them)
@@ -82,7 +85,8 @@ TASKS: dict[str, Task] = {
                    "rolling.noisy_resets=0", "rolling.video_seconds=0", "rolling.baseline=false"],
          "ppo": ["algo=ppo", "algo.horizon=20", "algo.total_timesteps=2048", "algo.n_envs=2",
                  "algo.n_steps=512", "algo.eval_freq=1024", "rolling.seconds=2",
-                 "rolling.curve_seconds=1", "rolling.noisy_resets=0", "rolling.video_seconds=0"]}),
+                 "rolling.curve_seconds=1", "rolling.noisy_resets=0", "rolling.video_seconds=0"]},
+        "the scripted gait (0.293 m/s)"),
     "pendulum_v1": Task(
         "pendulum_v1", "return_mean", "held_out_return_mean", "mean return (20 held-out episodes)",
         None,
@@ -172,7 +176,8 @@ def ilqr_pendulum(task: Task, quick: bool) -> dict[str, Any]:
     return {"final": float(np.mean(ok)), "transitions": int(np.median(trans)),
             "transitions_total": int(np.sum(trans)), "wall_s": time.perf_counter() - t0,
             "starts": len(starts),
-            "command": "python -m gpslab.scripts.compare --tasks pendulum (iLQR per start)"}
+            "label": "iLQR per condition (FD derivatives, zero initial controls)",
+            "command": "python -m gpslab.scripts.compare --tasks pendulum --methods ilqr"}
 
 
 def ilqr_pendulum_v1(task: Task, quick: bool) -> dict[str, Any]:
@@ -199,8 +204,8 @@ def ilqr_pendulum_v1(task: Task, quick: bool) -> dict[str, Any]:
     n = 2 if quick else ev.episodes
     return {"final": float(np.mean(rets)), "transitions": int(model.num_timesteps) // n,
             "transitions_total": int(model.num_timesteps), "wall_s": time.perf_counter() - t0,
-            "starts": n, "command": "python -m gpslab.scripts.compare --tasks pendulum_v1 "
-                                    "(MPC per episode)"}
+            "starts": n, "label": "receding-horizon iLQR (MPC) per episode",
+            "command": "python -m gpslab.scripts.compare --tasks pendulum_v1 --methods ilqr"}
 
 
 ILQR = {"pendulum": ilqr_pendulum, "pendulum_v1": ilqr_pendulum_v1}
@@ -211,8 +216,9 @@ def _stat(values: list[Any], fmt: str) -> str:
     if not v:
         return "not reached"
     med = float(np.median(v))
-    if len(v) == 1:
-        return format(med, fmt)
+    if len(v) == 1 or min(v) == max(v):
+        return format(med, fmt) + (f", {len(v)} of {len(values)} seeds" if len(v) < len(values)
+                                   else "")
     out = f"{format(med, fmt)} ({format(min(v), fmt)} - {format(max(v), fmt)})"
     return out + (f", {len(v)} of {len(values)} seeds" if len(v) < len(values) else "")
 
@@ -225,19 +231,27 @@ def markdown(name: str, task: Task, results: dict[str, Any], figure: str | None)
              "transitions (total) | wall (s) | command |", "|---|---|---|---|---|---|---|---|"]
     for method, res in results.items():
         if method == "ilqr":
-            lines.append(f"| iLQR per condition | deterministic ({res['starts']} starts) | "
-                         f"{res['transitions']:,} per start | {res['final']:.3g} | - | "
-                         f"{res['transitions_total']:,} | {res['wall_s']:.0f} | "
-                         f"`{res['command']}` |")
+            lines.append(f"| {res.get('label', 'iLQR per condition')} | deterministic, one solve "
+                         f"per start ({res['starts']}) | - | {res['final']:.3g} | - | "
+                         f"{res['transitions_total']:,} ({res['transitions']:,} per start) | "
+                         f"{res['wall_s']:.0f} | `{res['command']}` |")
             continue
         runs, cmd = res["runs"], res["command"]
+        if not runs:  # a sweep not run (yet) in this work folder
+            continue
+        # MDGPS: every transition of the counted simulator, its rollout-only count beside it
+        smp = [r.get("sampled") for r in runs]
+        sampled = ("" if method == "ppo" or all(a == b for a, b in
+                                               zip(smp, [r["transitions"] for r in runs]))
+                   else f"; rollouts only {_stat(smp, ',.0f')}")
+        to_bar = "-" if task.bar is None else _stat([r["to_bar"] for r in runs], ",.0f")
         bests = [r.get("best") for r in runs]
         best = _stat(bests, ".3g") if any(b is not None for b in bests) else "-"
         lines.append(f"| {method.upper() if method == 'ppo' else 'MDGPS'} | "
-                     f"{len(runs)} | {_stat([r['to_bar'] for r in runs], ',.0f')} | "
+                     f"{len(runs)} | {to_bar} | "
                      f"{_stat([r['final'] for r in runs], '.3g')} | "
                      f"{best} | "
-                     f"{_stat([r['transitions'] for r in runs], ',.0f')} | "
+                     f"{_stat([r['transitions'] for r in runs], ',.0f')}{sampled} | "
                      f"{_stat([r['wall_s'] for r in runs], '.0f')} | `{cmd}` |")
     if figure:
         lines += ["", f"![{name}]({figure})"]
@@ -259,13 +273,14 @@ def plot(name: str, task: Task, results: dict[str, Any], path: Path) -> Path:
                     label="iLQR per condition (per start)")
             continue
         for i, r in enumerate(res["runs"]):
-            c = [row for row in r["curve"] if task.metric in row]
+            # the untrained point (0 transitions) has no place on a log axis
+            c = [row for row in r["curve"] if task.metric in row and row["transitions"] > 0]
             if c:
-                ax.plot([max(row["transitions"], 1) for row in c], [row[task.metric] for row in c],
+                ax.plot([row["transitions"] for row in c], [row[task.metric] for row in c],
                         "o-", ms=3, lw=1.2, color=colors[method], alpha=0.8,
                         label=("PPO" if method == "ppo" else "MDGPS") if i == 0 else None)
     if task.bar is not None:
-        ax.axhline(task.bar, color="k", ls=":", lw=1, label="bar")
+        ax.axhline(task.bar, color="k", ls=":", lw=1, label=task.bar_label)
     ax.set_xscale("log")
     ax.set_xlabel("simulator transitions (log scale)")
     ax.set_ylabel(task.label)

@@ -126,7 +126,7 @@ def test_comparison_command_writes_tables_and_figures(tmp_path):
         assert (tmp_path / "fig" / f"{name}.png").stat().st_size > 10_000
         assert f"### {name}:" in text
     # one row per method, two seeds each for MDGPS and PPO
-    assert text.count("| iLQR per condition |") == 2
+    assert text.count("deterministic, one solve per start") == 2  # iLQR / MPC per condition
     assert text.count("| MDGPS | 2 |") == 2 and text.count("| PPO | 2 |") == 2
     data = json.loads((tmp_path / "work" / "pendulum.json").read_text())
     assert [r["transitions"] for r in data["ppo"]["runs"]] == [4096, 4096]
