@@ -39,7 +39,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import tempfile
 import time
 import zipfile
 from pathlib import Path
@@ -49,7 +48,7 @@ import gymnasium
 import numpy as np
 
 from gpslab.algos.ppo_settings import ACTIVATIONS, PPOSettings
-from gpslab.serialization import PolicyFileError
+from gpslab.serialization import PolicyFileError, atomic_write
 
 __all__ = ["META_NAME", "PPO", "ConditionResets"]
 
@@ -329,20 +328,10 @@ class PPO:
                                "training state to save; copy the file instead")
         path = Path(path)
         path = path.with_suffix(".zip") if path.suffix != ".zip" else path
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp.zip", dir=path.parent)
-        os.close(fd)
-        try:
+        with atomic_write(path, suffix=".tmp.zip") as tmp:
             self.model.save(tmp)
             with zipfile.ZipFile(tmp, "a") as zf:
                 zf.writestr(META_NAME, json.dumps(self._metadata(), indent=1, allow_nan=False))
-            with open(tmp, "rb+") as fh:
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
         return path
 
     @classmethod

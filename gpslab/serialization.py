@@ -8,6 +8,7 @@ moved into place atomically, so a failed save never destroys an earlier good fil
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import tempfile
@@ -16,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "PolicyFileError", "load_arrays", "save_arrays", "policy_path"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "PolicyFileError", "atomic_write", "load_arrays", "policy_path",
+           "save_arrays"]
 
 FORMAT_NAME = "gpslab"
 FORMAT_VERSION = 1
@@ -55,19 +57,29 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, np.ndarray], *, kind:
     header = {"format": FORMAT_NAME, "format_version": str(FORMAT_VERSION), "kind": kind,
               "metadata": meta_json}
     blob = save(clean, metadata=header)
+    with atomic_write(path) as tmp:
+        tmp.write_bytes(blob)
+    return path
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | os.PathLike, suffix: str = ".tmp"):
+    """Yield a temporary path in ``path``'s folder to write; on success it is fsynced and
+    renamed over ``path`` (atomic on POSIX), on any error (or interrupt) removed, so a failed or
+    killed write never leaves a half-written file where a good one was."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=suffix, dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(blob)
-            fh.flush()
+        yield Path(tmp)
+        with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
-    return path
 
 
 def load_arrays(path: str | os.PathLike, *, kind: str | None = None

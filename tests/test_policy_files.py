@@ -166,3 +166,20 @@ def test_edited_plan_file_is_refused(tmp_path):
     edit_header(path, bad, "u", dtype="I64")
     with pytest.raises(PolicyFileError, match="'u' must be a float64 matrix, got int64"):
         Trajectory.load(bad)
+
+
+def test_a_write_interrupted_midway_keeps_the_earlier_file(tmp_path):
+    """The one atomic writer every saver uses (policies, plans, checkpoints, PPO zips): a
+    half-written temporary file never replaces the good one, and is removed."""
+    from gpslab.serialization import atomic_write
+
+    target = tmp_path / "checkpoint.zip"
+    target.write_bytes(b"the good file")
+    with pytest.raises(KeyboardInterrupt), atomic_write(target, suffix=".tmp.zip") as tmp:
+        tmp.write_bytes(b"half a fi")
+        raise KeyboardInterrupt  # e.g. Ctrl-C in the middle of the write
+    assert target.read_bytes() == b"the good file"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint.zip"]
+    with atomic_write(target) as tmp:
+        tmp.write_bytes(b"the new file")
+    assert target.read_bytes() == b"the new file"
