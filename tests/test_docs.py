@@ -41,7 +41,7 @@ def _python_blocks(doc):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("doc", ["README.md", "docs/ilqr.md", "docs/planners.md", "docs/mdgps.md",
-                                 "docs/superball.md"])
+                                 "docs/superball.md", "docs/ppo.md"])
 def test_documented_examples_run(doc, tmp_path, monkeypatch):
     from pathlib import Path
 
