@@ -8,7 +8,9 @@ env's own ``step``, ends within ``angle_tol`` (wrapped) and ``speed_tol`` of the
 
 from __future__ import annotations
 
+import csv
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -16,7 +18,7 @@ import numpy as np
 from gpslab.settings import Settings, check_float, check_int
 
 __all__ = ["Episode", "Evaluation", "LearningCurve", "evaluate", "held_out_starts", "policy_rollouts",
-           "run_episode"]
+           "run_episode", "write_curve", "write_rows"]
 
 
 @dataclass(frozen=True)
@@ -186,3 +188,41 @@ class LearningCurve:
                           "sample_cost": float(entry["cost_mean"]),
                           "wall_s": entry.get("wall_s")})
         return True
+
+
+def write_rows(path: str | Path, rows: list[dict[str, Any]]) -> Path:
+    """``rows`` as a CSV file (the union of their keys, in first-seen order); returns the path."""
+    path = Path(path)
+    keys: list[str] = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    return path
+
+
+def write_curve(run_dir: Path, rows: list[dict[str, Any]], key: str, *, plots: bool,
+                ylabel: str = "", label: str = "policy", title: str | None = None,
+                reference: float | None = None, reference_label: str = "baseline",
+                logx: bool = False) -> dict[str, Any]:
+    """A run's learning curve: ``learning_curve.csv`` and, with ``plots``, ``learning_curve.png``
+    (``rows[key]`` against transitions; on a log axis the untrained point at 0 is left out).
+    Returns the summary fields: the CSV's path and, for held-out success, the transitions at
+    which it first reached 90 %."""
+    if not rows:
+        return {}
+    out: dict[str, Any] = {"learning_curve": str(write_rows(run_dir / "learning_curve.csv", rows))}
+    if key == "success_rate":
+        hit = [r["transitions"] for r in rows if r["success_rate"] >= 0.9]
+        out["transitions_to_90pct"] = hit[0] if hit else None
+    if plots:
+        from gpslab.plots import quality_curve_plot
+
+        shown = [r for r in rows if r[key] is not None and (r["transitions"] > 0 or not logx)]
+        quality_curve_plot([r["transitions"] for r in shown], [r[key] for r in shown],
+                           ylabel=ylabel, label=label, reference=reference,
+                           reference_label=reference_label, logx=logx,
+                           path=run_dir / "learning_curve.png", title=title)
+    return out

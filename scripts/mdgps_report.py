@@ -15,8 +15,7 @@ __all__ = ["mdgps_report"]
 
 def mdgps_report(cfg, env, model, curve, run_dir: Path, plots: bool) -> dict[str, Any]:
     """Evaluate ``model`` and write the figures; return the summary fields."""
-    from gpslab.scripts.evaluation import Evaluation, evaluate, policy_rollouts
-    from gpslab.scripts.superball_report import _write_csv
+    from gpslab.scripts.evaluation import Evaluation, evaluate, policy_rollouts, write_curve
 
     out: dict[str, Any] = {"transitions": int(model.num_timesteps),
                            "sampled_transitions": int(model.num_timesteps
@@ -27,16 +26,9 @@ def mdgps_report(cfg, env, model, curve, run_dir: Path, plots: bool) -> dict[str
         ev = ReturnEvaluation.from_dict(dict(cfg.returns))
         out.update({f"held_out_{k}": v for k, v in evaluate_returns(env, model, ev).items()})
         rows = [curve_row(e) for e in model.history if e.get("return_mean") is not None]
-        if rows:
-            out["learning_curve"] = str(_write_csv(run_dir / "learning_curve.csv", rows))
-            if plots:
-                from gpslab.plots import quality_curve_plot
-
-                quality_curve_plot([r["transitions"] for r in rows],
-                                   [r["return_mean"] for r in rows],
-                                   ylabel="mean episode return, held-out seeds",
-                                   label="MDGPS network", path=run_dir / "learning_curve.png",
-                                   title=f"{cfg.get('name')}: return vs transitions")
+        out.update(write_curve(run_dir, rows, "return_mean", plots=plots,
+                               ylabel="mean episode return, held-out seeds", label="MDGPS network",
+                               title=f"{cfg.get('name')}: return vs transitions"))
         return out
     sim = env.unwrapped
     X, U = policy_rollouts(env, model, model.x0s)  # the network alone from each condition
@@ -59,11 +51,7 @@ def mdgps_report(cfg, env, model, curve, run_dir: Path, plots: bool) -> dict[str
              "success_rate": e["held_out_success"], "held_out_cost": e.get("held_out_cost"),
              "sample_cost": float(e["cost_mean"]), "wall_s": e.get("wall_s")}
             for e in model.history if e.get("held_out_success") is not None]
-    if rows:
-        path = _write_csv(run_dir / "learning_curve.csv", rows)
-        out["learning_curve"] = str(path)
-        hit = [r["transitions"] for r in rows if r["success_rate"] >= 0.9]
-        out["transitions_to_90pct"] = hit[0] if hit else None
+    out.update(write_curve(run_dir, rows, "success_rate", plots=False))  # plotted with the cost
     if plots and sim.state_dim == 2:
         from gpslab.plots import control_plot, learning_curve_plot, phase_plot
 

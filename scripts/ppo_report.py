@@ -198,7 +198,7 @@ def ppo_report(cfg, make_env, model, curve, run_dir: Path, plots: bool) -> dict[
     evaluation, or returns), ``learning_curve.csv``/``.png``; returns the summary fields."""
     from omegaconf import OmegaConf
 
-    from gpslab.scripts.superball_report import _write_csv
+    from gpslab.scripts.evaluation import write_curve, write_rows
 
     out: dict[str, Any] = {"transitions": int(model.num_timesteps),
                            "sampled_transitions": int(model.num_timesteps),
@@ -210,7 +210,7 @@ def ppo_report(cfg, make_env, model, curve, run_dir: Path, plots: bool) -> dict[
         ev = RollingEvaluation.from_dict(OmegaConf.to_container(cfg.rolling, resolve=True))
         rows = rolling_evaluation(make_env, model, ev)
         out.update(summarize(rows))
-        out["rolling_csv"] = str(_write_csv(run_dir / "rolling.csv",
+        out["rolling_csv"] = str(write_rows(run_dir / "rolling.csv",
                                              [{"policy": "network", **r} for r in rows]))
         best = getattr(curve, "best_path", None)
         if best is not None and Path(best).is_file():
@@ -231,19 +231,10 @@ def ppo_report(cfg, make_env, model, curve, run_dir: Path, plots: bool) -> dict[
         out.update({f"held_out_{k}": v for k, v in evaluate_returns(env, model, ev).items()})
     rows = list(getattr(curve, "rows", []) or [])
     if rows:
-        out["learning_curve"] = str(_write_csv(run_dir / "learning_curve.csv", rows))
-        if "success_rate" in rows[0]:
-            hit = [r["transitions"] for r in rows if r["success_rate"] >= 0.9]
-            out["transitions_to_90pct"] = hit[0] if hit else None
-        if plots:
-            from gpslab.plots import quality_curve_plot
-
-            key = next(k for k in ("success_rate", "eval_speed", "return_mean") if k in rows[0])
-            label = {"success_rate": "held-out success rate",
-                     "eval_speed": "speed along heading, policy alone (m/s)",
-                     "return_mean": "mean episode return, held-out seeds"}[key]
-            quality_curve_plot([max(r["transitions"], 1) for r in rows], [r[key] for r in rows],
-                               ylabel=label, label="PPO", logx=True,
-                               path=run_dir / "learning_curve.png",
-                               title=f"{cfg.get('name')} (PPO): {label} vs env steps")
+        key = next(k for k in ("success_rate", "eval_speed", "return_mean") if k in rows[0])
+        label = {"success_rate": "held-out success rate",
+                 "eval_speed": "speed along heading, policy alone (m/s)",
+                 "return_mean": "mean episode return, held-out seeds"}[key]
+        out.update(write_curve(run_dir, rows, key, plots=plots, ylabel=label, label="PPO",
+                               logx=True, title=f"{cfg.get('name')} (PPO): {label} vs env steps"))
     return out

@@ -17,7 +17,6 @@
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -223,22 +222,12 @@ def curve_row(entry: dict) -> dict[str, Any]:
             "sample_cost": float(entry["cost_mean"]), "wall_s": entry.get("wall_s")}
 
 
-def _write_csv(path: Path, rows: list[dict]) -> Path:
-    keys: list[str] = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=keys)
-        w.writeheader()
-        w.writerows(rows)
-    return path
-
-
 def superball_report(cfg, make_env, model, curve: RollingCurve | None, run_dir: Path,
                      plots: bool, video: bool = True) -> dict[str, Any]:
     """The rolling evaluation of ``model`` (and of the scripted gait, as the baseline), its
     CSV, the learning curve, the MJCF and the mp4; returns the summary fields."""
     from gpslab.envs.superball import ScriptedGait
+    from gpslab.scripts.evaluation import write_curve, write_rows
 
     ev = RollingEvaluation.from_dict(dict(cfg.rolling))
     rows = [{"policy": "network", **r} for r in rolling_evaluation(make_env, model, ev)]
@@ -254,26 +243,19 @@ def superball_report(cfg, make_env, model, curve: RollingCurve | None, run_dir: 
         base = rolling_evaluation(make_env, ScriptedGait, ev)
         out.update(summarize(base, prefix="gait_"))
         rows += [{"policy": "gait", **r} for r in base]
-    out["rolling_csv"] = str(_write_csv(run_dir / "rolling.csv", rows))
+    out["rolling_csv"] = str(write_rows(run_dir / "rolling.csv", rows))
     out["transitions"] = int(model.num_timesteps)
     if model.history:  # across resumes: the log entries' clock continues from the checkpoint
         out["train_wall_s"] = float(model.history[-1].get("wall_s", 0.0))
     out["sampled_transitions"] = int(model.num_timesteps - getattr(model, "init_transitions", 0))
     out["mjcf_path"] = str(make_env().unwrapped.export_xml(run_dir))
     curve_rows = [curve_row(e) for e in model.history if e.get("eval_speed") is not None]
-    if curve_rows:
-        out["learning_curve"] = str(_write_csv(run_dir / "learning_curve.csv", curve_rows))
-        if plots:
-            from gpslab.plots import quality_curve_plot
-
-            quality_curve_plot([r["transitions"] for r in curve_rows],
-                               [r["eval_speed"] for r in curve_rows],
-                               ylabel=f"speed along heading, network alone, {ev.curve_seconds:g} s "
-                                      f"(m/s)", label="MDGPS network (mean over belt faces)",
-                               reference=out.get("gait_belt_speed_mean"),
-                               reference_label="scripted gait",
-                               path=run_dir / "learning_curve.png",
-                               title=f"{cfg.get('name')}: rolling speed vs transitions")
+    out.update(write_curve(run_dir, curve_rows, "eval_speed", plots=plots,
+                           ylabel=f"speed along heading, network alone, {ev.curve_seconds:g} s "
+                                  f"(m/s)", label="MDGPS network (mean over belt faces)",
+                           reference=out.get("gait_belt_speed_mean"),
+                           reference_label="scripted gait",
+                           title=f"{cfg.get('name')}: rolling speed vs transitions"))
     if video and ev.video_seconds > 0:
         from gpslab.envs.rendering import record_video
 
