@@ -16,12 +16,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from gpslab.sampling import DIVERGED  # a frozen constant in the compiled code
+
 __all__ = ["rollout_native", "rollout_native_cost", "transitions_of"]
 
 
 def transitions_of(X: np.ndarray, finite: np.ndarray) -> int:
     """Transitions a compiled batch evaluated: T per finite row; a row that stopped evaluated
-    its steps up to and including the one that gave the first non-finite state."""
+    its steps up to and including the one that gave the first diverged state (NaN from there
+    on in ``X``)."""
     R, T1 = X.shape[0], X.shape[1]
     if finite.all():
         return R * (T1 - 1)
@@ -80,7 +83,7 @@ def rollout_native(step, diff, has_diff, params, x0, ci, x_ref, u_ref, k, alpha,
             step(xt.ctypes, ut.ctypes, params.ctypes, out.ctypes)
             ok = True
             for i in range(n):
-                if not np.isfinite(out[i]):
+                if not abs(out[i]) <= DIVERGED:  # also NaN
                     ok = False
             if not ok:
                 finite[r] = False
@@ -147,7 +150,7 @@ def rollout_native_cost(step, diff, has_diff, params, running, terminal, cost_pa
             step(xt.ctypes, ut.ctypes, params.ctypes, out.ctypes)
             ok = True
             for i in range(n):
-                if not np.isfinite(out[i]):
+                if not abs(out[i]) <= DIVERGED:  # also NaN
                     ok = False
             if not ok:
                 finite[r] = False

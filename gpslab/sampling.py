@@ -17,6 +17,7 @@ through each controller's Cholesky factor; the same seed gives the same samples 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -24,7 +25,22 @@ import numpy as np
 
 from gpslab.lq import LinearGaussianController
 
-__all__ = ["NativeRollouts", "Samples", "open_loop", "sample"]
+__all__ = ["DIVERGED", "NativeRollouts", "Samples", "SimulationError", "open_loop", "sample",
+           "usable_rows"]
+
+#: a state coordinate beyond this magnitude (or not finite) means the integration has failed
+#: (MuJoCo's ``mjMAXVAL``, its own limit on positions, velocities and accelerations): the row
+#: is truncated there, on the batched and the compiled path alike
+DIVERGED = 1e10
+
+
+class SimulationError(RuntimeError):
+    """The simulator raised inside :func:`sample`; ``time_step`` is the step it was asked for
+    (the original exception is chained as ``__cause__``)."""
+
+    def __init__(self, message: str, time_step: int):
+        super().__init__(message)
+        self.time_step = int(time_step)
 
 #: a policy callable: (x (R, n), t int) -> u (R, m), for the R rows at time step t
 PolicyFn = Callable[[np.ndarray, int], np.ndarray]
@@ -34,11 +50,12 @@ PolicyFn = Callable[[np.ndarray, int], np.ndarray]
 class Samples:
     """Rollouts of C conditions x S samples over T steps.
 
-    x (C, S, T+1, n), u (C, S, T, m) : states and the (clipped) controls applied; rows that
-        produced a non-finite state are NaN from there on.
+    x (C, S, T+1, n), u (C, S, T, m) : states and the (clipped) controls applied; a row that
+        diverged (a state not finite or beyond :data:`DIVERGED` in magnitude: a blown-up
+        integration) is truncated there: NaN from that state on.
     cost (C, S) : total costs (inf where the rollout or its cost is not finite), or None.
     step_cost (C, S, T+1) : running costs l(x_t, u_t, t) and the terminal cost, or None.
-    finite (C, S) : rows whose states stayed finite.
+    finite (C, S) : rows that did not diverge (the flag of a truncated row is False).
     eps (C, S, T, m) : the standard-normal noise used, or None (deterministic).
     transitions : int, simulator transitions this call evaluated.
     """
@@ -55,6 +72,13 @@ class Samples:
     def shape(self) -> tuple[int, int, int]:
         """(C, S, T)."""
         return self.u.shape[:3]
+
+    @property
+    def diverged_at(self) -> np.ndarray:
+        """(C, S) int: the time step t of each truncated row's first diverged state ``x_t``
+        (1..T), -1 for rows that did not diverge."""
+        ok = np.all(np.isfinite(self.x), axis=-1)  # (C, S, T+1); NaN from the divergence on
+        return np.where(self.finite, -1, np.argmin(ok, axis=-1))
 
 
 def _stack(controllers: Sequence[LinearGaussianController]):
@@ -211,6 +235,41 @@ def sample(sim: Any, policy: LinearGaussianController | Sequence[LinearGaussianC
     return Samples(X, U, J if cost or step_costs else None, step_cost, fin, eps, transitions)
 
 
+def usable_rows(run: Samples, *, min_per_condition: int, context: str = "") -> np.ndarray:
+    """(C, S) bool: the rows of ``run`` that did not diverge and have a finite cost.
+
+    The others are named (condition, sample, time step of the divergence) in a
+    ``RuntimeWarning``. Raises :class:`SimulationError` naming ``context`` (e.g. the
+    iteration), the conditions with fewer than ``min_per_condition`` usable rows, and the time
+    step where their first row diverged (-1: the states stayed bounded, the cost did not).
+    """
+    keep = run.finite.copy()
+    if run.cost is not None:
+        keep &= np.isfinite(run.cost)
+    short = np.flatnonzero(keep.sum(axis=1) < min_per_condition)
+    if short.size:
+        at = run.diverged_at
+        parts, first = [], -1
+        for c in short:
+            lost = np.flatnonzero(~keep[c])
+            steps = at[c, lost][at[c, lost] >= 0]
+            step = int(steps.min()) if steps.size else -1
+            first = step if first < 0 else first
+            parts.append(f"condition {int(c)}: samples {lost.tolist()} unusable, "
+                         + (f"the first diverged at time step {step}" if step >= 0
+                            else "their costs not finite"))
+        raise SimulationError(f"{context}{': ' if context else ''}fewer than {min_per_condition} "
+                              f"usable samples ({'; '.join(parts)})", first)
+    if not keep.all():
+        at = run.diverged_at
+        lost = ", ".join(f"condition {c} sample {j} (time step {at[c, j]})"
+                         for c, j in zip(*np.nonzero(~keep)))
+        warnings.warn(f"{context}{': ' if context else ''}{int((~keep).sum())} sample(s) "
+                      f"diverged and are left out of the fits: {lost}", RuntimeWarning,
+                      stacklevel=3)
+    return keep
+
+
 class NativeRollouts:
     """A simulator's compiled rollout, prepared once for many :func:`sample` calls.
 
@@ -307,8 +366,12 @@ def _rollout_numpy(sim, fn, lin, X0, T, low, high):
             # rows that already diverged are fed a harmless point and stay NaN
             xin = np.where(bad[:, None], X0, xt)
             uin = np.where(bad[:, None], np.clip(0.0, low, high), u)
-            xn = np.asarray(sim.step_state(xin, uin), dtype=float).reshape(R, n)
-            bad |= ~np.all(np.isfinite(xn), axis=1)
+            try:
+                xn = np.asarray(sim.step_state(xin, uin), dtype=float).reshape(R, n)
+            except Exception as exc:  # name the time step; the cause stays chained
+                raise SimulationError(f"the simulator raised at time step {t} of {T} "
+                                      f"({type(exc).__name__}: {exc})", t) from exc
+            bad |= ~np.all(np.abs(xn) <= DIVERGED, axis=1)  # not finite, or blown up
             xn[bad] = np.nan
             U[:, t] = np.where(bad[:, None], np.nan, u)
             X[:, t + 1] = xn

@@ -33,7 +33,7 @@ from gpslab.algos.mdgps.init import initial_controllers
 from gpslab.algos.mdgps.settings import MDGPSSettings
 from gpslab.algos.mdgps.traj_opt import CStepError, TrajInfo, c_step, expected_cost, in_frame, kl_per_step
 from gpslab.lq import LinearGaussianController, LQApproximation
-from gpslab.sampling import sample
+from gpslab.sampling import Samples, SimulationError, sample, usable_rows
 from gpslab.validation import as_array
 
 __all__ = ["MDGPS"]
@@ -104,11 +104,13 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         C = self.x0s.shape[0]
         return C // 2 if self.settings.continue_conditions else C
 
-    def _continue(self, run) -> None:
-        """Continuing conditions start where sample 0 of their source condition just ended."""
+    def _continue(self, run, keep: np.ndarray) -> None:
+        """Continuing conditions start where sample 0 of their source condition just ended
+        (its first sample that did not diverge)."""
         C0 = self.n_given_conditions
         if self.settings.continue_conditions:
-            self.x0s[C0:] = self._canonical(run.x[:C0, 0, -1])
+            first = np.argmax(keep[:C0], axis=1)
+            self.x0s[C0:] = self._canonical(run.x[np.arange(C0), first, -1])
 
     def _conditions(self, conditions: Any) -> np.ndarray:
         n = self.state_dim
@@ -178,18 +180,29 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         tt = np.broadcast_to(np.asarray(t, dtype=float) / self.horizon, obs.shape[:-1])
         return np.concatenate([obs, tt[..., None]], axis=-1)
 
-    def _sample(self, rng: np.random.Generator):
-        s, T = self.settings, self.horizon
+    def _sample(self, rng: np.random.Generator) -> tuple[Samples, np.ndarray]:
+        """The samples and the (C, S) mask of those usable: a diverged one (a physics blow-up)
+        is truncated, flagged and left out of the fits, with a warning; fewer than 2 usable in
+        a condition, or a simulator that raises, stop the run with a
+        :class:`gpslab.sampling.SimulationError` naming iteration, condition(s) and time step
+        (the last checkpoint stays as it was)."""
+        s, T, it = self.settings, self.horizon, self.iteration_count
         S = s.samples_per_condition
-        if s.on_policy and self.iteration_count > 0:
-            pol = self.policy
+        try:
+            if s.on_policy and it > 0:
+                pol = self.policy
 
-            def act(x: np.ndarray, t: int) -> np.ndarray:
-                return pol.sample(self._inputs(x, t), rng)
+                def act(x: np.ndarray, t: int) -> np.ndarray:
+                    return pol.sample(self._inputs(x, t), rng)
 
-            return sample(self.sim, act, self.x0s, n_samples=S, horizon=T, step_costs=True)
-        return sample(self.sim, self.controllers, self.x0s, n_samples=S, noise=True, seed=rng,
-                      step_costs=True)
+                run = sample(self.sim, act, self.x0s, n_samples=S, horizon=T, step_costs=True)
+            else:
+                run = sample(self.sim, self.controllers, self.x0s, n_samples=S, noise=True,
+                             seed=rng, step_costs=True)
+        except SimulationError as exc:
+            raise SimulationError(f"iteration {it}, sampling conditions 0-{len(self.x0s) - 1} "
+                                  f"(one batch): {exc}", exc.time_step) from exc
+        return run, usable_rows(run, min_per_condition=min(2, S), context=f"iteration {it}")
 
     def _traj_info(self, Xc: np.ndarray, Uc: np.ndarray, dynamics) -> TrajInfo:
         """Reference, cost expansion and start distribution of one condition's samples."""
@@ -264,31 +277,35 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
                                           s.max_step_mult))
 
     def _s_step(self, X: np.ndarray, weights: np.ndarray | None, rng: np.random.Generator,
-                refs: list[LinearGaussianController] | None = None) -> dict:
+                refs: list[LinearGaussianController] | None = None,
+                keep: np.ndarray | None = None) -> dict:
         """Fit the network to the controllers' means at the sampled states (Alg. 3 line 5),
         each point weighted by its controller's precision.
 
         With ``s_step_targets="residual"`` and the C-step's references ``refs`` (the network's
         linearisations), the target is the network's own action plus the C-step's change,
         ``pi(o) + (mu_new(x) - mu_ref(x))``: the same as the controller's mean where the
-        linearisation is exact, and no pull towards the linearisation's error where it is not."""
+        linearisation is exact, and no pull towards the linearisation's error where it is not.
+        ``keep`` (C, S): the samples fitted on (default all)."""
         s, T, m = self.settings, self.horizon, self.action_dim
         C, S = X.shape[:2]
-        obs = self._inputs(X[:, :, :T], np.arange(T))  # (C, S, T, d_in)
-        targets = np.empty((C, S, T, m))
-        prec = np.empty((C, S, T, m, m))
+        cs, js = np.nonzero(np.ones((C, S), dtype=bool) if keep is None else keep)  # the rows
+        obs = self._inputs(X[cs, js, :T], np.arange(T))  # (R, T, d_in)
+        R = cs.shape[0]
+        targets = np.empty((R, T, m))
+        prec = np.empty((R, T, m, m))
         diff = self.sim.state_difference
         residual = refs is not None and s.s_step_targets == "residual"
         if residual:
-            own = self.policy.act(obs.reshape(-1, obs.shape[-1])).reshape(C, S, T, m)
+            own = self.policy.act(obs.reshape(-1, obs.shape[-1])).reshape(R, T, m)
         times = np.arange(T)
-        for c, ctrl in enumerate(self.controllers):
-            for j in range(S):
-                targets[c, j] = ctrl.mean(X[c, j, :T], times, diff)
-                if residual:
-                    targets[c, j] += own[c, j] - refs[c].mean(X[c, j, :T], times, diff)
-            prec[c] = ctrl.inv_cov[None]
-        w = None if weights is None else np.broadcast_to(weights[:, None, :], (C, S, T))
+        for r, (c, j) in enumerate(zip(cs, js)):
+            ctrl = self.controllers[c]
+            targets[r] = ctrl.mean(X[c, j, :T], times, diff)
+            if residual:
+                targets[r] += own[r] - refs[c].mean(X[c, j, :T], times, diff)
+            prec[r] = ctrl.inv_cov
+        w = None if weights is None else weights[cs]  # (R, T): the dual of each row's condition
         return self.policy.fit(obs.reshape(-1, obs.shape[-1]), targets.reshape(-1, m),
                                prec.reshape(-1, m, m), iterations=s.policy_iterations,
                                batch_size=s.batch_size, lr=s.lr, weight_decay=s.weight_decay,
@@ -300,42 +317,41 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         s, C, T = self.settings, self.x0s.shape[0], self.horizon
         times: dict[str, float] = {}
         t0 = time.perf_counter()
-        run = self._sample(rng)  # line 2
-        n0 = run.x.shape[1]
-        X = np.stack([dyn.unwrap(run.x[c], self.sim.state_difference, self.x0s[c])
-                      for c in range(C)])
+        run, keep = self._sample(rng)  # line 2 (keep: the samples that did not diverge)
+        X = np.full_like(run.x, np.nan)  # diverged samples stay NaN, and out of every fit
+        for c in range(C):
+            X[c, keep[c]] = dyn.unwrap(run.x[c, keep[c]], self.sim.state_difference, self.x0s[c])
         U = run.u
-        if not np.all(run.finite):
-            raise RuntimeError(f"iteration {self.iteration_count}: non-finite samples in "
-                               f"conditions {np.flatnonzero(~run.finite.all(axis=1)).tolist()}")
-        self._continue(run)
+        self._continue(run, keep)
         times["sampling_s"] = time.perf_counter() - t0
 
         t0 = time.perf_counter()  # line 3: dynamics from samples, never the simulator's
-        tuples = np.concatenate([X[:, :, :-1], U, X[:, :, 1:]], axis=-1)
-        self._dyn_prior.update(tuples.reshape(-1, tuples.shape[-1]), n_trajectories=C * n0)
-        infos = [self._traj_info(X[c], U[c], dyn.fit_dynamics(X[c], U[c], prior=self._dyn_prior))
-                 for c in range(C)]
+        tuples = np.concatenate([X[:, :, :-1], U, X[:, :, 1:]], axis=-1)[keep]
+        self._dyn_prior.update(tuples.reshape(-1, tuples.shape[-1]), n_trajectories=len(tuples))
+        infos = [self._traj_info(X[c, keep[c]], U[c, keep[c]], dyn.fit_dynamics(
+            X[c, keep[c]], U[c, keep[c]], prior=self._dyn_prior)) for c in range(C)]
         times["dynamics_s"] = time.perf_counter() - t0
 
-        entry: dict[str, Any] = {"iteration": self.iteration_count,
-                                 "cost": run.cost.mean(axis=1).tolist(),
-                                 "cost_mean": float(run.cost.mean())}
+        costs = np.where(keep, run.cost, 0.0).sum(axis=1) / keep.sum(axis=1)
+        entry: dict[str, Any] = {"iteration": self.iteration_count, "cost": costs.tolist(),
+                                 "cost_mean": float(run.cost[keep].mean()),
+                                 "dropped_samples": int((~keep).sum())}
         t0 = time.perf_counter()
         if s.variant == "mdgps" and self.iteration_count == 0:
-            self._s_step(X, None, rng)  # catch the network up with the initial controllers
+            self._s_step(X, None, rng, keep=keep)  # the network catches up with the controllers
         times["s_step_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         refs = []
         if s.variant == "mdgps":
             if s.policy_linearization == "regression":
-                pol_pts = np.concatenate([X[:, :, :T], self.policy.act(
-                    self._inputs(X[:, :, :T], np.arange(T)).reshape(
-                        -1, self.policy.obs_dim)).reshape(C, n0, T, -1)], axis=-1)
+                Xk = X[keep][:, :T]
+                pol_pts = np.concatenate([Xk, self.policy.act(self._inputs(
+                    Xk, np.arange(T)).reshape(-1, self.policy.obs_dim)).reshape(
+                        Xk.shape[0], T, -1)], axis=-1)
                 self._pol_prior.update(pol_pts.reshape(-1, pol_pts.shape[-1]),
-                                       n_trajectories=C * n0)
+                                       n_trajectories=Xk.shape[0])
             for c in range(C):
-                pol = self._linearize_policy(X[c], infos[c])
+                pol = self._linearize_policy(X[c, keep[c]], infos[c])
                 self._adjust_step(c, infos[c], pol)
                 self._prev[c] = (infos[c], pol)
                 refs.append(pol)
@@ -371,11 +387,11 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
 
         t0 = time.perf_counter()
         if s.variant == "mdgps":  # line 5: the S-step
-            fit = self._s_step(X, self.dual if s.dual_variables else None, rng, refs)
+            fit = self._s_step(X, self.dual if s.dual_variables else None, rng, refs, keep)
             entry["policy_loss"] = float(fit["loss"])
             if s.dual_variables:  # line 6: lambda_{i,t} += alpha KL(p_i pi_theta || p_i)
                 for c in range(C):
-                    pol = self._linearize_policy(X[c], infos[c])
+                    pol = self._linearize_policy(X[c, keep[c]], infos[c])
                     kl_t = kl_per_step(infos[c], in_frame(new[c], infos[c]),
                                        in_frame(pol, infos[c]))
                     self.dual[c] += s.dual_alpha * kl_t
@@ -435,6 +451,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         lg.record("train/kl", float(np.mean(entry["kl"])))
         lg.record("train/eta", float(np.mean(entry["eta"])))
         lg.record("train/step_mult", float(np.mean(entry["step_mult"])))
+        lg.record("train/dropped_samples", entry.get("dropped_samples", 0))
         if "policy_loss" in entry:
             lg.record("train/policy_loss", entry["policy_loss"])
         for key, value in entry.items():  # what evaluation callbacks added (held_out_success,
@@ -487,4 +504,5 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
                 "initial_cost": self.history[0]["cost_mean"] if self.history else None,
                 "env_steps": int(self.num_timesteps),
                 "init_transitions": int(getattr(self, "init_transitions", 0)),
+                "dropped_samples": sum(int(h.get("dropped_samples", 0)) for h in self.history),
                 "horizon": int(self.horizon)}
