@@ -1,0 +1,169 @@
+"""Property tests of iLQR over random linear-quadratic problems: cost weights spanning
+1e-8..1e8, random dynamics, horizons and initial states, with and without control limits.
+
+iLQR never returns NaN/inf gains or trajectories, never ends worse than it started, and on an
+LQ problem without limits it stops at the optimum of the stacked least-squares problem (an
+independent reference: one linear solve over all controls at once): its cost within ``tol`` of
+the optimal cost, or its controls within ``tol_grad`` of the optimal controls (Tassa's
+gradient norm, in control units: a problem whose controls barely matter, R = 1e8 Q, stops
+there by design)."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gpslab.algos import ILQR
+from gpslab.costs import Cost, RunningDerivatives, TerminalDerivatives
+
+
+def _spd(rng, n, scale):
+    M = rng.standard_normal((n, n))
+    return scale * (M @ M.T / n + 0.1 * np.eye(n))
+
+
+class Quadratic(Cost):
+    """0.5 x'Qx + 0.5 u'Ru per step, 0.5 x'Qf x at the end."""
+
+    def __init__(self, Q, R, Qf):
+        self.Q, self.R, self.Qf = Q, R, Qf
+
+    def running(self, x, u, t):
+        x, u = np.atleast_2d(x), np.atleast_2d(u)
+        return 0.5 * (np.einsum("bi,ij,bj->b", x, self.Q, x) + np.einsum("bi,ij,bj->b", u, self.R, u))
+
+    def terminal(self, x):
+        x = np.atleast_2d(x)
+        return 0.5 * np.einsum("bi,ij,bj->b", x, self.Qf, x)
+
+    def running_derivatives(self, x, u, t):
+        x, u = np.atleast_2d(x), np.atleast_2d(u)
+        B, n, m = x.shape[0], x.shape[1], u.shape[1]
+        rep = lambda M: np.broadcast_to(M, (B,) + M.shape).copy()  # noqa: E731
+        return RunningDerivatives(self.running(x, u, t), x @ self.Q, u @ self.R, rep(self.Q),
+                                  rep(self.R), np.zeros((B, m, n)))
+
+    def terminal_derivatives(self, x):
+        x = np.atleast_2d(x)
+        return TerminalDerivatives(self.terminal(x), x @ self.Qf,
+                                   np.broadcast_to(self.Qf, (x.shape[0],) + self.Qf.shape).copy())
+
+
+class LinearSim:
+    """x' = A x + B u with its exact Jacobians (no finite-difference error at any scale)."""
+
+    observation_is_state = True
+
+    def __init__(self, A, B, cost, limit):
+        self.A, self.B, self.cost = A, B, cost
+        self.state_dim, self.action_dim, self.dt = A.shape[0], B.shape[1], 0.1
+        self.action_low = np.full(B.shape[1], -limit)
+        self.action_high = np.full(B.shape[1], limit)
+        self._x = np.zeros(A.shape[0])
+
+    def get_state(self):
+        return self._x.copy()
+
+    def set_state(self, x):
+        self._x = np.array(x, dtype=float)
+
+    def step_state(self, x, u):
+        u = np.clip(np.atleast_2d(u), self.action_low, self.action_high)
+        return np.atleast_2d(x) @ self.A.T + u @ self.B.T
+
+    def state_difference(self, a, b):
+        return np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+
+    def dynamics_jacobians(self, x, u):
+        T = np.atleast_2d(x).shape[0]
+        return np.broadcast_to(self.A, (T,) + self.A.shape).copy(), \
+            np.broadcast_to(self.B, (T,) + self.B.shape).copy()
+
+
+def stacked_optimum(sim, x0, T):
+    """The optimal cost and controls (T, m) by one solve over all controls: x = Sx x0 + Su U."""
+    A, B, c = sim.A, sim.B, sim.cost
+    n, m = B.shape
+    Sx = np.zeros(((T + 1) * n, n))
+    Su = np.zeros(((T + 1) * n, T * m))
+    Sx[:n] = np.eye(n)
+    for t in range(T):
+        r, rn = slice(t * n, (t + 1) * n), slice((t + 1) * n, (t + 2) * n)
+        Sx[rn] = A @ Sx[r]
+        Su[rn] = A @ Su[r]
+        Su[rn, t * m:(t + 1) * m] = B
+    Qb = np.kron(np.eye(T + 1), c.Q)
+    Qb[-n:, -n:] = c.Qf
+    H = Su.T @ Qb @ Su + np.kron(np.eye(T), c.R)
+    h = Su.T @ Qb @ (Sx @ x0)
+    U = -np.linalg.solve(H, h)
+    x = (Sx @ x0 + Su @ U).reshape(T + 1, n)
+    return float(c.total(x[None], U.reshape(1, T, m))[0]), U.reshape(T, m)
+
+
+PROBLEMS = dict(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 4), m=st.integers(1, 3),
+                log_q=st.floats(-8, 8), log_r=st.floats(-8, 8), T=st.integers(2, 30),
+                log_x=st.floats(-3, 3))
+
+
+def _problem(seed, n, m, log_q, log_r, T, log_x, limit=np.inf):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A *= rng.uniform(0.5, 1.3) / max(1e-12, np.max(np.abs(np.linalg.eigvals(A))))
+    B = rng.standard_normal((n, m))
+    Q = _spd(rng, n, 10.0 ** log_q)
+    sim = LinearSim(A, B, Quadratic(Q, _spd(rng, m, 10.0 ** log_r), 10.0 * Q), limit)
+    x0 = 10.0 ** log_x * rng.standard_normal(n)
+    return sim, x0
+
+
+def _finite(model):
+    for a in (model.K, model.k, model.x_bar, model.u_bar):
+        assert np.all(np.isfinite(a)), a
+    assert np.isfinite(model.cost)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**PROBLEMS)
+def test_ilqr_reaches_the_lq_optimum_at_every_scale(seed, n, m, log_q, log_r, T, log_x):
+    sim, x0 = _problem(seed, n, m, log_q, log_r, T, log_x)
+    model = ILQR(sim, horizon=T, x0=x0, max_iter=50).learn()
+    _finite(model)
+    best, u_best = stacked_optimum(sim, x0, T)
+    assert model.cost <= model.cost_init * (1 + 1e-12)
+    s = model.settings
+    cost_gap = (model.cost - best) / max(abs(best), 1e-300)
+    u_gap = float(np.max(np.abs(model.u_bar - u_best) / (np.abs(u_best) + 1.0)))
+    assert model.converged and (cost_gap <= 10 * s.tol or u_gap <= 10 * s.tol_grad), \
+        (model.stop_reason, cost_gap, u_gap)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**PROBLEMS, limit=st.floats(1e-3, 10.0))
+def test_ilqr_with_control_limits_never_returns_nan(seed, n, m, log_q, log_r, T, log_x, limit):
+    sim, x0 = _problem(seed, n, m, log_q, log_r, T, log_x, limit)
+    model = ILQR(sim, horizon=T, x0=x0, max_iter=50).learn()
+    _finite(model)
+    assert model.cost <= model.cost_init * (1 + 1e-12)
+    assert np.all(model.u_bar >= sim.action_low) and np.all(model.u_bar <= sim.action_high)
+    a, _ = model.predict(x0)  # the policy is a state feedback on this simulator's states
+    assert np.all(np.isfinite(a))
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**PROBLEMS, r_sign=st.sampled_from([0.0, -1.0]), limit=st.floats(1e-2, 10.0),
+       rank_deficient=st.booleans())
+def test_singular_or_indefinite_q_uu_is_repaired(seed, n, m, log_q, log_r, T, log_x, r_sign,
+                                                 limit, rank_deficient):
+    """R = 0 (Q_uu singular where B is rank-deficient) or R negative definite (Q_uu indefinite
+    wherever the dynamics do not make up for it): the regularisation repairs it, the result
+    is finite, within the limits and no worse than the start."""
+    sim, x0 = _problem(seed, n, m, log_q, log_r, T, log_x, limit)
+    sim.cost.R = r_sign * 10.0 ** log_r * np.eye(m)
+    if rank_deficient:
+        sim.B[:, -1] = 0.0  # the last control does nothing
+    model = ILQR(sim, horizon=T, x0=x0, max_iter=50).learn()
+    _finite(model)
+    assert model.cost <= model.cost_init * (1 + 1e-12) + 1e-300
+    assert np.all(model.u_bar >= sim.action_low) and np.all(model.u_bar <= sim.action_high)
