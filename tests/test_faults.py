@@ -211,3 +211,45 @@ def test_superball_physics_blowup_inside_sampling_truncates_the_sample():
     assert [h["dropped_samples"] for h in model.history] == [0, 1]
     assert np.all(np.isfinite(model.history[-1]["cost"]))
     env.close()
+
+
+# -- iLQR -------------------------------------------------------------------------------------------
+H = 60  # iLQR's horizon here; calls: the initial rollout 0..H-1, then per iteration one batched
+# finite-difference call and H line-search calls (the wrapper hides the compiled path)
+
+
+def ilqr_pendulum():
+    return as_simulator(gymnasium.make("gpslab/Pendulum-track-state-v0", cost="final_only",
+                                       horizon=H, max_torque=5.0))
+
+
+def _per_iteration(k):
+    """The first line-search call of iteration k (1-based)."""
+    return H + (k - 1) * (H + 1) + 1
+
+
+def test_ilqr_rejects_a_line_search_that_blows_up_and_recovers():
+    """Every candidate of iteration 2's line search blows up from its time step 10: the step is
+    rejected (lambda raised), the next iterations go on from the last accepted trajectory, and
+    the run ends with a finite policy at the cost an unfaulted run reaches."""
+    from gpslab.algos import ILQR
+
+    clean = ILQR(ilqr_pendulum(), derivatives="fd", max_iter=60).learn()
+    sim = FaultySimulator(ilqr_pendulum(), "blowup", at_call=_per_iteration(2) + 9, calls=H - 9)
+    model = ILQR(sim, derivatives="fd", max_iter=60).learn()
+    assert sim.injected and sim.injected[0][0] == _per_iteration(2) + 9
+    second = model.history[2]
+    assert not second["accepted"] and model.history[3]["lambda"] > second["lambda"]
+    assert all(np.isfinite(a).all() for a in (model.K, model.k, model.x_bar, model.u_bar))
+    np.testing.assert_allclose(model.cost, clean.cost, rtol=1e-3)
+
+
+def test_ilqr_leaves_out_a_nan_candidate_and_takes_another():
+    """NaN in the full step's row (alpha = 1, row 0) of iteration 1: a shorter step is taken."""
+    from gpslab.algos import ILQR
+
+    sim = FaultySimulator(ilqr_pendulum(), "nan", at_call=_per_iteration(1) + 5, rows=[0])
+    model = ILQR(sim, derivatives="fd", max_iter=5).learn()
+    first = model.history[1]
+    assert first["accepted"] and first["alpha"] < 1.0
+    assert all(np.isfinite(a).all() for a in (model.K, model.k))
