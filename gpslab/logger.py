@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import csv
+import glob
 import os
 import sys
 from collections.abc import Sequence
 
-__all__ = ["make_logger"]
+from stable_baselines3.common.logger import KVWriter
+
+__all__ = ["AtomicCSVOutputFormat", "make_logger"]
 
 
 def make_logger(folder: str | os.PathLike | None = None, *, verbose: int = 1,
@@ -16,30 +20,13 @@ def make_logger(folder: str | os.PathLike | None = None, *, verbose: int = 1,
     With ``folder`` set, writes ``progress.csv`` and TensorBoard event files there (TensorBoard
     only if it is installed); stdout output when ``verbose >= 1``. ``formats`` overrides the
     choice (any of ``"stdout"``, ``"csv"``, ``"tensorboard"``, ``"log"``, ``"json"``).
+    ``progress.csv`` is rewritten atomically at every dump (:class:`AtomicCSVOutputFormat`):
+    a run killed at any moment leaves the file as it was after a whole dump.
     ``keep_rows`` (a resumed run): keep the first ``keep_rows`` rows of an existing
     ``progress.csv`` and append to them (rows logged after the checkpoint are dropped);
     None starts the file afresh, as SB3 does.
     """
-    old = None
-    if keep_rows is not None and folder is not None:
-        path = os.path.join(str(folder), "progress.csv")
-        if os.path.exists(path):
-            with open(path) as fh:
-                old = fh.read().splitlines()[: 1 + int(keep_rows)]
-    logger = _make_logger(folder, verbose=verbose, formats=formats)
-    if old:
-        from stable_baselines3.common.logger import CSVOutputFormat
-
-        for fmt in logger.output_formats:
-            if isinstance(fmt, CSVOutputFormat):
-                fmt.file.write("\n".join(old) + "\n")
-                fmt.file.flush()
-                fmt.keys = old[0].split(fmt.separator)
-    return logger
-
-
-def _make_logger(folder, *, verbose: int, formats):
-    from stable_baselines3.common.logger import HumanOutputFormat, Logger, configure
+    from stable_baselines3.common.logger import HumanOutputFormat, Logger, make_output_format
 
     if folder is None:
         # SB3's configure() would create a temporary log folder for every call; without a
@@ -50,12 +37,76 @@ def _make_logger(folder, *, verbose: int, formats):
         return Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if want_stdout else [])
     if formats is None:
         formats = ["stdout"] if verbose >= 1 else []
-        if folder is not None:
-            formats.append("csv")
-            try:
-                import tensorboard  # noqa: F401
+        formats.append("csv")
+        try:
+            import tensorboard  # noqa: F401
 
-                formats.append("tensorboard")
-            except ImportError:
-                pass
-    return configure(None if folder is None else str(folder), list(formats))
+            formats.append("tensorboard")
+        except ImportError:
+            pass
+    folder = str(folder)
+    os.makedirs(folder, exist_ok=True)
+    outputs = [AtomicCSVOutputFormat(os.path.join(folder, "progress.csv"), keep_rows=keep_rows)
+               if f == "csv" else make_output_format(f, folder) for f in formats]
+    return Logger(folder=folder, output_formats=outputs)
+
+
+class AtomicCSVOutputFormat(KVWriter):
+    """SB3's CSV output (the same columns, quoting and growing header), written whole and
+    atomically at each dump (:func:`gpslab.serialization.atomic_write`): SB3's own writer
+    rewrites the file in place when a new key appears, and truncates it when it opens, so a
+    kill at the wrong moment loses rows. ``keep_rows``: start from the first rows of an
+    existing file (a resumed run); None: start empty. Temporary files a killed write left
+    beside the file are removed."""
+
+    separator, quotechar = ",", '"'
+
+    def __init__(self, filename: str, keep_rows: int | None = None):
+        self.filename = filename
+        for stale in glob.glob(glob.escape(filename) + ".*.tmp"):  # left by a killed write
+            os.unlink(stale)
+        self.keys: list[str] = []
+        self.rows: list[dict[str, str]] = []
+        if keep_rows is not None and os.path.exists(filename):
+            with open(filename, newline="") as fh:
+                reader = csv.DictReader(fh)
+                self.keys = list(reader.fieldnames or [])
+                for row, _ in zip(reader, range(int(keep_rows))):
+                    self.rows.append({k: v for k, v in row.items() if k is not None})
+        self._flush()
+
+    def write(self, key_values: dict, key_excluded: dict, step: int = 0) -> None:
+        from stable_baselines3.common.logger import (
+            Figure,
+            FormatUnsupportedError,
+            HParam,
+            Image,
+            Video,
+            filter_excluded_keys,
+        )
+
+        key_values = filter_excluded_keys(key_values, key_excluded, "csv")
+        row = {}
+        for key, value in key_values.items():
+            for kind, name in ((Video, "video"), (Figure, "figure"), (Image, "image"),
+                               (HParam, "hparam")):
+                if isinstance(value, kind):
+                    raise FormatUnsupportedError(["csv"], name)
+            if key not in self.keys:
+                self.keys.append(key)
+            row[key] = "" if value is None else str(value)
+        self.rows.append(row)
+        self._flush()
+
+    def _flush(self) -> None:
+        from gpslab.serialization import atomic_write
+
+        with atomic_write(self.filename) as tmp, open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=self.keys, quotechar=self.quotechar,
+                               lineterminator="\n")
+            if self.keys:
+                w.writeheader()
+            w.writerows(self.rows)
+
+    def close(self) -> None:
+        """Nothing is held open."""
