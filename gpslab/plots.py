@@ -45,9 +45,11 @@ def _figure(ax, path, figsize=(6.0, 4.5)):
 def _finish(fig, path, own) -> Path | None:
     if path is None:
         return None
+    from gpslab.serialization import atomic_write
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    with atomic_write(path, suffix=path.suffix) as tmp:  # a killed run keeps the earlier figure
+        fig.savefig(tmp, dpi=120)
     if own:
         plt.close(fig)
     return path

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 from pathlib import Path
@@ -51,12 +50,7 @@ class SweepSummary(Callback):
         if not rows:
             log.warning("no job summaries found under %s", sweep_dir)
             return
-        keys: list[str] = []
-        for row in rows:
-            keys += [k for k in row if k not in keys]
-        out = sweep_dir / self.filename
-        with out.open("w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=keys)
-            writer.writeheader()
-            writer.writerows(rows)
+        from gpslab.scripts.evaluation import write_rows
+
+        out = write_rows(sweep_dir / self.filename, rows)
         log.info("sweep summary (%d jobs) written to %s", len(rows), out)

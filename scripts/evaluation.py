@@ -191,12 +191,15 @@ class LearningCurve:
 
 
 def write_rows(path: str | Path, rows: list[dict[str, Any]]) -> Path:
-    """``rows`` as a CSV file (the union of their keys, in first-seen order); returns the path."""
+    """``rows`` as a CSV file (the union of their keys, in first-seen order), written
+    atomically (a killed run leaves the earlier file); returns the path."""
+    from gpslab.serialization import atomic_write
+
     path = Path(path)
     keys: list[str] = []
     for r in rows:
         keys += [k for k in r if k not in keys]
-    with path.open("w", newline="") as fh:
+    with atomic_write(path) as tmp, tmp.open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
