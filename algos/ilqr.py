@@ -29,6 +29,9 @@ One iteration (:meth:`ILQR.learn`) is made of the shared LQ pieces:
    gradient, lambda > ``lambda_max``, ``max_iter`` or the ``total_timesteps`` budget.
 
 Every transition is counted by the algorithm's counted simulator (``num_timesteps``).
+``ILQR(..., checkpoint=path)`` writes the loop state after every iteration and
+``ILQR.resume(path, env).learn()`` continues a killed run exactly
+(:mod:`gpslab.algos.ilqr_checkpoint`).
 """
 
 from __future__ import annotations
@@ -37,17 +40,18 @@ import dataclasses
 import math
 import os
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gpslab.algos.base import BaseAlgorithm
-from gpslab.algos.ilqr_policy import TimeVaryingPolicyMixin
+from gpslab.algos.ilqr_checkpoint import INTERRUPTIONS, ILQRPersistence, LoopState
+from gpslab.algos.ilqr_policy import ILQRDivergenceError, TimeVaryingPolicyMixin
 from gpslab.algos.ilqr_settings import ILQRSettings
 from gpslab.backward import backward_pass
 from gpslab.lq import LinearGaussianController, quadratize
 from gpslab.sampling import NativeRollouts, open_loop, sample
-from gpslab.trajectory import Trajectory
 from gpslab.validation import as_array, check_horizon
 
 __all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings"]
@@ -55,11 +59,7 @@ __all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings"]
 _INITS = ("zeros", "constant")
 
 
-class ILQRDivergenceError(RuntimeError):
-    """The simulator or the cost produced non-finite values that iLQR could not get around."""
-
-
-class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
+class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
     """Iterative LQR / DDP trajectory optimiser with a time-varying feedback policy.
 
     Parameters
@@ -90,6 +90,9 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
         Seeds the env reset that gives ``x0`` and ``self.rng``. The optimiser itself is
         deterministic: the same seed, env and settings give the same trajectory, gains and
         history (up to the timings).
+    checkpoint : path, optional
+        Write a training checkpoint there after every completed iteration of :meth:`learn`
+        (atomically; :mod:`gpslab.algos.ilqr_checkpoint`); :meth:`resume` continues from it.
     verbose, tensorboard_log, log_dir, env_kwargs : see :class:`gpslab.algos.base.BaseAlgorithm`.
 
     Attributes (after :meth:`learn`)
@@ -110,7 +113,8 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
                  x0: np.ndarray | None = None, settings: ILQRSettings | None = None,
                  env_kwargs: dict | None = None, seed: int | None = None, verbose: int = 0,
                  tensorboard_log: str | os.PathLike | None = None,
-                 log_dir: str | os.PathLike | None = None, _init_setup_model: bool = True,
+                 log_dir: str | os.PathLike | None = None,
+                 checkpoint: str | os.PathLike | None = None, _init_setup_model: bool = True,
                  **options: Any):
         if horizon is not None:
             options["horizon"] = horizon
@@ -138,6 +142,9 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
         self.lam, self._dlam = s.lambda_init, 1.0
         self._lin_x: np.ndarray | None = None
         self._setup_timesteps = 0
+        self.checkpoint = None if checkpoint is None else Path(checkpoint)
+        self._resume_state: LoopState | None = None  # set by resume(): where learn continues
+        self._log_rows = 0  # logger rows written (a resumed progress.csv keeps them)
         self.policy: LinearGaussianController | None = None
         self.init_kind = init if isinstance(init, str) else type(init).__name__
         if sim is not None:
@@ -174,29 +181,7 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
                 sim.reset(seed=self.seed)
             x0 = sim.get_state()
         self.x0 = np.ascontiguousarray(as_array("x0", x0, shape=(n,)))
-        self._lin_x = None
-        if isinstance(init, str):
-            v = as_array("init_value", self.settings.init_value)
-            if init == "zeros":
-                u = np.zeros((T, m))
-            elif v.size not in (1, m):
-                raise ValueError(f"init_value must be a scalar or have shape ({m},), got "
-                                 f"shape {v.shape}")
-            else:
-                u = np.broadcast_to(v.reshape(-1), (T, m)).copy()
-        elif isinstance(init, Trajectory):
-            u = self._check_init_array(init.u, "init (Trajectory.u)")
-            xs = as_array("init (Trajectory.x)", init.x, shape=(T + 1, n))
-            gap = np.abs(np.asarray(sim.state_difference(xs[0], self.x0), dtype=float))
-            if np.max(gap) > 1e-6:
-                raise ValueError(f"init (Trajectory) starts at {xs[0].tolist()} but x0 is "
-                                 f"{self.x0.tolist()}; pass x0=init.x[0] (or init=init.u to "
-                                 "reuse only its controls)")
-            self._lin_x = np.ascontiguousarray(xs)
-        elif hasattr(init, "predict") and callable(init.predict):
-            u = self._policy_controls(init)
-        else:
-            u = self._check_init_array(init, "init")
+        u, self._lin_x = self._initial_controls(init)
         u = np.ascontiguousarray(np.clip(u, self.action_low, self.action_high))
         run = open_loop(sim, self.x0, u, cost=True, native=self._native_pair())
         J = float(run.cost[0, 0])
@@ -224,40 +209,6 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
         """The sampler's compiled rollouts (:class:`gpslab.sampling.NativeRollouts`), the
         cost's compiled form made from its current weights; False without a native step."""
         return NativeRollouts(self.sim) if self.uses_native else False
-
-    def _check_init_array(self, value: Any, name: str) -> np.ndarray:
-        T, m = self.horizon, self.action_dim
-        u = as_array(name, value)
-        if u.ndim == 1 and m == 1 and u.shape[0] == T:
-            u = u[:, None]
-        if u.shape != (T, m):
-            raise ValueError(f"{name} must have shape (T, m) = ({T}, {m}), got {u.shape}")
-        return u
-
-    def _policy_controls(self, policy: Any) -> np.ndarray:
-        """Controls (T, m) of ``policy`` rolled out through the simulator from x0."""
-        sim, m = self.sim, self.action_dim
-        observe = getattr(sim, "observation", None)
-        memo = {"state": None, "start": np.array([True])}
-
-        def act(x: np.ndarray, t: int) -> np.ndarray:
-            obs = observe(x[0]) if callable(observe) else x[0]
-            try:
-                out = policy.predict(obs, state=memo["state"], episode_start=memo["start"],
-                                     deterministic=True)
-            except TypeError:  # a predict(obs) without SB3's keyword arguments
-                out = policy.predict(obs)
-            action, memo["state"] = out if isinstance(out, tuple) else (out, None)
-            memo["start"] = np.array([False])
-            a = as_array(f"init policy action at t={t}", action).reshape(1, m)
-            return self.actions_to_controls(a)
-
-        run = sample(sim, act, self.x0, horizon=self.horizon, cost=False)
-        if not run.finite[0, 0]:
-            bad = np.flatnonzero(~np.all(np.isfinite(run.x[0, 0]), axis=1))[0]
-            raise ILQRDivergenceError(f"the initial policy rollout is not finite from step "
-                                      f"{bad}; choose another init or x0")
-        return run.u[0, 0]
 
     # -- pieces of an iteration -------------------------------------------------------------------
     def _approximate(self, x: np.ndarray, u: np.ndarray):
@@ -298,8 +249,10 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
         ``log_interval``: dump the logger every that many iterations. ``reset_num_timesteps``:
         reset the count and ``history`` (a second ``learn`` always continues from the current
         trajectory). ``deadline``: a ``time.perf_counter()`` value after which no further
-        iteration starts (``stop_reason="deadline"``; a planner's time budget). Returns self;
-        raises :class:`ILQRDivergenceError` when non-finite values leave no way on.
+        iteration starts (``stop_reason="deadline"``; a planner's time budget). A model from
+        :meth:`resume` continues its run (``total_timesteps`` None: the interrupted call's).
+        With ``checkpoint`` set, the loop state is written there after every iteration.
+        Returns self; raises :class:`ILQRDivergenceError` when non-finite values leave no way on.
         """
         if self.sim is None:
             raise ValueError("this model has no environment; pass env= to load() to train it")
@@ -307,7 +260,10 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
         if total_timesteps is not None:
             total_timesteps = check_horizon("total_timesteps", total_timesteps)
         log_interval = check_horizon("log_interval", log_interval)
-        if reset_num_timesteps:  # the setup's rollout of the initial controls still counts
+        st, self._resume_state = self._resume_state, None
+        if st is not None and st.finished:  # a finished run's checkpoint: nothing left to do
+            return self
+        if reset_num_timesteps and st is None:  # the setup's rollout still counts
             self.num_timesteps = self._setup_timesteps
             self.history = []
             self.lam, self._dlam = s.lambda_init, 1.0
@@ -321,17 +277,20 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
                 expected_improvement=float("nan"), actual_improvement=float("nan"),
                 ratio=float("nan"), accepted=True, n_clamped=0, **{"lambda": self.lam},
                 time_s=0.0, num_timesteps=int(self.num_timesteps)))
-        x_lin = self._lin_x if self._lin_x is not None else self.x_bar
-        first_tracking = self._lin_x is not None  # a Trajectory init's first iteration
-        lq = None  # the LQ approximation along x_lin (None: to be computed)
-        fresh = None  # (K, k) of a backward pass along the current (x_bar, u_bar)
-        k_warm = np.zeros((self.horizon, self.action_dim))
-        self.converged, self.stop_reason = False, "max_iter"
-        n_accepted, all_nonfinite = 0, False
-        prev = None  # (x_bar, u_bar, cost, lq, fresh, k_warm) before the last accepted step
-        start = time.perf_counter()
-        iteration = 0
-        for iteration in range(1, s.max_iter + 1):
+        if st is None:
+            st = LoopState.start(self, total_timesteps)
+        elif total_timesteps is None:
+            total_timesteps = st.total_timesteps
+        # the loop state as locals (LoopState documents each): a checkpoint writes them
+        x_lin, first_tracking, lq, fresh = st.x_lin, st.first_tracking, st.lq, st.fresh
+        k_warm, n_accepted, all_nonfinite, prev = st.k_warm, st.n_accepted, st.all_nonfinite, st.prev
+        # a run resumed after its budget stop has nothing left (an uninterrupted one stopped)
+        spent = bool(st.iteration) and total_timesteps is not None \
+            and self.num_timesteps >= total_timesteps
+        self.converged, self.stop_reason = False, "total_timesteps" if spent else "max_iter"
+        start = time.perf_counter() - st.elapsed_s
+        iteration = st.iteration
+        for iteration in range(st.iteration + 1, (st.iteration if spent else s.max_iter) + 1):
             t_iter = time.perf_counter()
             J = self.cost
             if lq is None:
@@ -416,6 +375,10 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
                         "diverges near the initial trajectory")
                 self.converged, self.stop_reason = True, "lambda_max"
                 break
+            if self.checkpoint is not None:
+                self.save_checkpoint(self.checkpoint, LoopState(
+                    iteration, x_lin, k_warm, lq, fresh, prev, first_tracking, n_accepted,
+                    all_nonfinite, total_timesteps, time.perf_counter() - start))
             if not keep_going:
                 self.stop_reason = "callback"
                 break
@@ -432,6 +395,11 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
         if self._logging:
             self.logger.record("train/converged", int(self.converged))
             self.logger.dump(step=self.num_timesteps)
+            self._log_rows += 1
+        if self.checkpoint is not None and self.stop_reason not in INTERRUPTIONS:
+            self.save_checkpoint(self.checkpoint, LoopState(
+                iteration, x_lin, k_warm, lq, fresh, prev, first_tracking, n_accepted,
+                all_nonfinite, total_timesteps, self.train_time_s, finished=True))
         callback.on_training_end()
         return self
 
@@ -498,6 +466,7 @@ class ILQR(TimeVaryingPolicyMixin, BaseAlgorithm):
             lg.record("time/total_timesteps", int(self.num_timesteps))
             if iteration % log_interval == 0:
                 lg.dump(step=self.num_timesteps)
+                self._log_rows += 1
         callback.update_locals({"iteration": iteration, "entry": entry})
         return bool(callback.on_step())
 

@@ -1,5 +1,7 @@
 """The time-varying feedback policy of an optimised trajectory: SB3's ``predict`` through the
-env's observation/action maps, closed-loop rollouts, and the pickle-free file layout.
+env's observation/action maps, closed-loop rollouts, the pickle-free file layout, and the other
+way round, the initial controls of an optimisation (zeros, a constant, given controls, a
+:class:`gpslab.trajectory.Trajectory`, or another policy rolled out).
 
 Used by :class:`gpslab.algos.ILQR` (and receding-horizon planners): the result of an
 optimisation is ``model.policy``, a zero-covariance :class:`gpslab.lq.LinearGaussianController`
@@ -15,11 +17,16 @@ import numpy as np
 from gpslab.lq import LinearGaussianController
 from gpslab.sampling import sample
 from gpslab.serialization import PolicyFileError
+from gpslab.trajectory import Trajectory
 from gpslab.validation import as_array
 
-__all__ = ["StateFeedbackPredict", "TimeVaryingPolicyMixin"]
+__all__ = ["ILQRDivergenceError", "StateFeedbackPredict", "TimeVaryingPolicyMixin"]
 
 _ARRAYS = ("x_bar", "u_bar", "K", "k", "x_init", "u_init", "x0", "action_low", "action_high")
+
+
+class ILQRDivergenceError(RuntimeError):
+    """The simulator or the cost produced non-finite values that iLQR could not get around."""
 
 
 def _time_indices(state, episode_start, B: int) -> np.ndarray:
@@ -138,6 +145,68 @@ class TimeVaryingPolicyMixin(StateFeedbackPredict):
         a = self._to_action_dtype(self.controls_to_actions(u))
         return (a[0] if single else a), t + 1
 
+    # -- the initial controls ---------------------------------------------------------------
+    def _initial_controls(self, init: Any) -> tuple[np.ndarray, np.ndarray | None]:
+        """The controls (T, m) ``init`` stands for (see :class:`gpslab.algos.ILQR`), not yet
+        clipped, and the states (T+1, n) a Trajectory init's first iteration tracks (else
+        None); needs ``x0``, ``horizon`` and ``settings.init_value``."""
+        sim, T, n, m = self.sim, self.horizon, self.state_dim, self.action_dim
+        if isinstance(init, str):
+            v = as_array("init_value", self.settings.init_value)
+            if init == "zeros":
+                return np.zeros((T, m)), None
+            if v.size not in (1, m):
+                raise ValueError(f"init_value must be a scalar or have shape ({m},), got "
+                                 f"shape {v.shape}")
+            return np.broadcast_to(v.reshape(-1), (T, m)).copy(), None
+        if isinstance(init, Trajectory):
+            u = self._check_init_array(init.u, "init (Trajectory.u)")
+            xs = as_array("init (Trajectory.x)", init.x, shape=(T + 1, n))
+            gap = np.abs(np.asarray(sim.state_difference(xs[0], self.x0), dtype=float))
+            if np.max(gap) > 1e-6:
+                raise ValueError(f"init (Trajectory) starts at {xs[0].tolist()} but x0 is "
+                                 f"{self.x0.tolist()}; pass x0=init.x[0] (or init=init.u to "
+                                 "reuse only its controls)")
+            return u, np.ascontiguousarray(xs)
+        if hasattr(init, "predict") and callable(init.predict):
+            return self._policy_controls(init), None
+        return self._check_init_array(init, "init"), None
+
+    def _check_init_array(self, value: Any, name: str) -> np.ndarray:
+        T, m = self.horizon, self.action_dim
+        u = as_array(name, value)
+        if u.ndim == 1 and m == 1 and u.shape[0] == T:
+            u = u[:, None]
+        if u.shape != (T, m):
+            raise ValueError(f"{name} must have shape (T, m) = ({T}, {m}), got {u.shape}")
+        return u
+
+    def _policy_controls(self, policy: Any) -> np.ndarray:
+        """Controls (T, m) of ``policy`` rolled out through the simulator from x0."""
+        sim, m = self.sim, self.action_dim
+        observe = getattr(sim, "observation", None)
+        memo = {"state": None, "start": np.array([True])}
+
+        def act(x: np.ndarray, t: int) -> np.ndarray:
+            obs = observe(x[0]) if callable(observe) else x[0]
+            try:
+                out = policy.predict(obs, state=memo["state"], episode_start=memo["start"],
+                                     deterministic=True)
+            except TypeError:  # a predict(obs) without SB3's keyword arguments
+                out = policy.predict(obs)
+            action, memo["state"] = out if isinstance(out, tuple) else (out, None)
+            memo["start"] = np.array([False])
+            a = as_array(f"init policy action at t={t}", action).reshape(1, m)
+            return self.actions_to_controls(a)
+
+        run = sample(sim, act, self.x0, horizon=self.horizon, cost=False)
+        if not run.finite[0, 0]:
+            bad = np.flatnonzero(~np.all(np.isfinite(run.x[0, 0]), axis=1))[0]
+            raise ILQRDivergenceError(f"the initial policy rollout is not finite from step "
+                                      f"{bad}; choose another init or x0")
+        return run.u[0, 0]
+
+    # -- closed loop ----------------------------------------------------------------------------
     def rollout(self, x0: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Closed-loop rollout of the policy (on states) from ``x0`` (default x0) through the
         simulator. Returns x (T+1, n), u (T, m); its transitions are counted."""

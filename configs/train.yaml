@@ -26,7 +26,7 @@ output:
   video: false       # mp4 of the closed-loop rollout (needs render_mode rgb_array support)
   video_steps: null  # default: the whole episode
 analysis: null       # experiment-specific post-processing (e.g. energy_passive)
-resume: null         # a run folder (MDGPS): continue it from its last completed iteration
+resume: null         # a run folder (iLQR, MDGPS, PPO): continue it from its last completed iteration
 mode: train          # train | eval: evaluate without training (eval.policy, or the configured algo)
 eval:
   policy: null       # a saved policy file to evaluate; null: the algorithm as configured

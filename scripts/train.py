@@ -16,6 +16,12 @@ Each run writes to its Hydra run folder (``outputs/<experiment>/<time>/``): the 
 for pendulum tasks and, with ``output.video=true``, an mp4 of the closed-loop rollout.
 A multirun also writes ``summary.csv`` (one row per job) in the sweep folder.
 
+iLQR and MDGPS runs write ``checkpoint.safetensors`` after every iteration, PPO runs
+``checkpoint.zip`` every ``algo.checkpoint_freq`` env steps (atomically: temp file, fsync,
+rename); ``gps-train resume=<run dir>`` continues a killed run in its folder with its saved
+configuration, from the last completed iteration (from the start when it was killed before
+its first checkpoint).
+
 The script is thin: compose config -> make env -> build initialisation -> construct the
 algorithm -> ``learn`` -> save and plot. Every value is checked before any work starts.
 """
@@ -58,6 +64,10 @@ SETTINGS = {
 
 #: the resolved configuration of a run, in its folder (``resume=`` reads it back)
 RUN_CONFIG = "run_config.yaml"
+
+#: the training checkpoint of a run of each resumable algorithm, in its folder
+CHECKPOINTS = {"ilqr": "checkpoint.safetensors", "mdgps": "checkpoint.safetensors",
+               "ppo": "checkpoint.zip"}
 
 #: ``init.kind`` values that run a kinodynamic planner
 PLANNER_KINDS = ("rrt", "sst")
@@ -367,20 +377,31 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             raise ConfigError(f"eval.policy: {exc}") from None
         return evaluate_episodes(cfg, env, algo, run_dir)
     curve = None
+    plan_file = run_dir / "plan.safetensors"  # a planner's plan, saved before training
     resume = cfg.get("resume")
-    if resume is not None and name not in ("mdgps", "ppo"):
-        raise ConfigError(f"resume is supported for algo=mdgps and algo=ppo, got "
-                          f"algo.name={name!r}")
+    if resume is not None and name not in CHECKPOINTS:
+        raise ConfigError(f"resume is supported for algo={', algo='.join(sorted(CHECKPOINTS))}, "
+                          f"got algo.name={name!r}")
+    if resume is not None and not (run_dir / CHECKPOINTS[name]).is_file():
+        log.info("resume=%s: no %s there (the run was killed before its first one): starting it "
+                 "from the beginning", run_dir, CHECKPOINTS[name])
+        resume = None
     if name == "ppo":
         init_kwargs = {"reset_options": build_reset_options(cfg, env),
-                       "checkpoint": run_dir / "checkpoint.zip"}
+                       "checkpoint": run_dir / CHECKPOINTS[name]}
     elif name == "mdgps":
-        init_kwargs = {"checkpoint": run_dir / "checkpoint.safetensors"}
+        init_kwargs = {"checkpoint": run_dir / CHECKPOINTS[name]}
         if resume is None:
             init_kwargs["conditions"] = build_conditions(cfg, env)
         curve = _mdgps_curve(cfg, run_dir)
     else:
-        init_kwargs, plan_horizon = build_init(cfg, env)
+        if resume is not None and cfg.init.get("kind") in PLANNER_KINDS:
+            # the plan the run started from (deterministic, but it need not be made twice)
+            init_kwargs, plan_horizon = _saved_plan(plan_file)
+        else:
+            init_kwargs, plan_horizon = build_init(cfg, env)
+        if name == "ilqr":
+            init_kwargs["checkpoint"] = run_dir / CHECKPOINTS[name]
         if "init_value" in init_kwargs:
             settings = build_settings(algo_cls, {**settings.to_dict(),
                                                  "init_value": init_kwargs.pop("init_value")})
@@ -389,21 +410,22 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
             settings = settings.replace(horizon=plan_horizon)
             env = make_env(cfg, horizon=plan_horizon)
     run_dir.mkdir(parents=True, exist_ok=True)
+    plan = init_kwargs.get("init")
+    is_plan = hasattr(plan, "info") and hasattr(plan, "save")  # a planner's Trajectory
     if resume is not None:
         from gpslab.serialization import PolicyFileError
 
         try:
-            where = run_dir / "checkpoint.zip" if name == "ppo" else run_dir
-            algo = algo_cls.resume(where, env=env, verbose=int(cfg.verbose),
-                                   log_dir=str(run_dir))
+            algo = algo_cls.resume(run_dir / CHECKPOINTS[name], env=env,
+                                   verbose=int(cfg.verbose), log_dir=str(run_dir))
         except (PolicyFileError, ValueError) as exc:
             raise ConfigError(f"resume={resume!s}: {exc}") from None
-        log.info("resuming %s at %s", run_dir,
-                 f"{algo.num_timesteps} of {algo.settings.total_timesteps} env steps"
-                 if name == "ppo" else
-                 f"iteration {algo.iteration_count} of {algo.settings.iterations}")
+        log.info("resuming %s at %s", run_dir, _progress(name, algo))
     else:
-        (run_dir / RUN_CONFIG).write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        if cfg.get("resume") is None:  # a resumed run that starts again keeps its file
+            (run_dir / RUN_CONFIG).write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        if is_plan:  # before training: a resumed run starts from it again
+            plan.save(plan_file)
         try:
             algo = algo_cls(env, settings=settings, seed=seed, verbose=int(cfg.verbose),
                             log_dir=str(run_dir), **init_kwargs)
@@ -444,13 +466,12 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     summary["closed_loop_cost"] = -ret
     summary.update({f"closed_loop_{k}": v for k, v in task_metrics(env, xs_cl, us_cl).items()})
 
-    plan = init_kwargs.get("init")
-    if hasattr(plan, "info") and hasattr(plan, "save"):  # a planner's Trajectory
+    if is_plan:
         summary["plan_cost"] = float(env.unwrapped.cost.total(plan.x, plan.u))
         summary["planning_time_s"] = plan.info.get("planning_time_s")
         summary["plan_transitions"] = plan.info.get("transitions")
         summary["total_transitions"] = summary["env_steps"] + int(plan.info.get("transitions") or 0)
-        summary["plan_path"] = str(plan.save(run_dir / "plan.safetensors"))
+        summary["plan_path"] = str(plan_file)
     if cfg.output.save_policy:
         summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))
     from gpslab.simulator import as_simulator
@@ -483,6 +504,28 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     return summary
 
 
+def _saved_plan(path: Path) -> tuple[dict[str, Any], int]:
+    """The ``init`` kwargs of a resumed planner-initialised run: the plan it saved before
+    training (``plan.safetensors``), and its horizon."""
+    from gpslab.serialization import PolicyFileError
+    from gpslab.trajectory import Trajectory
+
+    try:
+        traj = Trajectory.load(path)
+    except PolicyFileError as exc:
+        raise ConfigError(f"resume: the run's plan does not load: {exc}") from None
+    return {"init": traj}, traj.horizon
+
+
+def _progress(name: str, algo) -> str:
+    """How far a resumed run had come, for the log."""
+    if name == "ppo":
+        return f"{algo.num_timesteps} of {algo.settings.total_timesteps} env steps"
+    if name == "mdgps":
+        return f"iteration {algo.iteration_count} of {algo.settings.iterations}"
+    return f"iteration {algo.n_iter} of at most {algo.settings.max_iter}"
+
+
 def resume_config(cfg: DictConfig) -> tuple[DictConfig, Path]:
     """``resume=<run dir>``: that run's own resolved configuration (``run_config.yaml``) and its
     folder, where the resumed run keeps writing; ``progress_bar`` and ``verbose`` come from the
@@ -506,10 +549,10 @@ def main(cfg: DictConfig) -> float:
     from gpslab.scripts.threads import apply_thread_limits
 
     try:
-        apply_thread_limits(cfg, error=ConfigError)  # before any work: sweep jobs share the cores
         run_dir = HydraConfig.get().runtime.output_dir
-        if cfg.get("resume") is not None:
+        if cfg.get("resume") is not None:  # the run's own config, its thread count among them
             cfg, run_dir = resume_config(cfg)
+        apply_thread_limits(cfg, error=ConfigError)  # before any work: sweep jobs share the cores
         summary = run(cfg, run_dir)
     except ConfigError as exc:  # one line naming the key and value, no traceback
         print(f"gps-train: config error: {exc}", file=sys.stderr)

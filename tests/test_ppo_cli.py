@@ -10,6 +10,7 @@ import sys
 import zipfile
 
 import pytest
+from killing import kill, progress_rows, wait_for  # tests/ is on sys.path
 
 PPO_TINY = ["algo=ppo", "algo.total_timesteps=2048", "algo.n_envs=2", "algo.n_steps=512",
             "algo.batch_size=256", "algo.eval_freq=1024", "algo.checkpoint_freq=1024"]
@@ -139,25 +140,12 @@ def test_comparison_command_writes_tables_and_figures(tmp_path):
     assert table.read_text().count("<!-- compare:begin -->") == 1
 
 
-def _wait_for(cond, proc, timeout=300):
-    import time
-
-    t0 = time.time()
-    while not cond():
-        assert proc.poll() is None, "the run ended before it could be killed"
-        assert time.time() - t0 < timeout, "timed out waiting for the run"
-        time.sleep(0.2)
-
-
 def _progress_steps(run):
-    with (run / "progress.csv").open() as fh:
-        return [int(float(r["time/total_timesteps"])) for r in csv.DictReader(fh)]
+    return [int(float(r["time/total_timesteps"])) for r in progress_rows(run)]
 
 
 @pytest.mark.slow
 def test_killed_ppo_run_resumes_without_losing_work(tmp_path):
-    import signal
-
     from gpslab.algos import PPO
 
     run = tmp_path / "run"
@@ -169,10 +157,9 @@ def test_killed_ppo_run_resumes_without_losing_work(tmp_path):
     cmd = [sys.executable, "-m", "gpslab.scripts.train", *args, f"hydra.run.dir={run}"]
     for kill_after_steps in (2048, 6144):
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        _wait_for(lambda n=kill_after_steps: ck.is_file() and _progress_steps(run)[-1:] >= [n]
-                  and PPO.load(ck).num_timesteps >= n - 2048, proc)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait()
+        wait_for(lambda n=kill_after_steps: ck.is_file() and _progress_steps(run)[-1:] >= [n]
+                 and PPO.load(ck).num_timesteps >= n - 2048, proc)
+        kill(proc)
         saved = PPO.load(ck)  # the checkpoint is whole (written atomically)
         assert 0 < saved.num_timesteps < 8192
         cmd = [sys.executable, "-m", "gpslab.scripts.train", f"resume={run}", "verbose=0"]
