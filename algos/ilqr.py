@@ -51,7 +51,7 @@ from gpslab.algos.ilqr_policy import ILQRDivergenceError, TimeVaryingPolicyMixin
 from gpslab.algos.ilqr_settings import ILQRSettings
 from gpslab.backward import backward_pass
 from gpslab.lq import LinearGaussianController, quadratize
-from gpslab.sampling import NativeRollouts, open_loop, sample
+from gpslab.sampling import NativeRollouts, open_loop, sample, simulation_context
 from gpslab.validation import as_array, check_horizon
 
 __all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings"]
@@ -216,6 +216,10 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
         return quadratize(self.sim, x, u, derivatives=s.derivatives, fd_eps=s.fd_eps,
                           second_order=s.second_order)
 
+    def _where(self) -> str:
+        """The start (ILQR's one condition), for error messages."""
+        return "x0=" + np.array2string(self.x0, precision=4, threshold=8, separator=", ")
+
     def _backward(self, lq, lam: float, k_warm: np.ndarray):
         return backward_pass(lq, lam, self.action_low, self.action_high,
                              mode=self.settings.control_limits, k_warm=k_warm)
@@ -294,7 +298,9 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
             t_iter = time.perf_counter()
             J = self.cost
             if lq is None:
-                lq = self._approximate(x_lin, self.u_bar)
+                with simulation_context(lambda i=iteration: f"iteration {i}, derivatives along the "
+                                        f"trajectory from {self._where()}", wrap_any=True):
+                    lq = self._approximate(x_lin, self.u_bar)
             t_back = time.perf_counter()
             K, k, dV, fail_t, n_clamped, _ = self._backward(lq, self.lam, k_warm)
             t_fwd = time.perf_counter()
@@ -340,8 +346,10 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
                     self.stop_reason = "tol_grad" if grad_norm < s.tol_grad else "tol"
                     self._finish_entry(entry, t_iter, callback, log_interval, iteration)
                     break
-                X, U, a, costs, new_cost = self._line_search(K, k, expected, J, x_lin,
-                                                             first_tracking, entry)
+                with simulation_context(lambda i=iteration: f"iteration {i}, line search from "
+                                        f"{self._where()}"):
+                    X, U, a, costs, new_cost = self._line_search(
+                        K, k, expected, J, x_lin, first_tracking, entry)
                 entry["time_line_search_s"] = time.perf_counter() - t_fwd
                 all_nonfinite = not np.any(np.isfinite(costs))
             accepted = entry["accepted"]

@@ -16,6 +16,7 @@ through each controller's Cholesky factor; the same seed gives the same samples 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import warnings
 from collections.abc import Callable, Sequence
@@ -26,7 +27,7 @@ import numpy as np
 from gpslab.lq import LinearGaussianController
 
 __all__ = ["DIVERGED", "NativeRollouts", "Samples", "SimulationError", "open_loop", "sample",
-           "usable_rows"]
+           "simulation_context", "usable_rows"]
 
 #: a state coordinate beyond this magnitude (or not finite) means the integration has failed
 #: (MuJoCo's ``mjMAXVAL``, its own limit on positions, velocities and accelerations): the row
@@ -36,11 +37,31 @@ DIVERGED = 1e10
 
 class SimulationError(RuntimeError):
     """The simulator raised inside :func:`sample`; ``time_step`` is the step it was asked for
-    (the original exception is chained as ``__cause__``)."""
+    (-1: not one step, e.g. a batch of finite differences); the original exception is chained
+    as ``__cause__``."""
 
     def __init__(self, message: str, time_step: int):
         super().__init__(message)
         self.time_step = int(time_step)
+
+
+@contextlib.contextmanager
+def simulation_context(context: str | Callable[[], str], *, wrap_any: bool = False):
+    """Inside the block, a :class:`SimulationError` is re-raised with ``context`` (e.g. "iteration
+    3, line search"; a callable is called only then) in front; with ``wrap_any``, any other
+    exception too (a simulator called directly, as finite differences call it), as a
+    SimulationError with ``time_step`` -1."""
+    try:
+        yield
+    except SimulationError as exc:
+        where = context() if callable(context) else context
+        raise SimulationError(f"{where}: {exc}", exc.time_step) from exc
+    except Exception as exc:
+        if not wrap_any:
+            raise
+        where = context() if callable(context) else context
+        raise SimulationError(f"{where}: the simulator raised ({type(exc).__name__}: {exc})",
+                              -1) from exc
 
 #: a policy callable: (x (R, n), t int) -> u (R, m), for the R rows at time step t
 PolicyFn = Callable[[np.ndarray, int], np.ndarray]

@@ -224,7 +224,8 @@ def ilqr_pendulum():
 
 
 def _per_iteration(k):
-    """The first line-search call of iteration k (1-based)."""
+    """The first line-search call of iteration k (1-based; the run converges at iteration 3,
+    after its finite differences)."""
     return H + (k - 1) * (H + 1) + 1
 
 
@@ -253,3 +254,36 @@ def test_ilqr_leaves_out_a_nan_candidate_and_takes_another():
     first = model.history[1]
     assert first["accepted"] and first["alpha"] < 1.0
     assert all(np.isfinite(a).all() for a in (model.K, model.k))
+
+
+def test_ilqr_simulator_raising_in_the_line_search_names_iteration_start_and_step(tmp_path):
+    """The simulator raises at time step 12 of iteration 2's line search: the error names the
+    iteration, the start and the time step; the checkpoint of iteration 1 is intact, and
+    resumed on the healthy simulator the run ends as one that never met the fault."""
+    from gpslab.algos import ILQR
+
+    ck = tmp_path / "ilqr.safetensors"
+    sim = FaultySimulator(ilqr_pendulum(), "raise", at_call=_per_iteration(2) + 12)
+    model = ILQR(sim, derivatives="fd", max_iter=30, checkpoint=ck)
+    with pytest.raises(SimulationError, match=r"iteration 2, line search from x0=\[.*\]: the "
+                                              r"simulator raised at time step 12 of 60 "
+                                              r"\(InjectedFault") as info:
+        model.learn()
+    assert info.value.time_step == 12
+    resumed = ILQR.resume(ck, ilqr_pendulum())
+    assert len(resumed.history) == 2  # iteration 0 (the start) and iteration 1
+    resumed.learn()
+    clean = ILQR(ilqr_pendulum(), derivatives="fd", max_iter=30).learn()
+    np.testing.assert_allclose(resumed.cost, clean.cost, rtol=1e-12)
+    np.testing.assert_allclose(resumed.K, clean.K, rtol=1e-9, atol=1e-12)
+
+
+def test_ilqr_simulator_raising_in_the_derivatives_names_the_iteration():
+    from gpslab.algos import ILQR
+
+    # iteration 3's finite differences (the run converges there, before any line search)
+    sim = FaultySimulator(ilqr_pendulum(), "raise", at_call=_per_iteration(3) - 1)
+    with pytest.raises(SimulationError, match=r"iteration 3, derivatives along the trajectory "
+                                              r"from x0=.*InjectedFault") as info:
+        ILQR(sim, derivatives="fd", max_iter=30).learn()
+    assert info.value.time_step == -1 and isinstance(info.value.__cause__, InjectedFault)

@@ -33,7 +33,7 @@ from gpslab.algos.mdgps.init import initial_controllers
 from gpslab.algos.mdgps.settings import MDGPSSettings
 from gpslab.algos.mdgps.traj_opt import CStepError, TrajInfo, c_step, expected_cost, in_frame, kl_per_step
 from gpslab.lq import LinearGaussianController, LQApproximation
-from gpslab.sampling import Samples, SimulationError, sample, usable_rows
+from gpslab.sampling import Samples, sample, simulation_context, usable_rows
 from gpslab.validation import as_array
 
 __all__ = ["MDGPS"]
@@ -188,7 +188,8 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         (the last checkpoint stays as it was)."""
         s, T, it = self.settings, self.horizon, self.iteration_count
         S = s.samples_per_condition
-        try:
+        with simulation_context(f"iteration {it}, sampling conditions 0-{len(self.x0s) - 1} "
+                                "(one batch)"):
             if s.on_policy and it > 0:
                 pol = self.policy
 
@@ -199,9 +200,6 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
             else:
                 run = sample(self.sim, self.controllers, self.x0s, n_samples=S, noise=True,
                              seed=rng, step_costs=True)
-        except SimulationError as exc:
-            raise SimulationError(f"iteration {it}, sampling conditions 0-{len(self.x0s) - 1} "
-                                  f"(one batch): {exc}", exc.time_step) from exc
         return run, usable_rows(run, min_per_condition=min(2, S), context=f"iteration {it}")
 
     def _traj_info(self, Xc: np.ndarray, Uc: np.ndarray, dynamics) -> TrajInfo:
