@@ -67,7 +67,9 @@ class PPOSettings(Settings):
     eval_freq : int >= 0
         Env steps between two evaluations of the learning curve (0: only after training).
     checkpoint_freq : int >= 0
-        Env steps between two checkpoints of the run (0: none).
+        Env steps between two checkpoints of the run, taken after the update that completes
+        them (1, the default: after every update, about 10 ms per save for these networks;
+        0: none).
     """
 
     horizon: Any = None
@@ -90,7 +92,7 @@ class PPOSettings(Settings):
     activation: Any = "tanh"
     normalize_reward: Any = True
     eval_freq: Any = 50_000
-    checkpoint_freq: Any = 100_000
+    checkpoint_freq: Any = 1
 
     def __post_init__(self) -> None:
         super().__post_init__()
