@@ -1,4 +1,4 @@
-"""A small MDGPS pendulum run through gps-train, killed with SIGKILL at two different moments and
+"""A small MDGPS pendulum run through gps-train, killed with SIGKILL at three different moments and
 resumed after each, ends with the uninterrupted run's result: summary figures, policy tensors,
 the best policy, progress.csv and the learning curve (MDGPS is deterministic given the seed and
 the thread count)."""
@@ -55,15 +55,22 @@ def test_killed_mdgps_run_resumes_to_the_uninterrupted_result(tmp_path):
     done = MDGPS.load(ck).iteration_count  # whole after the kill (written atomically)
     assert 1 <= done < ITERATIONS and not (run / "summary.json").exists()
     assert len(progress_rows(run)) >= done
-    # 2: resumed, then killed after a random (seeded) delay: during its start-up, an iteration
-    # or a checkpoint write, wherever it falls
     resume = [f"resume={run}", "verbose=0"]
+    rng = random.Random(20261215)
+    # 2: resumed, killed at a random moment inside the iteration after the next checkpoint
     proc = start(*resume, f"hydra.run.dir={tmp_path / 'resumed0'}")
-    time.sleep(random.Random(20261215).uniform(0.5, 5.0))
+    wait_for(lambda: _iterations_done(ck) >= done + 1, proc, poll=0.05)
+    time.sleep(rng.uniform(0.0, 0.5))
+    kill(proc)
+    assert done < MDGPS.load(ck).iteration_count < ITERATIONS
+    done = MDGPS.load(ck).iteration_count
+    # 3: resumed, killed after a random delay: start-up, an iteration or a checkpoint write
+    proc = start(*resume, f"hydra.run.dir={tmp_path / 'resumed1'}")
+    time.sleep(rng.uniform(0.5, 2.5))
     assert proc.poll() is None, "the resumed run ended before it could be killed"
     kill(proc)
     assert done <= MDGPS.load(ck).iteration_count < ITERATIONS
-    res = gps_train(*resume, f"hydra.run.dir={tmp_path / 'resumed1'}")
+    res = gps_train(*resume, f"hydra.run.dir={tmp_path / 'resumed2'}")
     assert res.returncode == 0, res.stderr[-3000:]
     assert "resuming" in res.stderr + res.stdout
 
