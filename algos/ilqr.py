@@ -415,7 +415,8 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
         """Batched forward passes over the alphas; fills ``entry``.
 
         Returns the candidates' X, U, the accepted one's index among them, the costs of all
-        alphas (inf where not evaluated or not finite) and the accepted cost. Accepts the
+        alphas (inf where not evaluated or not finite) and the accepted cost; the candidates
+        evaluated whose rollout diverged are counted in ``entry["diverged_candidates"]``. Accepts the
         largest alpha whose actual improvement is positive and more than ``armijo`` times the
         expected one (any improvement in a Trajectory init's first iteration, whose model is
         about the given, possibly infeasible, trajectory). Through ``step_state`` every alpha
@@ -440,6 +441,8 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
             for i, cost_i in enumerate(costs):
                 j = lo + i
                 all_costs[j] = cost_i
+                if not math.isfinite(cost_i):  # a rollout that diverged (counted in the log)
+                    entry["diverged_candidates"] = entry.get("diverged_candidates", 0) + 1
                 exp, actual = expected[j], J - cost_i
                 ratio = actual / exp if exp > 0 else math.nan
                 if first is None:
@@ -469,6 +472,7 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
                         "actual_improvement", "ratio"):
                 lg.record(f"train/{key}", float(entry.get(key, np.nan)))
             lg.record("train/accepted", int(entry.get("accepted", False)))
+            lg.record("train/diverged_candidates", int(entry.get("diverged_candidates", 0)))
             lg.record("time/iterations", iteration)
             lg.record("time/iteration_ms", 1e3 * entry["time_s"])
             lg.record("time/total_timesteps", int(self.num_timesteps))

@@ -241,6 +241,9 @@ def test_ilqr_rejects_a_line_search_that_blows_up_and_recovers():
     assert sim.injected and sim.injected[0][0] == _per_iteration(2) + 9
     second = model.history[2]
     assert not second["accepted"] and model.history[3]["lambda"] > second["lambda"]
+    # every candidate of that line search diverged, and the log counts them
+    assert second["diverged_candidates"] == len(model.alphas)
+    assert "diverged_candidates" not in model.history[1]
     assert all(np.isfinite(a).all() for a in (model.K, model.k, model.x_bar, model.u_bar))
     np.testing.assert_allclose(model.cost, clean.cost, rtol=1e-3)
 
@@ -252,7 +255,7 @@ def test_ilqr_leaves_out_a_nan_candidate_and_takes_another():
     sim = FaultySimulator(ilqr_pendulum(), "nan", at_call=_per_iteration(1) + 5, rows=[0])
     model = ILQR(sim, derivatives="fd", max_iter=5).learn()
     first = model.history[1]
-    assert first["accepted"] and first["alpha"] < 1.0
+    assert first["accepted"] and first["alpha"] < 1.0 and first["diverged_candidates"] == 1
     assert all(np.isfinite(a).all() for a in (model.K, model.k))
 
 
