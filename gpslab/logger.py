@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import glob
 import os
 import sys
 from collections.abc import Sequence
@@ -56,15 +55,13 @@ class AtomicCSVOutputFormat(KVWriter):
     atomically at each dump (:func:`gpslab.serialization.atomic_write`): SB3's own writer
     rewrites the file in place when a new key appears, and truncates it when it opens, so a
     kill at the wrong moment loses rows. ``keep_rows``: start from the first rows of an
-    existing file (a resumed run); None: start empty. Temporary files a killed write left
-    beside the file are removed."""
+    existing file (a resumed run); None: start empty (a temporary file a killed write left
+    beside the file is removed at the first write)."""
 
     separator, quotechar = ",", '"'
 
     def __init__(self, filename: str, keep_rows: int | None = None):
         self.filename = filename
-        for stale in glob.glob(glob.escape(filename) + ".*.tmp"):  # left by a killed write
-            os.unlink(stale)
         self.keys: list[str] = []
         self.rows: list[dict[str, str]] = []
         if keep_rows is not None and os.path.exists(filename):

@@ -9,6 +9,7 @@ moved into place atomically, so a failed save never destroys an earlier good fil
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import os
 import tempfile
@@ -66,9 +67,14 @@ def save_arrays(path: str | os.PathLike, arrays: dict[str, np.ndarray], *, kind:
 def atomic_write(path: str | os.PathLike, suffix: str = ".tmp"):
     """Yield a temporary path in ``path``'s folder to write; on success it is fsynced and
     renamed over ``path`` (atomic on POSIX), on any error (or interrupt) removed, so a failed or
-    killed write never leaves a half-written file where a good one was."""
+    killed write never leaves a half-written file where a good one was. Temporary files of
+    ``path`` left by a killed process (SIGKILL runs no cleanup) are removed first: one writer
+    per file, as gpslab's runs are."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    # a SIGKILL during an earlier write of this file leaves its temporary file: remove it
+    for stale in path.parent.glob(glob.escape(path.name) + ".*" + glob.escape(suffix)):
+        stale.unlink(missing_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=suffix, dir=path.parent)
     os.close(fd)
     try:
