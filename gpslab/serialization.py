@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "PolicyFileError", "atomic_write", "load_arrays", "policy_path",
-           "save_arrays"]
+           "save_arrays", "write_text"]
 
 FORMAT_NAME = "gpslab"
 FORMAT_VERSION = 1
@@ -86,6 +86,14 @@ def atomic_write(path: str | os.PathLike, suffix: str = ".tmp"):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def write_text(path: str | os.PathLike, text: str) -> Path:
+    """``text`` into ``path`` through :func:`atomic_write` (a summary, a config); returns it."""
+    path = Path(path)
+    with atomic_write(path) as tmp:
+        tmp.write_text(text)
+    return path
 
 
 def load_arrays(path: str | os.PathLike, *, kind: str | None = None

@@ -52,6 +52,7 @@ from gpslab.scripts.build import (  # noqa: F401  (ALGORITHMS, SETTINGS, _resolv
     drop_foreign_keys,
     make_env,
 )
+from gpslab.serialization import write_text
 
 log = logging.getLogger("gps-train")
 
@@ -193,7 +194,7 @@ def evaluate_episodes(cfg: DictConfig, env, algo, run_dir: Path) -> dict[str, An
                    return_median=float(np.median(r)), return_std=float(r.std()),
                    final_cost=float(-r.mean()), wall_time_s=round(time.perf_counter() - t0, 4))
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
     log.info("eval: return mean %.6g, median %.6g over %d episodes; outputs in %s",
              summary["return_mean"], summary["return_median"], episodes, run_dir)
     return summary
@@ -276,7 +277,7 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         log.info("resuming %s at %s", run_dir, _progress(name, algo))
     else:
         if cfg.get("resume") is None:  # a resumed run that starts again keeps its file
-            (run_dir / RUN_CONFIG).write_text(OmegaConf.to_yaml(cfg, resolve=True))
+            write_text(run_dir / RUN_CONFIG, OmegaConf.to_yaml(cfg, resolve=True))
         if is_plan:  # before training: a resumed run starts from it again
             plan.save(plan_file)
         try:
@@ -351,7 +352,7 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         venv = make_env(cfg, render_mode="rgb_array", horizon=int(summary.get("horizon")))
         summary["video_path"] = str(record_video(venv, algo, run_dir / "rollout.mp4", seed=seed,
                                                  steps=cfg.output.get("video_steps")))
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_text(run_dir / "summary.json", json.dumps(summary, indent=2))
     log.info("final cost %.6g after %s iterations (%.2f s); outputs in %s",
              summary["final_cost"], summary.get("iterations"), wall, run_dir)
     return summary

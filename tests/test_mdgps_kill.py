@@ -74,6 +74,7 @@ def test_killed_mdgps_run_resumes_to_the_uninterrupted_result(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     assert "resuming" in res.stderr + res.stdout
 
+    assert not sorted(run.rglob("*.tmp"))  # temporary files of killed writes were cleared
     assert_same_summary(summary(run), summary(ref))
     assert summary(run)["iterations"] == ITERATIONS
     for name in ("policy.safetensors", "best_policy.safetensors"):
