@@ -433,7 +433,8 @@ class BaseAlgorithm:
         XML export folder, are dropped); otherwise the model loads without an env, with a
         warning. ``kwargs`` override saved hyperparameters. Raises
         :class:`gpslab.serialization.PolicyFileError` (a ``ValueError``) for a missing, corrupt
-        or foreign file, or one whose metadata does not fit ``cls``.
+        or foreign file, or one whose metadata does not fit ``cls`` or ``env`` (its state, control
+        or observation sizes); an ``env`` of another id than the saved one is warned about.
         """
         arrays, meta = load_arrays(path, kind=cls.__name__)
         where = repr(str(path))
@@ -462,6 +463,12 @@ class BaseAlgorithm:
                                   f"{cls.__name__}: {exc}") from exc
         if model.env_id is None and meta.get("env_id") and env is None:
             model.env_id, model.env_kwargs = str(meta["env_id"]), dict(env_kwargs)
+        saved_id = meta.get("env_id")
+        if env is not None and saved_id and model.env_id and model.env_id != saved_id:
+            # shapes are checked below (an error); a different env of the same shapes may be
+            # meant (a transfer), so it is said, not refused
+            warnings.warn(f"{where} was trained on {saved_id!r}, the env given is "
+                          f"{model.env_id!r}", UserWarning, stacklevel=2)
         try:
             model.num_timesteps = int(meta.get("num_timesteps", 0))
             model._set_arrays(arrays, meta)

@@ -142,6 +142,23 @@ def test_truncated_or_edited_files_are_refused(trained, tmp_path):
         MDGPS.load(tmp_path / "edited.safetensors")
 
 
+def test_a_policy_is_checked_against_the_env_it_is_loaded_with(trained, tmp_path):
+    """Another env: its sizes are checked (an error naming them), another id of the same sizes
+    is said (a warning: a transfer may be meant)."""
+    _, model, _, _ = trained
+    path = model.save(tmp_path / "policy")
+    with pytest.raises(PolicyFileError, match="observations have 4 entries, the saved policy "
+                                              "takes 3"):
+        MDGPS.load(path, env=gymnasium.make("InvertedPendulum-v5"))
+    with pytest.raises(PolicyFileError, match="12 controls, the saved policy 1"):
+        MDGPS.load(path, env=gymnasium.make("gpslab/SUPERball-MJCF-v0"))
+    with pytest.warns(UserWarning, match="trained on 'gpslab/Pendulum-track-state-v0', the env "
+                                         "given is 'Pendulum-v1'"):
+        other = MDGPS.load(path, env=gymnasium.make("Pendulum-v1"))
+    obs = np.array([[0.0, 1.0, 0.3]])
+    np.testing.assert_allclose(other.policy.act(obs), model.policy.act(obs))
+
+
 def test_trajopt_variant_improves_the_cost_without_a_network():
     model = MDGPS(make_env(), CONDS, seed=0, **{**SMALL, "variant": "trajopt", "iterations": 6})
     model.learn()

@@ -198,10 +198,17 @@ class MDGPSPersistence:
                                                         "policy.")
         except (TypeError, ValueError, KeyError) as exc:
             raise PolicyFileError(f"MDGPS file: the policy does not load: {exc}") from exc
+        env_obs_dim = getattr(self, "obs_dim", None) if self.sim is not None else None
         self.obs_dim = int(res.get("obs_dim", self.policy.obs_dim))
         m = int(res.get("action_dim", arrays["action_low"].shape[0]))
         if self.sim is not None and m != self.action_dim:
             raise ValueError(f"env has {self.action_dim} controls, the saved policy {m}")
+        if env_obs_dim is not None and env_obs_dim != self.obs_dim:
+            raise ValueError(f"env's observations have {env_obs_dim} entries, the saved policy "
+                             f"takes {self.obs_dim}")
+        if self.sim is not None and arrays["x0s"].shape[-1] != self.state_dim:
+            raise ValueError(f"env has {self.state_dim} state entries, the saved conditions "
+                             f"{arrays['x0s'].shape[-1]}")
         if self.sim is None:
             self.action_dim = m
             self.state_dim = int(res.get("state_dim", arrays["x0s"].shape[1]))
