@@ -125,6 +125,10 @@ def _box_qp(H, g, lower, upper, x0, x, free, grad, search, rhs, xc, idx, L, y, m
         free[i] = True
     value = _qp_value(H, g, x)
     old_value = 0.0
+    gscale = 0.0  # min_grad is relative to |g|: the QP scaled by c has the same minimiser
+    for i in range(m):
+        gscale += g[i] * g[i]
+    gscale = np.sqrt(gscale)
     for it in range(max_iter):
         if it > 0 and (old_value - value) < min_rel_improve * abs(old_value):
             break
@@ -146,7 +150,7 @@ def _box_qp(H, g, lower, upper, x0, x, free, grad, search, rhs, xc, idx, L, y, m
         for i in range(m):
             if free[i]:
                 gnorm += grad[i] * grad[i]
-        if np.sqrt(gnorm) < min_grad:
+        if np.sqrt(gnorm) <= min_grad * gscale:
             break
         # Newton step on the free set with the clamped dims held: g + H x_clamped
         for i in range(m):

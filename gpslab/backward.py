@@ -145,7 +145,9 @@ def box_qp_reference(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.
                      min_step: float = 1e-22, armijo: float = 0.1):
     """``min 1/2 x'Hx + g'x  s.t. lower <= x <= upper`` by projected Newton (Tassa et al. 2014,
     Alg. 1), in numpy. Returns ``(x, free)``: the minimiser and the dimensions not clamped at
-    a bound by a gradient pushing outwards."""
+    a bound by a gradient pushing outwards. ``min_grad`` is relative to ``|g|`` (Tassa's is
+    absolute, which returned the warm start for any QP whose gradient is below it: weights of
+    1e-7 made iLQR stop before its first step); ``min_rel_improve`` is relative already."""
     value = lambda x: float(x @ (g + 0.5 * H @ x))  # noqa: E731
     x = np.clip(np.where(np.isfinite(x0), x0, 0.0), lower, upper)
     v, v_old = value(x), 0.0
@@ -156,7 +158,7 @@ def box_qp_reference(H: np.ndarray, g: np.ndarray, lower: np.ndarray, upper: np.
         grad = g + H @ x
         clamped = ((x <= lower) & (grad > 0)) | ((x >= upper) & (grad < 0))
         free = ~clamped
-        if not free.any() or np.linalg.norm(grad[free]) < min_grad:
+        if not free.any() or np.linalg.norm(grad[free]) <= min_grad * np.linalg.norm(g):
             break
         # Newton step on the free dims with the clamped ones held
         search = np.zeros_like(x)

@@ -2,11 +2,14 @@
 1e-8..1e8, random dynamics, horizons and initial states, with and without control limits.
 
 iLQR never returns NaN/inf gains or trajectories, never ends worse than it started, and on an
-LQ problem without limits it stops at the optimum of the stacked least-squares problem (an
-independent reference: one linear solve over all controls at once): its cost within ``tol`` of
-the optimal cost, or its controls within ``tol_grad`` of the optimal controls (Tassa's
-gradient norm, in control units: a problem whose controls barely matter, R = 1e8 Q, stops
-there by design)."""
+LQ problem without limits, with the gradient stop off, it reaches the optimum of the stacked
+least-squares problem (an independent reference: one linear solve over all controls at once).
+This found the box QP's absolute gradient tolerance (1e-10, Tassa's): below it the QP returned
+its warm start, so that with weights of 1e-7 iLQR stopped before its first step, 40 % above
+the optimum; the tolerance is now relative to the QP's gradient. The gradient stop
+(``tol_grad``, Tassa's ``max |k| / (|u| + 1)``) stays in control units by design: with
+controls of 1e-3 the default stop comes while they are still 1e-4 from the optimum, which is
+why it is off here."""
 
 from __future__ import annotations
 
@@ -97,7 +100,7 @@ def stacked_optimum(sim, x0, T):
     Qb[-n:, -n:] = c.Qf
     H = Su.T @ Qb @ Su + np.kron(np.eye(T), c.R)
     h = Su.T @ Qb @ (Sx @ x0)
-    U = -np.linalg.solve(H, h)
+    U = -np.linalg.lstsq(H, h, rcond=None)[0]  # H may be near singular (m > n, tiny R)
     x = (Sx @ x0 + Su @ U).reshape(T + 1, n)
     return float(c.total(x[None], U.reshape(1, T, m))[0]), U.reshape(T, m)
 
@@ -128,15 +131,15 @@ def _finite(model):
 @given(**PROBLEMS)
 def test_ilqr_reaches_the_lq_optimum_at_every_scale(seed, n, m, log_q, log_r, T, log_x):
     sim, x0 = _problem(seed, n, m, log_q, log_r, T, log_x)
-    model = ILQR(sim, horizon=T, x0=x0, max_iter=50).learn()
+    model = ILQR(sim, horizon=T, x0=x0, max_iter=200, tol_grad=0.0, tol=1e-10).learn()
     _finite(model)
-    best, u_best = stacked_optimum(sim, x0, T)
-    assert model.cost <= model.cost_init * (1 + 1e-12)
-    s = model.settings
-    cost_gap = (model.cost - best) / max(abs(best), 1e-300)
-    u_gap = float(np.max(np.abs(model.u_bar - u_best) / (np.abs(u_best) + 1.0)))
-    assert model.converged and (cost_gap <= 10 * s.tol or u_gap <= 10 * s.tol_grad), \
-        (model.stop_reason, cost_gap, u_gap)
+    best, _ = stacked_optimum(sim, x0, T)
+    assert model.converged and model.cost <= model.cost_init * (1 + 1e-12)
+    # the optimum to 1e-6 of what the start leaves to gain, or to 100 tol * |J| (the stop rule
+    # compares an iteration's improvement with tol * |J|)
+    tol = model.settings.tol
+    assert model.cost - best <= 1e-6 * (model.cost_init - best) + 100 * tol * abs(best), \
+        (model.stop_reason, model.cost, best, model.cost_init)
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
