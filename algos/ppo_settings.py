@@ -68,7 +68,7 @@ class PPOSettings(Settings):
         Env steps between two evaluations of the learning curve (0: only after training).
     checkpoint_freq : int >= 0
         Env steps between two checkpoints of the run, taken after the update that completes
-        them (1, the default: after every update, about 10 ms per save for these networks;
+        them (1, the default: after every update; a save of these networks takes milliseconds;
         0: none).
     """
 
