@@ -58,6 +58,10 @@ def test_wrapper_injects_each_fault_only_where_asked():
     got = kicked.step_state(x, u)
     np.testing.assert_allclose(got[0], sim.step_state(x[:1] + [0.0, 3.0], u[:1])[0])
     np.testing.assert_array_equal(x[0], [0.1, 0.0])  # the caller's array is not changed
+    # rollout goes through step_state, so the fault applies there too (its call 1: state x_2)
+    roll = FaultySimulator(sim, "nan", at_call=1, rows=[0]).rollout(x[:2], np.zeros((2, 3, 1)))
+    assert np.isnan(roll[0, 2:]).all() and np.isfinite(roll[0, :2]).all()
+    assert np.isfinite(roll[1]).all()
     # the compiled path would bypass the fault; everything else is the simulator's
     assert nan.native_step() is None and sim.native_step() is not None
     assert nan.dt == sim.dt and nan.cost is sim.cost
