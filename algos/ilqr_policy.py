@@ -15,112 +15,19 @@ from typing import Any
 import numpy as np
 
 from gpslab.lq import LinearGaussianController
+from gpslab.policies import StateFeedbackPredict, time_indices
 from gpslab.sampling import sample
 from gpslab.serialization import PolicyFileError
 from gpslab.trajectory import Trajectory
 from gpslab.validation import as_array
 
-__all__ = ["ILQRDivergenceError", "StateFeedbackPredict", "TimeVaryingPolicyMixin"]
+__all__ = ["ILQRDivergenceError", "TimeVaryingPolicyMixin"]
 
 _ARRAYS = ("x_bar", "u_bar", "K", "k", "x_init", "u_init", "x0", "action_low", "action_high")
 
 
 class ILQRDivergenceError(RuntimeError):
     """The simulator or the cost produced non-finite values that iLQR could not get around."""
-
-
-def _time_indices(state, episode_start, B: int) -> np.ndarray:
-    """Time indices (B,) from SB3's ``state`` and ``episode_start`` (checked)."""
-    if state is None:
-        t = np.zeros(B, dtype=np.int64)
-    else:
-        raw = np.asarray(state).reshape(-1)
-        if raw.dtype.kind not in "iu" and not (raw.dtype.kind == "f"
-                                               and np.all(np.mod(raw, 1) == 0)):
-            raise ValueError(f"state must hold integer time indices, got {state!r}")
-        t = raw.astype(np.int64)
-        if t.shape[0] != B:
-            raise ValueError(f"state must hold one time index per observation ({B}), got "
-                             f"shape {np.shape(state)}")
-        if np.any(t < 0):
-            raise ValueError("state (time indices) must be >= 0")
-    if episode_start is not None:
-        es = np.asarray(episode_start, dtype=bool).reshape(-1)
-        if es.shape[0] == 1 and B > 1:
-            es = np.repeat(es, B)
-        if es.shape[0] != B:
-            raise ValueError(f"episode_start must hold one flag per observation ({B}), got "
-                             f"shape {np.shape(episode_start)}")
-        t[es] = 0
-    return t
-
-
-def _rows(name: str, value: np.ndarray) -> tuple[np.ndarray, bool]:
-    a = np.asarray(value, dtype=float)
-    single = a.ndim == 1
-    a2 = np.atleast_2d(a)
-    if a2.ndim != 2:
-        raise ValueError(f"{name} must have shape (d,) or (B, d), got {a.shape}")
-    if not np.all(np.isfinite(a2)):
-        raise ValueError(f"{name} contains non-finite entries (NaN or inf)")
-    return a2, single
-
-
-class StateFeedbackPredict:
-    """SB3's ``predict`` for policies that act on simulator states (ILQR's feedback law, MPC's
-    plans): observations go through the env's observation->state map, controls through its
-    control->action map. A subclass implements ``_act(x (B, n), state, episode_start,
-    single)`` and ``_check_ready()``."""
-
-    # -- acting ---------------------------------------------------------------------------------
-    def predict(self, observation: np.ndarray, state: np.ndarray | None = None,
-                episode_start: np.ndarray | None = None, deterministic: bool = True
-                ) -> tuple[np.ndarray, np.ndarray]:
-        """SB3's ``predict``: the state-feedback policy on the env's observations.
-
-        ``observation`` (obs_dim,) or (B, obs_dim) is mapped to simulator states by the env's
-        own map (:meth:`gpslab.algos.base.BaseAlgorithm.states_from_observations`), which
-        refuses observations that are not states (e.g. SUPERball's default ``obs="state"``:
-        make the env with ``obs="full_state"``, or call :meth:`predict_state` with
-        ``info["state"]``). ``state`` (B,) holds the time indices (None: 0) and comes back
-        incremented; ``episode_start`` (B,) resets the marked ones to 0. ``deterministic`` is
-        ignored (the policy is deterministic). Returns ``(action, state)``: actions in the env's
-        units (its ``control_to_action`` applied to the controls, which are inside the limits)
-        and dtype.
-        """
-        self._check_ready()
-        # the observation's own shape against the env's observation_space, before it is made 2-D
-        obs2, single = _rows("observation", self._check_observation(observation))
-        x = self.states_from_observations(obs2)
-        return self._act(x, state, episode_start, single)
-
-    def predict_state(self, x: np.ndarray, state: np.ndarray | None = None,
-                      episode_start: np.ndarray | None = None, deterministic: bool = True
-                      ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`predict` on simulator states x (n,) or (B, n) instead of observations (e.g.
-        ``info["state"]`` or ``env.unwrapped.get_state()``). Actions are in the env's units
-        when the model has an env, else in simulator control units."""
-        self._check_ready()
-        x2, single = _rows("x", x)
-        if x2.shape[1] != self.state_dim:
-            raise ValueError(f"x must have {self.state_dim} columns, got shape {x2.shape}")
-        return self._act(x2, state, episode_start, single)
-
-    def _to_action_dtype(self, a: np.ndarray) -> np.ndarray:
-        space = getattr(self.env, "action_space", None) if self.env is not None else None
-        dtype = getattr(space, "dtype", None)
-        if dtype is None or dtype == a.dtype or not np.issubdtype(dtype, np.floating):
-            return a
-        out = a.astype(dtype)
-        hi_lim = getattr(space, "high", np.inf)
-        lo_lim = getattr(space, "low", -np.inf)
-        # rounding to a coarser float must not step over a limit
-        hi, lo = out > hi_lim, out < lo_lim
-        if hi.any():
-            out[hi] = np.nextafter(out[hi], dtype.type(-np.inf))
-        if lo.any():
-            out[lo] = np.nextafter(out[lo], dtype.type(np.inf))
-        return out
 
 
 class TimeVaryingPolicyMixin(StateFeedbackPredict):
@@ -139,7 +46,7 @@ class TimeVaryingPolicyMixin(StateFeedbackPredict):
             raise ValueError("the model has no trajectory yet")
 
     def _act(self, x: np.ndarray, state, episode_start, single: bool):
-        t = _time_indices(state, episode_start, x.shape[0])
+        t = time_indices(state, episode_start, x.shape[0])
         diff = self.sim.state_difference if self.sim is not None else None
         u = np.clip(self.policy.mean(x, t, diff), self.action_low, self.action_high)
         a = self._to_action_dtype(self.controls_to_actions(u))

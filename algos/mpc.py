@@ -40,7 +40,7 @@ import numpy as np
 
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.ilqr import ILQR, ILQRDivergenceError
-from gpslab.algos.ilqr_policy import StateFeedbackPredict, _time_indices
+from gpslab.policies import StateFeedbackPredict, time_indices as _time_indices
 from gpslab.algos.mpc_settings import MPCSettings
 from gpslab.costs import Cost, RunningDerivatives, TerminalDerivatives
 from gpslab.serialization import PolicyFileError, load_arrays

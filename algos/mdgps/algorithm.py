@@ -26,7 +26,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from gpslab.algos.base import BaseAlgorithm
-from gpslab.algos.ilqr_policy import _time_indices
+from gpslab.policies import time_indices as _time_indices
 from gpslab.algos.mdgps import dynamics as dyn
 from gpslab.algos.mdgps.checkpoint import MDGPSPersistence
 from gpslab.algos.mdgps.init import initial_controllers
