@@ -18,23 +18,25 @@ __all__ = ["Cost", "NativeCost", "RunningDerivatives", "TerminalDerivatives", "f
 class RunningDerivatives(NamedTuple):
     """Value and derivatives of the running cost at B points.
 
-    l (B,), l_x (B, n), l_u (B, m), l_xx (B, n, n), l_uu (B, m, m), l_ux (B, m, n).
+    l (B,), lx (B, n), lu (B, m), lxx (B, n, n), luu (B, m, m), lux (B, m, n): the names of
+    :class:`gpslab.lq.LQApproximation`'s cost fields.
     """
 
     l: np.ndarray
-    l_x: np.ndarray
-    l_u: np.ndarray
-    l_xx: np.ndarray
-    l_uu: np.ndarray
-    l_ux: np.ndarray
+    lx: np.ndarray
+    lu: np.ndarray
+    lxx: np.ndarray
+    luu: np.ndarray
+    lux: np.ndarray
 
 
 class TerminalDerivatives(NamedTuple):
-    """Value and derivatives of the terminal cost at B points: l (B,), l_x (B, n), l_xx (B, n, n)."""
+    """Value and derivatives of the terminal cost at B points: l (B,), lx (B, n), lxx (B, n, n)
+    (an LQ record's ``l_final``, ``vx``, ``vxx`` at one point)."""
 
     l: np.ndarray
-    l_x: np.ndarray
-    l_xx: np.ndarray
+    lx: np.ndarray
+    lxx: np.ndarray
 
 
 class NativeCost(NamedTuple):

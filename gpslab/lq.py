@@ -22,10 +22,11 @@ from typing import Any
 
 import numpy as np
 
+from gpslab import _fastpath
 from gpslab.simulator import linearize, second_derivatives
 from gpslab.validation import as_array
 
-__all__ = ["LQApproximation", "LinearGaussianController", "quadratize"]
+__all__ = ["LQApproximation", "LinearGaussianController", "quadratize", "quadratize_cost"]
 
 
 def _c(a) -> np.ndarray:
@@ -99,14 +100,12 @@ class LQApproximation(_Sizes):
         want = {"T1n": (T + 1, n), "Tm": (T, m), "Tnn": (T, n, n), "Tnm": (T, n, m),
                 "Tn": (T, n), "Tmm": (T, m, m), "Tmn": (T, m, n), "n": (n,), "nn": (n, n),
                 "T": (T,), "Tnnn": (T, n, n, n), "Tnmm": (T, n, m, m), "Tnmn": (T, n, m, n)}
-        fields = self.__dict__
         for name, key in _LQ_SHAPES:
-            v = fields[name]
+            v = getattr(self, name)
             if v is None:
                 continue
-            if type(v) is not np.ndarray or v.dtype != np.float64 or not v.flags.c_contiguous:
-                v = _c(v)
-                object.__setattr__(self, name, v)
+            v = _c(v)
+            object.__setattr__(self, name, v)
             shape = want[key]
             if v.shape != shape:
                 raise ValueError(f"LQApproximation.{name} must have shape {shape}, got {v.shape}")
@@ -178,13 +177,8 @@ class LinearGaussianController(_Sizes):
     @classmethod
     def _trusted(cls, K, k, x_ref, u_ref) -> LinearGaussianController:
         """A deterministic controller from arrays an optimiser just computed (float64,
-        contiguous, consistent shapes): skips the checks, which cost more than an iLQR
-        line search on a small system."""
-        self = object.__new__(cls)
-        # frozen: fields are set through the instance dict, as dataclasses itself does
-        self.__dict__.update(K=K, k=k, x_ref=x_ref, u_ref=u_ref, cov=None, chol=None,
-                             inv_cov=None)
-        return self
+        C-contiguous, consistent shapes), without the checks (:func:`gpslab._fastpath.unchecked`)."""
+        return _fastpath.unchecked(cls, K=K, k=k, x_ref=x_ref, u_ref=u_ref)
 
     @property
     def stochastic(self) -> bool:
@@ -253,16 +247,56 @@ class LinearGaussianController(_Sizes):
         return cls(*(arrays[k] for k in need), cov=arrays.get(f"{prefix}cov"))
 
 
-_ARANGE = np.arange(0)
+def _trajectory(x, u) -> tuple[np.ndarray, np.ndarray]:
+    """x (T+1, n), u (T, m) as float64 C-contiguous arrays; ``ValueError`` naming a bad shape."""
+    x = _c(x)
+    u = _c(u)
+    if x.ndim != 2 or u.ndim != 2 or x.shape[0] != u.shape[0] + 1:
+        raise ValueError(f"x must have shape (T+1, n) and u (T, m), got x {x.shape} and "
+                         f"u {u.shape}")
+    return x, u
 
 
-def _arange(T: int) -> np.ndarray:
-    """``np.arange(T)``, reused (time indices of every iteration's cost derivatives)."""
-    global _ARANGE
-    if _ARANGE.shape[0] < T:
-        _ARANGE = np.arange(max(T, 2 * _ARANGE.shape[0]))
-        _ARANGE.setflags(write=False)
-    return _ARANGE[:T]
+def _cost_expansion(cost: Any, x: np.ndarray, u: np.ndarray, t: np.ndarray | None
+                    ) -> dict[str, Any]:
+    """The cost fields of an :class:`LQApproximation` along (x (T+1, n), u (T, m)): the
+    running cost's derivatives at ``(x_t, u_t, t)`` for the time indices ``t`` (T,) (default
+    0..T-1) and the terminal cost's at ``x_T``. ``ValueError`` when the cost returns arrays
+    of the wrong shapes."""
+    T, n, m = u.shape[0], x.shape[1], u.shape[1]
+    rd = cost.running_derivatives(x[:-1], u, _fastpath.time_indices(T) if t is None else t)
+    td = cost.terminal_derivatives(x[-1:])
+    c = _fastpath.as_float_c
+    fields = dict(l=c(rd.l), lx=c(rd.lx), lu=c(rd.lu), lxx=c(rd.lxx), luu=c(rd.luu),
+                  lux=c(rd.lux), vx=c(td.lx[0]), vxx=c(td.lxx[0]),
+                  l_final=float(np.asarray(td.l).reshape(-1)[0]))
+    want = dict(l=(T,), lx=(T, n), lu=(T, m), lxx=(T, n, n), luu=(T, m, m), lux=(T, m, n),
+                vx=(n,), vxx=(n, n))
+    bad = [f"{k} {fields[k].shape} (expected {w})" for k, w in want.items()
+           if fields[k].shape != w]
+    if bad:
+        raise ValueError(f"the cost's derivatives have wrong shapes: {bad}")
+    return fields
+
+
+def quadratize_cost(cost: Any, x: np.ndarray, u: np.ndarray, t: np.ndarray | None = None
+                    ) -> LQApproximation:
+    """The quadratic expansion of ``cost`` (a :class:`gpslab.costs.Cost`) along
+    (x (T+1, n), u (T, m)), as an :class:`LQApproximation` whose dynamics ``fx``, ``fu`` are
+    zero (the caller supplies them: MDGPS's C-step takes its dynamics from the fit).
+
+    ``l``, ``lx``, ``lu``, ``lxx``, ``luu``, ``lux`` (T, ...) are
+    ``cost.running_derivatives(x[:-1], u, t)`` with time indices ``t`` (T,) (default
+    ``0..T-1``); ``l_final``, ``vx`` (n,), ``vxx`` (n, n) are
+    ``cost.terminal_derivatives(x[-1:])``. The reference is (x, u): deviations are from it.
+    :func:`quadratize` gives the same cost fields together with the simulator's dynamics.
+    """
+    x, u = _trajectory(x, u)
+    T, n, m = u.shape[0], x.shape[1], u.shape[1]
+    fields = _cost_expansion(cost, x, u, t)
+    # what the cost returned is checked in _cost_expansion; the rest is built here
+    return _fastpath.unchecked(LQApproximation, x_ref=x, u_ref=u, fx=np.zeros((T, n, n)),
+                               fu=np.zeros((T, n, m)), **fields)
 
 
 def quadratize(sim: Any, x: np.ndarray, u: np.ndarray, *, derivatives: str = "auto",
@@ -271,41 +305,22 @@ def quadratize(sim: Any, x: np.ndarray, u: np.ndarray, *, derivatives: str = "au
 
     Dynamics from :func:`gpslab.simulator.linearize` (env-provided or finite differences, see
     ``derivatives``), DDP terms from :func:`gpslab.simulator.second_derivatives` when
-    ``second_order``; cost derivatives from ``sim.cost`` (its own, analytic or FD). The
-    reference is (x, u) itself, so the defect ``fc`` is zero when x is u's rollout.
+    ``second_order``; the cost fields are :func:`quadratize_cost`'s (``sim.cost``'s own
+    derivatives, analytic or FD). The reference is (x, u) itself, so the defect ``fc`` is
+    zero when x is u's rollout.
     """
-    x = np.ascontiguousarray(x, dtype=float)
-    u = np.ascontiguousarray(u, dtype=float)
-    T = u.shape[0]
-    xs = x[:-1]
-    fx, fu = linearize(sim, xs, u, derivatives=derivatives, eps=fd_eps)
-    cost = sim.cost
-    rd = cost.running_derivatives(xs, u, _arange(T))
-    td = cost.terminal_derivatives(x[-1:])
-    fxx = fuu = fux = None
+    x, u = _trajectory(x, u)
+    T, n, m = u.shape[0], x.shape[1], u.shape[1]
+    fx, fu = linearize(sim, x[:-1], u, derivatives=derivatives, eps=fd_eps)
+    fx, fu = _c(fx), _c(fu)
+    if fx.shape != (T, n, n) or fu.shape != (T, n, m):
+        raise ValueError(f"the simulator's Jacobians have wrong shapes: fx {fx.shape} "
+                         f"(expected {(T, n, n)}), fu {fu.shape} (expected {(T, n, m)})")
+    fields = _cost_expansion(sim.cost, x, u, None)
     if second_order:
         fxx, fuu, fux = second_derivatives(sim, x[:-1], u, derivatives=derivatives, eps=fd_eps)
-    n, m = x.shape[1], u.shape[1]
-    c = np.ascontiguousarray
-    fields = dict(x_ref=x, u_ref=u, fx=c(fx, dtype=float), fu=c(fu, dtype=float),
-                  lx=c(rd.l_x, dtype=float), lu=c(rd.l_u, dtype=float),
-                  lxx=c(rd.l_xx, dtype=float), luu=c(rd.l_uu, dtype=float),
-                  lux=c(rd.l_ux, dtype=float), vx=c(td.l_x[0], dtype=float),
-                  vxx=c(td.l_xx[0], dtype=float), l=rd.l, fxx=fxx, fuu=fuu, fux=fux)
-    # what the simulator and the cost returned is checked here, cheaply (this runs once per
-    # iLQR iteration, where the record's general checks would cost a tenth of the iteration)
-    got = (fields["fx"].shape, fields["fu"].shape, fields["lx"].shape, fields["lu"].shape,
-           fields["lxx"].shape, fields["luu"].shape, fields["lux"].shape, fields["vx"].shape,
-           fields["vxx"].shape)
-    want = ((T, n, n), (T, n, m), (T, n), (T, m), (T, n, n), (T, m, m), (T, m, n), (n,), (n, n))
-    if got != want:
-        names = ("fx", "fu", "lx", "lu", "lxx", "luu", "lux", "vx", "vxx")
-        bad = [f"{k} {g} (expected {w})" for k, g, w in zip(names, got, want) if g != w]
-        raise ValueError(f"the simulator's or cost's derivatives have wrong shapes: {bad}")
-    if second_order:
-        return LQApproximation(**fields, l_final=float(np.asarray(td.l).reshape(-1)[0]))
-    fields["l_final"] = float(td.l[0])
-    fields["fc"] = fields["dyn_cov"] = None
-    self = object.__new__(LQApproximation)
-    self.__dict__.update(fields)
-    return self
+        return LQApproximation(x_ref=x, u_ref=u, fx=fx, fu=fu, fxx=fxx, fuu=fuu, fux=fux,
+                               **fields)
+    # the shapes of what the simulator and the cost returned are checked above; the record's
+    # general checks would cost a tenth of an iLQR iteration on a small system
+    return _fastpath.unchecked(LQApproximation, x_ref=x, u_ref=u, fx=fx, fu=fu, **fields)

@@ -143,7 +143,7 @@ def _track_derivative_kernels():
 
     Same operations as :meth:`TrackStateCost.running` / :meth:`TrackStateCost.terminal` and
     their derivative formulas, ``l = dt [wc/2 u^2 + s(t)/2 (wp_run e^2 + wv_run ed^2)]``:
-    ``l_x = dt s(t) (wp_run e, wv_run ed)``, ``l_u = dt wc u``, diagonal Hessians, ``l_ux = 0``
+    ``lx = dt s(t) (wp_run e, wv_run ed)``, ``lu = dt wc u``, diagonal Hessians, ``lux = 0``
     (params as :meth:`TrackStateCost._native_params`).
     """
     global _TRACK_DERIVATIVES

@@ -68,7 +68,7 @@ class SuperballCost(Cost):
         u = np.atleast_2d(np.asarray(u, dtype=float))
         B, n, m = x.shape[0], self.state_dim, self.action_dim
         l = self.running(x, u, t)
-        l_x = np.broadcast_to(self._gx, (B, n)).copy()
-        l_u = self._wu * (u - self.u_ref)
-        l_uu = np.broadcast_to(np.diag(np.broadcast_to(self._wu, (m,))), (B, m, m)).copy()
-        return RunningDerivatives(l, l_x, l_u, np.zeros((B, n, n)), l_uu, np.zeros((B, m, n)))
+        lx = np.broadcast_to(self._gx, (B, n)).copy()
+        lu = self._wu * (u - self.u_ref)
+        luu = np.broadcast_to(np.diag(np.broadcast_to(self._wu, (m,))), (B, m, m)).copy()
+        return RunningDerivatives(l, lx, lu, np.zeros((B, n, n)), luu, np.zeros((B, m, n)))
