@@ -31,8 +31,6 @@ evaluation:
   speed_tol: 0.5
 algo:
   init: rrt
-  # epsilon of the C-step (mean KL per step): 0.05, not the default 0.2. The first C-step
-  # replaces the planners' iLQR controllers by ones near the network's linearisation, which the
-  # real pendulum punishes; a small step lets MDGPS recover (seeds 0, 1, 2 reached 95 %, 95 %,
-  # 90 % held-out success with 0.05, and 95 %, 5 %, 65 % with 0.2; docs/mdgps.md)
+  # the C-step's epsilon (mean KL per step), not the default 0.2: a small step lets MDGPS
+  # recover from the first C-step (docs/mdgps.md, "Why these settings")
   kl_step: 0.05

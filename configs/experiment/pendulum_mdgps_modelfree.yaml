@@ -32,20 +32,8 @@ evaluation:
   speed_tol: 0.5
 algo:
   init: modelfree
-  # A small constant mean torque in the direction the pendulum falls from these starts (all
-  # theta_0 > 0 fall towards theta < 0): with 0 the first C-steps settle, for the lower starts,
-  # into a two-pump swing that runs out of time (~1 rad short at T); with -2.5 the upper starts
-  # overshoot; with -5 every start spins over and stays stuck. -1.25 puts all 9 starts in the
-  # one-swing basin. This is a choice about the task (the sign of the fall), said here.
-  init_value: -1.25
-  # 3 samples x 9 iterations = 43,740 transitions (the budget is 46k)
-  samples_per_condition: 3
-  iterations: 9
-  # the step multiplier capped at 3 (default 10): with 10, the C-step moved the controllers
-  # further than the network could follow and a good network was lost (S-step loss 0.1 -> 4 at
-  # step_mult ~8); with 3 the tuning seeds kept 100 % to the end
-  max_step_mult: 3.0
-# Tuned on training seeds 10/11 with evaluation.seed=777 only (never the reported ones): with
-# these settings 90 % held-out success first at 14.6k transitions on both, 100 % kept to the end
-# (defaults: 10 % after 81k). Reported figures (seeds 0/1/2, the evaluation seed above):
-# docs/mdgps.md.
+  init_value: -1.25          # (N m) a small mean torque the way these starts fall: one swing each
+  samples_per_condition: 3   # 3 x 9 conditions x 9 iterations x 180 steps = 43,740 transitions,
+  iterations: 9              # within the 46k budget
+  max_step_mult: 3.0         # not 10: the C-step stays where the network can follow it
+# How these values were chosen (on tuning seeds only): docs/mdgps.md, "Why these settings".

@@ -4,12 +4,9 @@
 # held-out episodes, Pendulum-v1's own random resets with seeds 20261215, ...).
 #   gps-train experiment=pendulum_v1 seed=0                                    # MDGPS
 #   gps-train experiment=pendulum_v1 algo=ppo algo.total_timesteps=100000 seed=0   # PPO
-# MDGPS's local controllers optimise the whole 200-step episode from model-free initial
-# controllers; on this task they stay in the basin of falling round (the same local optimum
-# full-horizon iLQR finds from zero controls, docs/own_env.md), so MDGPS does not learn the
-# swing-up here: the comparison reports it as measured (docs/results.md). The settings are the
-# best of a sweep of 21 (kl_step, init_var, on_policy, samples, iterations, network size, time
-# input, dual variables, iLQR and RRT initial controllers), on seed 0.
+# MDGPS does not learn the swing-up here (its local controllers stay in the basin of falling
+# round); the comparison reports it as measured (docs/results.md). Why these algo settings:
+# docs/mdgps.md, "Why these settings".
 defaults:
   - override /env: pendulum_v1
   - override /algo: mdgps

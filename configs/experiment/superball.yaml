@@ -4,14 +4,7 @@
 #   gps-train experiment=superball seed=0
 #   gps-train -m experiment=superball algo.horizon=30,50,80          # a horizon sweep
 #   gps-train resume=outputs/superball/<time>                        # continue a killed run
-# Conditions: the 6 belt faces from rest, each also continuing from where a sample of it ended
-# in the previous iteration (algo.continue_conditions: 12 conditions, as Zhang et al. 2017).
-# Initial controllers: the scripted gait's rollout from each condition as the mean, zero gains,
-# exploration noise (algo.init=baseline; its transitions are counted). After iteration 0 the
-# samples come from the network (on_policy), and the S-step adds the C-step's change to the
-# network's own actions (s_step_targets=residual): a time-varying linear controller is a poor
-# copy of a face-switching gait, and pulling the network towards that copy undid it (measured:
-# docs/superball.md, "MDGPS").
+# Why these settings, and what was measured on the way: docs/superball.md, "Why these settings".
 defaults:
   - override /env: superball
   - override /algo: mdgps
@@ -19,11 +12,11 @@ conditions:
   resets: [{face: 0}, {face: 1}, {face: 2}, {face: 5}, {face: 6}, {face: 7}]   # the belt faces
 algo:
   horizon: 50                # 5 s at 10 Hz
-  init: baseline
+  init: baseline             # the scripted gait's rollout as the mean (counted), zero gains
   init_var: 0.005            # (m^2) exploration of the rest lengths (std 7 cm of a 0.4 m range)
-  continue_conditions: true
-  on_policy: true
-  s_step_targets: residual
+  continue_conditions: true  # each face also from where its sample ended: 12 conditions
+  on_policy: true            # after iteration 0 the samples come from the network
+  s_step_targets: residual   # own action + the C-step's change: a linear copy of the gait is poor
   iterations: 15
   samples_per_condition: 10
   kl_step: 0.2
