@@ -32,7 +32,51 @@ from gpslab.serialization import PolicyFileError, load_arrays, save_arrays
 from gpslab.settings import Settings
 from gpslab.simulator import Simulator, as_simulator, counted
 
-__all__ = ["BaseAlgorithm", "IterationProgressBar"]
+__all__ = ["REGISTRY", "BaseAlgorithm", "IterationProgressBar", "available_algorithms",
+           "checkpoint_path", "get_algorithm"]
+
+#: algorithm name (``algo.name`` of gps-train) -> class. An algorithm registers itself by
+#: naming itself in its class statement, ``class ILQR(BaseAlgorithm, name="ilqr")``; the
+#: built-in ones are imported on first lookup from ``gpslab.algos.<name>``, so that looking up
+#: one algorithm never imports the others (torch, numba).
+REGISTRY: dict[str, type] = {}
+
+
+def _builtin_names() -> list[str]:
+    """The algorithm names of gps-train's ``algo`` config group (``configs/algo/*.yaml``)."""
+    from importlib.resources import files
+
+    return sorted(f.name.removesuffix(".yaml") for f in files("gpslab.configs").joinpath("algo")
+                  .iterdir() if f.name.endswith(".yaml"))
+
+
+def get_algorithm(name: str) -> type:
+    """The algorithm class registered as ``name``, importing ``gpslab.algos.<name>`` when it
+    is not registered yet; ``ValueError`` naming the known ones otherwise."""
+    if name not in REGISTRY and isinstance(name, str) and name.isidentifier():
+        import importlib
+
+        try:
+            importlib.import_module(f"gpslab.algos.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"gpslab.algos.{name}":  # a missing dependency of a real module
+                raise
+    if name not in REGISTRY:
+        raise ValueError(f"algo.name must be one of {available_algorithms()}, got {name!r}")
+    return REGISTRY[name]
+
+
+def available_algorithms() -> list[str]:
+    """The algorithm names gps-train knows: those registered and those of its config group
+    (nothing is imported to list them)."""
+    return sorted(set(REGISTRY) | set(_builtin_names()))
+
+
+def checkpoint_path(path: str | os.PathLike, file_name: str = "checkpoint.safetensors") -> Path:
+    """The checkpoint file of a gps-train run folder (``file_name`` in it), or ``path``
+    itself when it is a file."""
+    p = Path(path)
+    return p / file_name if p.is_dir() else p
 
 
 def _jsonable(value: Any) -> Any:
@@ -160,7 +204,7 @@ class BaseAlgorithm:
     env : gymnasium.Env | str | Simulator | None
         The environment, its registered id (made with ``gymnasium.make(env, **env_kwargs)``)
         or an object implementing :class:`gpslab.simulator.Simulator` directly (e.g.
-        :class:`gpslab.algos.adapters.SimulatorAdapter`). ``None`` only when loading.
+        :class:`gpslab.adapters.SimulatorAdapter`). ``None`` only when loading.
     env_kwargs : dict, optional
         Keyword arguments for ``gymnasium.make`` when ``env`` is an id.
     seed : int, optional
@@ -180,6 +224,23 @@ class BaseAlgorithm:
 
     #: the settings dataclass of the algorithm (saved with the model)
     settings_class: type[Settings] = Settings
+    #: the registry name (``algo.name``), given in the class statement
+    name: str | None = None
+    #: the training checkpoint's file name in a run folder; None: the algorithm keeps none
+    checkpoint_file: str | None = None
+    #: what ``progress()["done"]`` counts (shown by the progress bar and the resume log)
+    progress_unit: str = "iterations"
+    #: True for an algorithm that only steps the env (PPO): an env without the simulator
+    #: interface is then accepted, with ``self.sim`` None
+    simulator_optional: bool = False
+
+    def __init_subclass__(cls, name: str | None = None, **kwargs: Any):
+        super().__init_subclass__(**kwargs)
+        if name is not None:
+            if not name.isidentifier():
+                raise ValueError(f"an algorithm name must be an identifier, got {name!r}")
+            cls.name = name
+            REGISTRY[name] = cls
 
     def __init__(self, env: Any, *, env_kwargs: dict | None = None, seed: int | None = None,
                  verbose: int = 0, tensorboard_log: str | os.PathLike | None = None,
@@ -200,8 +261,8 @@ class BaseAlgorithm:
         self._vec_env = None
 
     # -- environment ------------------------------------------------------------------------------
-    @staticmethod
-    def _resolve_env(env: Any, env_kwargs: dict):
+    @classmethod
+    def _resolve_env(cls, env: Any, env_kwargs: dict):
         """(gym env or None, simulator or None, env id or None) from the constructor's ``env``."""
         if env is None:
             return None, None, None
@@ -211,7 +272,12 @@ class BaseAlgorithm:
             import gpslab  # noqa: F401  (registers the gpslab/ ids)
 
             env = gymnasium.make(env, **env_kwargs)
-        sim = counted(as_simulator(env))
+        try:
+            sim = counted(as_simulator(env))
+        except TypeError:  # no simulator interface: fine for an algorithm that only steps env
+            if not cls.simulator_optional:
+                raise
+            sim = None
         gym_env = None
         try:
             import gymnasium
@@ -311,6 +377,30 @@ class BaseAlgorithm:
         return np.asarray(fn(a), dtype=float) if callable(fn) else np.asarray(a, dtype=float)
 
     # -- the contract gps-train uses ------------------------------------------------------------
+    @classmethod
+    def from_config(cls, cfg: Any, env: Any, *, run_dir: str | os.PathLike | None = None):
+        """The algorithm of a composed ``gps-train`` config (an OmegaConf node: ``algo``,
+        ``seed``, ``verbose``, the experiment's ``init``/``conditions``) on ``env``, logging
+        and checkpointing in ``run_dir``. Values are checked before any work starts
+        (:class:`gpslab.algos.config.ConfigError` naming the key). Subclasses that need more
+        of the config (an initialisation, conditions) override it."""
+        from gpslab.algos.config import algo_settings, construct
+
+        return construct(cls, env, algo_settings(cfg, cls), cfg, run_dir)
+
+    @classmethod
+    def resume_from_config(cls, cfg: Any, env: Any, run_dir: str | os.PathLike):
+        """``gps-train resume=<run_dir>``: the model of the run's checkpoint
+        (``run_dir / checkpoint_file``) on ``env``, logging into ``run_dir``."""
+        return cls.resume(Path(run_dir) / cls.checkpoint_file, env=env,
+                          verbose=int(cfg.verbose), log_dir=str(run_dir))
+
+    def progress(self) -> dict[str, Any]:
+        """How far training has come: ``done`` and ``total`` (None: open-ended) in
+        ``progress_unit``, plus ``env_steps``; what the progress bar and the resume log show."""
+        return {"done": 0, "total": None, "unit": self.progress_unit,
+                "env_steps": int(self.num_timesteps)}
+
     def summary(self) -> dict[str, Any]:
         """JSON-serialisable figures of the run (``summary.json``): at least ``env_steps``."""
         return {"env_steps": int(self.num_timesteps)}
@@ -390,6 +480,77 @@ class BaseAlgorithm:
         callback.init_callback(self)
         return callback
 
+    # -- checkpoints ------------------------------------------------------------------------------
+    #: set by :meth:`save_checkpoint` while it writes: (``train.`` arrays, JSON ``training``)
+    _training: tuple[dict[str, np.ndarray], dict[str, Any]] | None = None
+    #: the JSON ``training`` object of the file this model was loaded from (None: a policy file)
+    _file_training: Any = None
+    #: the logger rows (progress.csv) written so far; a resumed run keeps that many
+    _log_rows: int = 0
+
+    def _training_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """What a resumed run needs besides the policy file: float64 arrays (names prefixed
+        ``train.``) and a JSON object. Subclasses that resume implement it."""
+        raise NotImplementedError(f"{type(self).__name__} keeps no training checkpoint")
+
+    def _restore_training_state(self, arrays: dict[str, np.ndarray], training: dict[str, Any],
+                                where: str) -> None:
+        """Check ``training`` (and the ``train.`` arrays) against this model, made by
+        :meth:`load` from the checkpoint, and put it back so that ``learn`` continues the
+        interrupted run; :class:`gpslab.serialization.PolicyFileError` naming what is wrong."""
+        raise NotImplementedError(f"{type(self).__name__} keeps no training checkpoint")
+
+    def save_checkpoint(self, path: str | os.PathLike | None = None) -> Path:
+        """Write a training checkpoint (default: ``self.checkpoint``): the policy file of
+        :meth:`save` plus :meth:`_training_state`, atomically (temp file, fsync, rename), so a
+        run killed at any moment leaves the previous checkpoint whole. :meth:`resume`
+        continues from it."""
+        path = self.checkpoint if path is None else path
+        if path is None:
+            raise ValueError("save_checkpoint needs a path (no checkpoint= was given)")
+        self._training = self._training_state()
+        try:
+            return self.save(path)
+        finally:
+            self._training = None
+
+    @classmethod
+    def _load_checkpoint(cls, path: Path, env: Any):
+        """The model of a checkpoint file, before its training state is restored (the policy
+        loader without the checks that refuse an unfinished run)."""
+        return BaseAlgorithm.load.__func__(cls, path, env=env)
+
+    @classmethod
+    def resume(cls, path: str | os.PathLike, env: Any = None, *,
+               checkpoint: str | os.PathLike | None = None, verbose: int = 0,
+               log_dir: str | os.PathLike | None = None):
+        """The model of a training checkpoint, ready to ``learn()`` what its run had left:
+        from the last completed iteration, with the same random streams, so that the result is
+        the uninterrupted run's. ``path``: the checkpoint, or a gps-train run folder holding
+        ``checkpoint_file``; ``checkpoint``: where to keep writing checkpoints (default the
+        same file); ``verbose``, ``log_dir`` as for the constructor (progress.csv continues
+        after the rows the checkpoint had)."""
+        if cls.checkpoint_file is None:
+            raise ValueError(f"{cls.__name__} keeps no training checkpoint; it cannot resume")
+        path = checkpoint_path(path, cls.checkpoint_file)
+        model = cls._load_checkpoint(path, env)
+        if model.sim is None and getattr(model, "env", None) is None:
+            raise ValueError("resume needs the training env: pass env= (the saved env could "
+                             "not be re-made)")
+        training = model._file_training
+        where = repr(str(path))
+        if not isinstance(training, dict):
+            raise PolicyFileError(f"{where} is a policy file without training state (written by "
+                                  "save(), not a checkpoint); it cannot be resumed")
+        model._restore_training_state(model._file_arrays, training, where)
+        model._file_arrays = None
+        model.checkpoint = Path(path) if checkpoint is None else Path(checkpoint)
+        model.verbose = int(verbose)
+        model.log_dir = None if log_dir is None else str(log_dir)
+        model._keep_log_rows = model._log_rows  # progress.csv continues after them
+        model._logger = None
+        return model
+
     # -- persistence ------------------------------------------------------------------------------
     def _get_arrays(self) -> dict[str, np.ndarray]:
         raise NotImplementedError
@@ -411,6 +572,11 @@ class BaseAlgorithm:
         (when known, so :meth:`load` can re-make the env) and the results. Returns the path
         (``.safetensors`` added when ``path`` has no suffix).
         """
+        results = self._extra_metadata()
+        arrays = self._get_arrays()
+        if self._training is not None:  # a checkpoint: the loop state beside the policy
+            arrays = {**arrays, **self._training[0]}
+            results = {**results, "training": self._training[1]}
         meta = {
             "class": type(self).__name__,
             "hyperparameters": _jsonable(self._hyperparameter_values()),
@@ -418,9 +584,22 @@ class BaseAlgorithm:
             "env_kwargs": _jsonable(self.env_kwargs) if self.env_id else None,
             "seed": self.seed,
             "num_timesteps": int(self.num_timesteps),
-            "results": _jsonable(self._extra_metadata()),
+            "results": _jsonable(results),
         }
-        return save_arrays(path, self._get_arrays(), kind=type(self).__name__, metadata=meta)
+        return self._write_file(path, arrays, meta)
+
+    def _write_file(self, path: str | os.PathLike, arrays: dict[str, np.ndarray],
+                    meta: dict[str, Any]) -> Path:
+        """Write ``arrays`` and the JSON ``meta`` of :meth:`save` to ``path`` (a safetensors
+        file); a subclass with its own file format (PPO's zip) overrides this and
+        :meth:`_read_file`, and the rest of save/load/resume stays shared."""
+        return save_arrays(path, arrays, kind=type(self).__name__, metadata=meta)
+
+    @classmethod
+    def _read_file(cls, path: str | os.PathLike) -> tuple[dict[str, Any], Any]:
+        """``(arrays, meta)`` of a file :meth:`_write_file` wrote, nothing in it executed;
+        :class:`gpslab.serialization.PolicyFileError` for a missing, corrupt or foreign file."""
+        return load_arrays(path, kind=cls.__name__)
 
     @classmethod
     def load(cls, path: str | os.PathLike, env: Any = None, **kwargs):
@@ -436,7 +615,7 @@ class BaseAlgorithm:
         or foreign file, or one whose metadata does not fit ``cls`` or ``env`` (its state, control
         or observation sizes); an ``env`` of another id than the saved one is warned about.
         """
-        arrays, meta = load_arrays(path, kind=cls.__name__)
+        arrays, meta = cls._read_file(path)
         where = repr(str(path))
         if not isinstance(meta, dict) or not isinstance(meta.get("hyperparameters") or {}, dict):
             raise PolicyFileError(f"{where}: metadata is not a JSON object of the expected form")
@@ -472,6 +651,9 @@ class BaseAlgorithm:
         try:
             model.num_timesteps = int(meta.get("num_timesteps", 0))
             model._set_arrays(arrays, meta)
+            model._file_training = (meta.get("results") or {}).get("training")
+            # kept only for resume (the training arrays of a checkpoint)
+            model._file_arrays = arrays if model._file_training is not None else None
         except (TypeError, ValueError, KeyError, AttributeError) as exc:
             raise PolicyFileError(f"{where}: arrays or results do not fit {cls.__name__}: "
                                   f"{exc}") from exc

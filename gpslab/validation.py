@@ -175,3 +175,18 @@ def wrap_angle(theta):
     to halve the compiled rollouts' speed).
     """
     return (theta + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def resolve_horizon(horizon, sim=None, env=None) -> int:
+    """The episode length T (steps) an algorithm works on, in one place for all of them:
+    ``horizon`` when given, else the simulator's ``horizon`` attribute, else the Gymnasium
+    env's ``spec.max_episode_steps``. ``ValueError`` when none of them says."""
+    if horizon is None:
+        horizon = getattr(sim, "horizon", None) if sim is not None else None
+    if horizon is None and env is not None:
+        spec = getattr(env, "spec", None)
+        horizon = getattr(spec, "max_episode_steps", None) if spec is not None else None
+    if horizon is None:
+        raise ValueError("horizon must be given: the env has no 'horizon' attribute and no "
+                         "max_episode_steps")
+    return check_horizon("horizon", horizon)

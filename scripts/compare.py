@@ -159,8 +159,8 @@ def ilqr_pendulum(task: Task, quick: bool) -> dict[str, Any]:
     from omegaconf import OmegaConf
 
     from gpslab.algos import ILQR
-    from gpslab.scripts.evaluation import Evaluation, held_out_starts, run_episode
-    from gpslab.scripts.train import make_env
+    from gpslab.reports.episodes import Evaluation, held_out_starts, run_episode
+    from gpslab.algos.config import make_env
 
     cfg = _compose(task, "algo=ilqr", "algo.horizon=180")
     ev = Evaluation.from_dict(OmegaConf.to_container(cfg.evaluation, resolve=True))
@@ -186,16 +186,16 @@ def ilqr_pendulum_v1(task: Task, quick: bool) -> dict[str, Any]:
     local optima there (docs/own_env.md), so the per-condition optimiser is MPC."""
     from omegaconf import OmegaConf
 
+    from gpslab.adapters import make_adapter
     from gpslab.algos import MPC
-    from gpslab.algos.adapters import make_adapter
+    from gpslab.reports.returns import ReturnEvaluation
     from gpslab.scripts.mpc_returns import CONFIGS
-    from gpslab.scripts.ppo_report import ReturnEvaluation
 
     cfg = _compose(task)
     ev = ReturnEvaluation.from_dict(OmegaConf.to_container(cfg.returns, resolve=True))
     sim = make_adapter("Pendulum-v1")
     model = MPC(sim, **CONFIGS["Pendulum-v1"])
-    from gpslab.scripts.evaluation import run_episode
+    from gpslab.reports.episodes import run_episode
 
     t0, rets = time.perf_counter(), []
     for i in range(2 if quick else ev.episodes):

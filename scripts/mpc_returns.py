@@ -31,8 +31,8 @@ CONFIGS: dict[str, dict] = {
 
 def run_episode(env, model, seed: int, max_steps: int | None = None) -> tuple[float, int]:
     """One episode of ``model.predict`` and the env's own step from ``env.reset(seed=seed)``:
-    (return, steps) (:func:`gpslab.scripts.evaluation.run_episode`)."""
-    from gpslab.scripts.evaluation import run_episode as episode
+    (return, steps) (:func:`gpslab.reports.episodes.run_episode`)."""
+    from gpslab.reports.episodes import run_episode as episode
 
     ep = episode(env, model, seed=seed, max_steps=max_steps)
     return ep.ret, ep.steps
@@ -52,8 +52,8 @@ def full_horizon_return(sim, seed: int, horizon: int, max_iter: int = 100) -> fl
 def evaluate(name: str, seeds, *, full_horizon: bool = False, max_steps: int | None = None,
              config: dict | None = None) -> dict:
     """MPC (and optionally full-horizon iLQR) returns of ``name``'s recipe over ``seeds``."""
+    from gpslab.adapters import make_adapter
     from gpslab.algos import MPC
-    from gpslab.algos.adapters import make_adapter
 
     sim = make_adapter(name)
     model = MPC(sim, **(config if config is not None else CONFIGS[name]))

@@ -27,10 +27,10 @@ def test_every_experiment_composes(experiment):
     # YAML file fails here, before anyone runs it)
     from omegaconf import OmegaConf
 
-    from gpslab.scripts.train import ALGORITHMS, _resolve, build_settings, make_env
+    from gpslab.algos.base import get_algorithm
+    from gpslab.algos.config import algo_settings, make_env
 
-    algo = OmegaConf.to_container(cfg.algo, resolve=True)
-    settings = build_settings(_resolve(ALGORITHMS[algo.pop("name")]), algo)
+    settings = algo_settings(cfg, get_algorithm(cfg.algo.name))
     env = make_env(cfg)
     # the episode follows the horizon (an env gpslab did not write: its own TimeLimit)
     assert getattr(env.unwrapped, "horizon", env.spec.max_episode_steps) == settings.horizon

@@ -190,7 +190,7 @@ def test_custom_behavior_speed_given_as_a_word_is_named():
 ])
 def test_gps_train_env_kwargs_given_as_words_name_the_key(experiment, override, key):
     """gps-train's make_env, on the composed config (what `gps-train <override>` builds)."""
-    from gpslab.scripts.train import ConfigError, make_env
+    from gpslab.algos.config import ConfigError, make_env
 
     with initialize_config_module(config_module="gpslab.configs", version_base="1.3"):
         cfg = compose("train", overrides=[f"experiment={experiment}", override])

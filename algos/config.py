@@ -1,13 +1,19 @@
-"""From a ``gps-train`` configuration to the objects a run needs: the algorithm registry, the
-settings record, the env, the initialisation (a planner's plan), the training conditions and a
+"""From a composed ``gps-train`` configuration to the objects a run needs: the settings
+record, the env, the initialisation (a planner's plan), the training conditions and a
 policy-search algorithm's reset distribution. Every value is checked here, before any work
-starts; a wrong key or value raises :class:`ConfigError` naming it."""
+starts; a wrong key or value raises :class:`ConfigError` naming it.
+
+An algorithm's :meth:`~gpslab.algos.base.BaseAlgorithm.from_config` is built from these
+pieces: :func:`algo_settings` (its ``algo`` node as its settings class), the builders of the
+``init`` and ``conditions`` nodes it reads, and :func:`construct` (the constructor call with
+seed, verbosity and run folder).
+"""
 
 from __future__ import annotations
 
-import importlib
 import logging
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,37 +21,12 @@ from omegaconf import DictConfig, OmegaConf
 
 log = logging.getLogger("gps-train")
 
-#: algorithm name in ``algo.name`` -> "module:Class". A registered class follows the
-#: contract of :class:`gpslab.algos.base.BaseAlgorithm`: ``settings_class`` (the options of
-#: ``algo.*``), the constructor ``Cls(env, settings=..., seed=, verbose=, log_dir=, **init)``,
-#: ``learn(progress_bar=)``, ``save``, ``predict``, ``summary()`` and ``plot_data()``.
-ALGORITHMS = {
-    "ilqr": "gpslab.algos.ilqr:ILQR",
-    "mdgps": "gpslab.algos.mdgps:MDGPS",
-    "mpc": "gpslab.algos.mpc:MPC",
-    "ppo": "gpslab.algos.ppo:PPO",
-}
-
-#: the light settings classes of the algorithms (no torch or numba import), for
-#: :func:`drop_foreign_keys`
-SETTINGS = {
-    "ilqr": "gpslab.algos.ilqr_settings:ILQRSettings",
-    "mdgps": "gpslab.algos.mdgps.settings:MDGPSSettings",
-    "mpc": "gpslab.algos.mpc_settings:MPCSettings",
-    "ppo": "gpslab.algos.ppo_settings:PPOSettings",
-}
-
 #: ``init.kind`` values that run a kinodynamic planner
 PLANNER_KINDS = ("rrt", "sst")
 
 
 class ConfigError(ValueError):
     """A configuration value or key is wrong; raised before any work starts."""
-
-
-def _resolve(spec: str):
-    module, _, name = spec.partition(":")
-    return getattr(importlib.import_module(module), name)
 
 
 def build_settings(algo_cls, algo_cfg: dict[str, Any]):
@@ -57,19 +38,59 @@ def build_settings(algo_cls, algo_cfg: dict[str, Any]):
         raise ConfigError(str(exc)) from None
 
 
+def _settings_fields() -> dict[str, set[str]]:
+    """Algorithm name -> its settings' field names, from the settings nodes registered with
+    Hydra (``algo/<name>_settings``; no algorithm module is imported)."""
+    from hydra.core.config_store import ConfigStore
+
+    import gpslab.configs  # noqa: F401  (registers the settings nodes)
+
+    out = {}
+    for file, node in ConfigStore.instance().repo.get("algo", {}).items():
+        if file.endswith("_settings.yaml"):
+            fields = set(node.node.keys()) - {"name"}
+            out[str(node.node.get("name", file.removesuffix("_settings.yaml")))] = fields
+    return out
+
+
 def drop_foreign_keys(name: str, algo_cfg: dict[str, Any]) -> dict[str, Any]:
     """``algo_cfg`` without the keys that are options of another registered algorithm but not
     of ``name`` (logged): ``gps-train experiment=superball algo=ppo`` keeps the experiment's
     task (env, conditions, evaluation, shared options such as ``horizon``) and leaves its
     MDGPS options out. A key no algorithm knows still fails, naming it."""
-    own = set(_resolve(SETTINGS[name]).field_names()) if name in SETTINGS else set(algo_cfg)
-    foreign = set().union(*(_resolve(spec).field_names() for other, spec in SETTINGS.items()
-                            if other != name)) - own
+    fields = _settings_fields()
+    own = fields.get(name, set(algo_cfg))
+    foreign = set().union(*(f for other, f in fields.items() if other != name)) - own
     dropped = sorted(k for k in algo_cfg if k in foreign)
     if dropped:
         log.info("algo=%s: the experiment's options %s belong to other algorithms and are not "
                  "used", name, ", ".join(f"algo.{k}" for k in dropped))
     return {k: v for k, v in algo_cfg.items() if k not in dropped}
+
+
+def algo_settings(cfg: DictConfig, algo_cls, **changes: Any):
+    """The settings record of ``cfg.algo`` for ``algo_cls`` (its ``name`` and the options of
+    other algorithms left out), with ``changes`` applied; :class:`ConfigError` naming a wrong
+    key or value."""
+    algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
+    algo_cfg.pop("name", None)
+    algo_cfg = drop_foreign_keys(algo_cls.name, algo_cfg)
+    algo_cfg.update(changes)
+    return build_settings(algo_cls, algo_cfg)
+
+
+def construct(algo_cls, env, settings, cfg: DictConfig, run_dir: str | Path | None,
+              **init: Any):
+    """``algo_cls(env, settings=..., seed=cfg.seed, verbose=cfg.verbose, log_dir=run_dir,
+    checkpoint=run_dir / algo_cls.checkpoint_file, **init)``; a value only the env can judge
+    (a condition's shape, say) becomes a :class:`ConfigError`."""
+    if run_dir is not None and algo_cls.checkpoint_file is not None:
+        init.setdefault("checkpoint", Path(run_dir) / algo_cls.checkpoint_file)
+    try:
+        return algo_cls(env, settings=settings, seed=int(cfg.seed), verbose=int(cfg.verbose),
+                        log_dir=None if run_dir is None else str(run_dir), **init)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def build_reset_options(cfg: DictConfig, env) -> list[dict[str, Any]] | None:
@@ -173,3 +194,51 @@ def build_conditions(cfg: DictConfig, env) -> np.ndarray:
         raise ConfigError(f"conditions must be a list of finite states of length {n}, got "
                           f"shape {x0s.shape}")
     return x0s
+
+
+#: the file a planner-initialised run keeps its plan in, in its run folder
+PLAN_FILE = "plan.safetensors"
+
+
+def trajectory_init(cfg: DictConfig, env, settings, algo_cls, run_dir: str | Path | None = None,
+                    *, saved_plan: bool = False):
+    """The ``init`` node of a trajectory optimiser (iLQR, MPC): ``(init kwargs, settings, env)``.
+
+    ``init.kind: constant`` folds ``init.value`` into the settings' ``init_value``; a
+    planner's plan (``rrt``/``sst``, :func:`build_init`) sets the horizon when it chose it, and
+    the env is re-made with that horizon (its time-varying cost weights follow N). The plan is
+    saved to ``run_dir / PLAN_FILE`` before training; with ``saved_plan`` (a resumed run) that
+    file is read back instead of planning again (deterministic, but it need not be made twice).
+    """
+    plan_file = None if run_dir is None else Path(run_dir) / PLAN_FILE
+    kind = (cfg.get("init") or {}).get("kind")
+    if saved_plan and kind in PLANNER_KINDS and plan_file is not None and plan_file.is_file():
+        init_kwargs, plan_horizon = _saved_plan(plan_file)
+    else:
+        init_kwargs, plan_horizon = build_init(cfg, env)
+        plan = init_kwargs.get("init")
+        if plan_file is not None and hasattr(plan, "info") and hasattr(plan, "save"):
+            plan_file.parent.mkdir(parents=True, exist_ok=True)
+            plan.save(plan_file)  # before training: a resumed run starts from it again
+            plan.info["plan_path"] = str(plan_file)
+    if "init_value" in init_kwargs:
+        settings = build_settings(algo_cls, {**settings.to_dict(),
+                                             "init_value": init_kwargs.pop("init_value")})
+    if plan_horizon is not None and plan_horizon != settings.horizon:
+        settings = settings.replace(horizon=plan_horizon)
+        env = make_env(cfg, horizon=plan_horizon)
+    return init_kwargs, settings, env
+
+
+def _saved_plan(path: Path) -> tuple[dict[str, Any], int]:
+    """The ``init`` kwargs of a resumed planner-initialised run: the plan it saved before
+    training, and its horizon."""
+    from gpslab.serialization import PolicyFileError
+    from gpslab.trajectory import Trajectory
+
+    try:
+        traj = Trajectory.load(path)
+    except PolicyFileError as exc:
+        raise ConfigError(f"resume: the run's plan does not load: {exc}") from None
+    traj.info["plan_path"] = str(path)
+    return {"init": traj}, traj.horizon

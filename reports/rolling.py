@@ -10,23 +10,27 @@
 - :class:`RollingCurve`: the per-iteration callback (the network alone from every belt face,
   ``curve_seconds`` each, on the batched simulator of a separate env: not counted as training
   transitions) giving ``eval_speed`` / ``eval_flops_min`` in the iteration's log;
-- :func:`superball_report`: after training, the evaluation (with the scripted gait measured
-  alongside as the baseline), ``rolling.csv``, ``learning_curve.png``/``.csv``, the exported
-  MJCF and an mp4 of the network rolling the robot.
+- :class:`Rolling` (the report): after training, the evaluation (with the scripted gait
+  measured alongside as the baseline), ``rolling.csv``, ``learning_curve.png``/``.csv``, the
+  exported MJCF and an mp4 of the policy rolling the robot.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gpslab.reports.base import Report
+from gpslab.reports.curves import best_path, budget, by_env_steps, curve_rows, every_env_steps
+from gpslab.reports.episodes import write_curve, write_rows
 from gpslab.settings import Settings, check_float, check_int
 
-__all__ = ["RollingCurve", "RollingEvaluation", "belt_speeds", "count_flops", "markdown_table", "roll",
-           "rolling_evaluation", "summarize", "superball_report"]
+__all__ = ["Rolling", "RollingCurve", "RollingEvaluation", "belt_speeds", "count_flops",
+           "markdown_table", "predicted_controls", "roll", "rolling_evaluation", "summarize"]
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,15 @@ class RollingEvaluation(Settings):
             put(self, name, check_float(f"rolling.{name}", getattr(self, name), low=0.0))
         if not isinstance(self.baseline, bool):
             raise ValueError(f"rolling.baseline must be true or false, got {self.baseline!r}")
+
+
+def predicted_controls(model, sim) -> Callable[[np.ndarray, int], np.ndarray]:
+    """A batched state-feedback function ``(x (B, n), t) -> controls (B, m)`` of a policy that
+    acts on the env's observations (``sim.observation(x)``) through ``predict``."""
+    def act(x: np.ndarray, t: int) -> np.ndarray:
+        a, _ = model.predict(sim.observation(x), deterministic=True)
+        return sim.action_to_control(np.asarray(a, dtype=float))
+    return act
 
 
 def count_flops(faces) -> int:
@@ -222,48 +235,84 @@ def curve_row(entry: dict) -> dict[str, Any]:
             "sample_cost": float(entry["cost_mean"]), "wall_s": entry.get("wall_s")}
 
 
-def superball_report(cfg, make_env, model, curve: RollingCurve | None, run_dir: Path,
-                     plots: bool, video: bool = True) -> dict[str, Any]:
-    """The rolling evaluation of ``model`` (and of the scripted gait, as the baseline), its
-    CSV, the learning curve, the MJCF and the mp4; returns the summary fields."""
-    from gpslab.envs.superball import ScriptedGait
-    from gpslab.scripts.evaluation import write_curve, write_rows
+class Rolling(Report):
+    """SUPERball rolling (an experiment's ``rolling`` node: :class:`RollingEvaluation`)."""
 
-    ev = RollingEvaluation.from_dict(dict(cfg.rolling))
-    rows = [{"policy": "network", **r} for r in rolling_evaluation(make_env, model, ev)]
-    out: dict[str, Any] = summarize(rows)
-    best, best_model = getattr(curve, "best_path", None), None
-    if best is not None and Path(best).is_file():
-        best_model = type(model).load(best, env=make_env())
-        rb = rolling_evaluation(make_env, best_model, ev)
-        out.update(summarize(rb, prefix="best_"))
-        out.update(best_policy_path=str(best), best_iteration=curve.best_iteration)
-        rows += [{"policy": "best", **r} for r in rb]
-    if ev.baseline:
-        base = rolling_evaluation(make_env, ScriptedGait, ev)
-        out.update(summarize(base, prefix="gait_"))
-        rows += [{"policy": "gait", **r} for r in base]
-    out["rolling_csv"] = str(write_rows(run_dir / "rolling.csv", rows))
-    out["transitions"] = int(model.num_timesteps)
-    if model.history:  # across resumes: the log entries' clock continues from the checkpoint
-        out["train_wall_s"] = float(model.history[-1].get("wall_s", 0.0))
-    out["sampled_transitions"] = int(model.num_timesteps - getattr(model, "init_transitions", 0))
-    out["mjcf_path"] = str(make_env().unwrapped.export_xml(run_dir))
-    curve_rows = [curve_row(e) for e in model.history if e.get("eval_speed") is not None]
-    out.update(write_curve(run_dir, curve_rows, "eval_speed", plots=plots,
-                           ylabel=f"speed along heading, network alone, {ev.curve_seconds:g} s "
-                                  f"(m/s)", label="MDGPS network (mean over belt faces)",
-                           reference=out.get("gait_belt_speed_mean"),
-                           reference_label="scripted gait",
-                           title=f"{cfg.get('name')}: rolling speed vs transitions"))
-    if video and ev.video_seconds > 0:
-        from gpslab.envs.rendering import record_video
+    key = "rolling"
 
-        sb = make_env().unwrapped
-        venv = make_env(render_mode="rgb_array",
-                        horizon=int(round(ev.video_seconds / sb.dt)) + 1)
-        shown = best_model if best_model is not None else model  # the best network, if kept
-        out["video_path"] = str(record_video(venv, shown, run_dir / "superball_offline.mp4",
-                                             seconds=ev.video_seconds,
-                                             options={"face": int(sb.belt_faces[0])}))
-    return out
+    @property
+    def ev(self) -> RollingEvaluation:
+        return RollingEvaluation.from_dict(self.run.node("rolling"))
+
+    def check(self) -> None:
+        self.ev  # noqa: B018  (validates the node)
+
+    def callback(self):
+        run, ev = self.run, self.ev
+        if by_env_steps(run):
+            if ev.curve_seconds <= 0:
+                return None
+            env = run.make_env()
+
+            def rolling(model) -> dict[str, Any]:
+                speed, flops = belt_speeds(env, predicted_controls(model, env.unwrapped),
+                                           ev.curve_seconds)
+                return {"eval_speed": float(speed.mean()), "eval_speed_min": float(speed.min()),
+                        "eval_flops_min": int(min(flops))}
+            # the slowest belt face's speed, 0 if a face does not roll
+            return every_env_steps(run, rolling, score=lambda r: r["eval_speed_min"]
+                                   if r["eval_flops_min"] > 0 else 0.0)
+        return RollingCurve(run.make_env(), ev, best_path=best_path(run))
+
+    def evaluate(self) -> dict[str, Any]:
+        import logging
+
+        rows = rolling_evaluation(self.run.make_env, self.run.algo, self.ev)
+        logging.getLogger("gps-train").info("rolling evaluation, the policy alone:\n%s",
+                                            markdown_table(rows))
+        return {**summarize(rows), "rolling": rows}
+
+    def after_training(self) -> dict[str, Any]:
+        """The rolling evaluation of the policy (and of the scripted gait, the baseline), its
+        CSV, the learning curve, the MJCF and the mp4."""
+        from gpslab.envs.superball import ScriptedGait
+
+        run, model, ev, make_env = self.run, self.run.algo, self.ev, self.run.make_env
+        rows = [{"policy": "network", **r} for r in rolling_evaluation(make_env, model, ev)]
+        out: dict[str, Any] = summarize(rows)
+        curve = run.curves.get(self.key)
+        best, best_model = getattr(curve, "best_path", None), None
+        if best is not None and Path(best).is_file():
+            best_model = type(model).load(best, env=make_env())
+            rb = rolling_evaluation(make_env, best_model, ev)
+            out.update(summarize(rb, prefix="best_"), best_policy_path=str(best))
+            out.update({k: getattr(curve, k) for k in ("best_iteration", "best_transitions")
+                        if hasattr(curve, k)})
+            rows += [{"policy": "best", **r} for r in rb]
+        if ev.baseline:
+            base = rolling_evaluation(make_env, ScriptedGait, ev)
+            out.update(summarize(base, prefix="gait_"))
+            rows += [{"policy": "gait", **r} for r in base]
+        out["rolling_csv"] = str(write_rows(run.run_dir / "rolling.csv", rows))
+        out.update(budget(run))
+        out["mjcf_path"] = str(make_env().unwrapped.export_xml(run.run_dir))
+        curve_rows_ = curve_rows(run, self.key, "eval_speed", curve_row)
+        name = type(model).__name__
+        out.update(write_curve(run.run_dir, curve_rows_, "eval_speed", plots=run.plots,
+                               ylabel=f"speed along heading, policy alone, {ev.curve_seconds:g} s "
+                                      f"(m/s)", label=f"{name} policy (mean over belt faces)",
+                               reference=out.get("gait_belt_speed_mean"),
+                               reference_label="scripted gait", logx=by_env_steps(run),
+                               title=f"{run.cfg.get('name')} ({name}): rolling speed vs "
+                                     "transitions"))
+        if ev.video_seconds > 0:
+            from gpslab.envs.rendering import record_video
+
+            sb = make_env().unwrapped
+            venv = make_env(render_mode="rgb_array",
+                            horizon=int(round(ev.video_seconds / sb.dt)) + 1)
+            shown = best_model if best_model is not None else model  # the best policy, if kept
+            out["video_path"] = str(record_video(venv, shown, run.run_dir / "superball_offline.mp4",
+                                                 seconds=ev.video_seconds,
+                                                 options={"face": int(sb.belt_faces[0])}))
+        return out

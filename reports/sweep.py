@@ -50,7 +50,7 @@ class SweepSummary(Callback):
         if not rows:
             log.warning("no job summaries found under %s", sweep_dir)
             return
-        from gpslab.scripts.evaluation import write_rows
+        from gpslab.reports.episodes import write_rows
 
         out = write_rows(sweep_dir / self.filename, rows)
         log.info("sweep summary (%d jobs) written to %s", len(rows), out)
