@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from gpslab import _fastpath
 from gpslab import _lq_kernels as kernels
 from gpslab.lq import LQApproximation
 
@@ -53,27 +54,6 @@ class BackwardResult(NamedTuple):
     fail_t: int
     n_clamped: int
     Quu: np.ndarray
-
-
-_EMPTY = {}
-
-
-def _second_order_arrays(lq: LQApproximation):
-    n, m = lq.state_dim, lq.action_dim
-    if lq.second_order:
-        return lq.fxx, lq.fuu, lq.fux
-    key = (n, m)
-    if key not in _EMPTY:
-        _EMPTY[key] = (np.zeros((0, n, n, n)), np.zeros((0, n, m, m)), np.zeros((0, n, m, n)))
-    return _EMPTY[key]
-
-
-def _no_defect(lq: LQApproximation) -> np.ndarray:
-    n = lq.x_ref.shape[1]
-    key = ("fc", n)
-    if key not in _EMPTY:
-        _EMPTY[key] = np.zeros((0, n))
-    return _EMPTY[key]
 
 
 def _check_lam(lam) -> float:
@@ -111,23 +91,16 @@ def backward_pass(lq: LQApproximation, lam: float, low: np.ndarray, high: np.nda
     ``dx' = fx dx + fu du + fc``, e.g. dynamics fitted from samples) when it is not None.
     """
     lam = _check_lam(lam)
-    u_ref = lq.u_ref
-    second = lq.fxx is not None
-    fxx, fuu, fux = (lq.fxx, lq.fuu, lq.fux) if second else _second_order_arrays(lq)
-    fc = lq.fc
-    has_fc = fc is not None
-    if not has_fc:
-        fc = _no_defect(lq)
-    if k_warm is None:
-        k_warm = np.zeros(u_ref.shape)
-    elif type(k_warm) is not np.ndarray or not k_warm.flags.c_contiguous:
-        k_warm = np.ascontiguousarray(k_warm, dtype=float)
-    if type(low) is not np.ndarray or not low.flags.c_contiguous:
-        low = np.ascontiguousarray(low, dtype=float)
-    if type(high) is not np.ndarray or not high.flags.c_contiguous:
-        high = np.ascontiguousarray(high, dtype=float)
+    n, m = lq.state_dim, lq.action_dim
+    second = lq.second_order
+    # the compiled kernel has one signature: absent DDP terms and defect are zero-size arrays
+    fxx, fuu, fux = (lq.fxx, lq.fuu, lq.fux) if second else _fastpath.no_second_order(n, m)
+    has_fc = lq.fc is not None
+    fc = lq.fc if has_fc else _fastpath.no_defect(n)
+    k_warm = np.zeros(lq.u_ref.shape) if k_warm is None else _fastpath.as_float_c(k_warm)
+    low, high = _fastpath.as_float_c(low), _fastpath.as_float_c(high)
     K, k, dV, fail_t, n_clamped, Quu = kernels.backward_pass(
-        lq.fx, lq.fu, lq.lx, lq.lu, lq.lxx, lq.luu, lq.lux, lq.vx, lq.vxx, lam, u_ref,
+        lq.fx, lq.fu, lq.lx, lq.lu, lq.lxx, lq.luu, lq.lux, lq.vx, lq.vxx, lam, lq.u_ref,
         low, high, MODES[mode], k_warm, fxx, fuu, fux, second, fc, has_fc)
     return BackwardResult(K, k, dV, _gains_fail_t(K, k, dV, fail_t), n_clamped, Quu)
 

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from gpslab import _fastpath
 from gpslab.lq import LinearGaussianController
 
 __all__ = ["DIVERGED", "NativeRollouts", "Samples", "SimulationError", "open_loop", "sample",
@@ -143,9 +144,9 @@ def sample(sim: Any, policy: LinearGaussianController | Sequence[LinearGaussianC
     Controls are clipped to ``sim.action_low/high`` before they are applied (as the env would),
     and ``u`` holds the clipped values. Returns :class:`Samples`.
     """
-    if (type(native) is NativeRollouts and type(alphas) is np.ndarray and cost
-            and noise is False and n_samples == 1 and not step_costs
-            and type(policy) is LinearGaussianController and np.ndim(x0) == 1):
+    # one controller's means, step sizes, one start, prepared rollouts: the checks are skipped
+    if _fastpath.is_line_search(NativeRollouts, LinearGaussianController, native, policy, x0,
+                                alphas, noise, n_samples, cost, step_costs):
         return native.line_search(policy, np.asarray(x0, dtype=float), alphas)
     x0 = np.atleast_2d(np.asarray(x0, dtype=float))
     n = int(sim.state_dim)
@@ -312,8 +313,6 @@ class NativeRollouts:
         self.high = np.ascontiguousarray(sim.action_high, dtype=float).reshape(-1)
         self._has_diff = ns.difference is not None
         self._diff = ns.difference if self._has_diff else ns.step
-        self._zero = np.zeros(1, dtype=np.int64)
-        self._no_noise = np.zeros((0, 0, 0))
         from gpslab import _rollout_kernels
 
         self._kernels = _rollout_kernels  # numba is imported only by simulators that compile
@@ -349,15 +348,9 @@ class NativeRollouts:
                     alphas: np.ndarray) -> Samples:
         """:func:`sample`'s compiled path for an iLQR line search (one controller, A step
         sizes, one start, no noise), without the general path's bookkeeping: on a small
-        system that bookkeeping would cost a quarter of the rollouts."""
-        A = alphas.shape[0]
-        if self._zero.shape[0] < A:
-            self._zero = np.zeros(A, dtype=np.int64)
-        if self._no_noise.shape[1:] != ctrl.u_ref.shape:
-            self._no_noise = np.zeros((0,) + ctrl.u_ref.shape)
-        X, U, fin, J, transitions = self.run(
-            x0[None], self._zero[:A], ctrl.x_ref[None], ctrl.u_ref[None], ctrl.k[None], alphas,
-            ctrl.K[None], self._no_noise)
+        system that bookkeeping would cost a quarter of the rollouts (:mod:`gpslab._fastpath`)."""
+        X, U, fin, J, transitions = self.run(*_fastpath.line_search_args(
+            x0, ctrl.K, ctrl.k, ctrl.x_ref, ctrl.u_ref, alphas))
         return Samples(X[:, None], U[:, None], J[:, None], None, fin[:, None], None, transitions)
 
 

@@ -35,7 +35,7 @@ def _sym(M):
 def random_lq(rng, T, n, m, *, quu="psd", second_order=False, limits="none", fc=False):
     """A random LQ approximation and control limits (low, high) (m,).
 
-    quu: "psd" (l_uu positive definite, the whole stage cost convex) or "indefinite" (l_uu
+    quu: "psd" (luu positive definite, the whole stage cost convex) or "indefinite" (luu
     with negative eigenvalues, so Q_uu is indefinite at some steps and the regulariser acts).
     limits: "none" (infinite), "finite" (tight boxes, controls clamp) or "mixed" (per control
     infinite, one-sided or two-sided).
@@ -166,7 +166,7 @@ CASES = [(m, quu, limits, mode, second)
 
 def _lam(rng, quu, second_order=False):
     """A regulariser: any size for convex problems; where Q_uu may have negative curvature
-    (indefinite l_uu, or DDP terms) at least 2, so that k and V stay moderate (with a tiny lam
+    (indefinite luu, or DDP terms) at least 2, so that k and V stay moderate (with a tiny lam
     there, -Q_u / lam and the negative curvature it feeds into V_xx grow without bound)."""
     convex = quu == "psd" and not second_order
     return float(10.0 ** rng.uniform(-3, 0) if convex else rng.uniform(2.0, 5.0))
@@ -294,7 +294,7 @@ def test_reference_solves_the_lq_problem_exactly(seed):
 
 def test_reference_matches_finite_horizon_lqr():
     """``finite_horizon_lqr`` minimises sum x'Qx + u'Ru + x_N'Q_N x_N with u_t = K[t] x_t:
-    the same problem as l_xx = 2Q, l_uu = 2R, v_xx = 2Q_N (1/2 factors) with zero
+    the same problem as lxx = 2Q, luu = 2R, v_xx = 2Q_N (1/2 factors) with zero
     gradients, and the same sign of K (both act as u = K x)."""
     rng = np.random.default_rng(11)
     n, m, T = 4, 2, 25
@@ -339,7 +339,7 @@ def test_affine_dynamics_defect_is_accounted_for(seed):
 
 
 def test_regularisation_clamps_negative_curvature():
-    """T = 1, n = 1 by hand: Q_uu = l_uu + fu' v_xx fu; negative eigenvalues become lam."""
+    """T = 1, n = 1 by hand: Q_uu = luu + fu' v_xx fu; negative eigenvalues become lam."""
     z = np.zeros
     lq = LQApproximation(x_ref=z((2, 1)), u_ref=z((1, 2)), fx=np.ones((1, 1, 1)),
                          fu=np.array([[[1.0, 0.0]]]), lx=z((1, 1)), lu=np.array([[1.0, 2.0]]),
@@ -348,7 +348,7 @@ def test_regularisation_clamps_negative_curvature():
     inf = np.full(2, np.inf)
     lam = 0.5
     # Q_uu = diag(1 + 2, -4) -> H = diag(3 + lam, 0 + lam); Q_u = (1, 2);
-    # Q_ux = l_ux + fu' v_xx fx = (0.5 + 2, 1)
+    # Q_ux = lux + fu' v_xx fx = (0.5 + 2, 1)
     for fn in (backward_pass, backward_pass_reference):
         for mode in ("boxqp", "clamp"):
             res = fn(lq, lam, -inf, inf, mode=mode)
@@ -425,7 +425,7 @@ def test_box_qp_reference_matches_lbfgsb():
     ("fu", 2, 2),      # Q_u, Q_uu, Q_ux at t0
     ("lxx", 3, 2),     # V_xx at t0 -> Q_uu at t0 - 1
     ("lx", 4, 3),      # V_x at t0 -> Q_u at t0 - 1
-    ("fx", 2, 2),      # Q_ux = l_ux + fu' V_xx fx at t0
+    ("fx", 2, 2),      # Q_ux = lux + fu' V_xx fx at t0
     ("vxx", None, 5),  # terminal Hessian -> Q_uu at T - 1
     ("fc", 2, 2),      # V_x + V_xx fc at t0 -> Q_u at t0
     ("lxx", 0, -1),    # only Q_xx at t = 0: nothing uses it, the pass succeeds

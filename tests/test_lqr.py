@@ -525,7 +525,7 @@ def test_iterative_lq_converges_to_lqr_on_linear_quadratic(alpha):
 
 
 class DoubleWellCost(Cost):
-    """Non-convex in x_0 around 0 (l_xx = -4 there): the LQ model must be convexified."""
+    """Non-convex in x_0 around 0 (lxx = -4 there): the LQ model must be convexified."""
 
     state_dim, action_dim = 2, 1
 

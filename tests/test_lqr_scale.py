@@ -410,8 +410,8 @@ def test_continuous_finite_horizon_never_nan_and_stays_at_the_care(seed, n, m, l
 # ---------------------------------------------------------------------------------------------
 def scaled_lq(seed, T, n, m, log_x, log_u, quu, limits):
     """A random LQ approximation with state weights ~10**log_x and control weights
-    ~10**log_u; ``quu`` "psd", "indefinite" (l_uu with a negative eigenvalue) or "singular"
-    (l_uu = 0 and no terminal cost: Q_uu = 0 at the last step)."""
+    ~10**log_u; ``quu`` "psd", "indefinite" (luu with a negative eigenvalue) or "singular"
+    (luu = 0 and no terminal cost: Q_uu = 0 at the last step)."""
     rng = np.random.default_rng(seed)
     sx, su = 10.0 ** log_x, 10.0 ** log_u
     Qr, _ = np.linalg.qr(rng.normal(size=(T, n, n)))
@@ -481,7 +481,7 @@ def test_backward_pass_never_returns_nan(seed, T, n, m, log_x, log_u, quu, limit
        m=st.integers(1, 3), log_x=st.floats(-8, 8), log_u=st.floats(-8, 8))
 def test_backward_pass_gains_match_the_riccati_recursion_at_every_scale(seed, T, n, m, log_x,
                                                                        log_u):
-    """Convex, no limits, lam negligible against l_uu: the gains are the LQR gains of
+    """Convex, no limits, lam negligible against luu: the gains are the LQR gains of
     ``time_varying_lqr`` (thesis convention: Q = lxx / 2, R = luu / 2, Q_N = vxx / 2),
     compared through the model cost of the policies from a random state."""
     lq, low, high = scaled_lq(seed, T, n, m, log_x, log_u, "psd", "none")
