@@ -1,10 +1,10 @@
 """Algorithms of gpslab: the LQR family (``gpslab.algos.lqr``), iLQR/DDP, receding-horizon
 iLQR (MPC), planners, MDGPS, and PPO (stable-baselines3) as the direct-policy-search baseline.
 
-``ILQR``, ``ILQRSettings``, ``ILQRDivergenceError``, ``MPC``, ``MPCSettings``,
-``SimulatorAdapter``, ``MujocoAdapter`` and ``RewardCost`` are imported lazily
-(on first attribute access) so that ``import gpslab.algos`` stays cheap and does not compile
-numba kernels.
+The algorithms and their settings are imported lazily (on first attribute access) so that
+``import gpslab.algos`` stays cheap: it imports neither torch nor numba. ``SimulatorAdapter``,
+``MujocoAdapter`` and ``RewardCost`` live in the core (:mod:`gpslab.adapters`) and are
+re-exported here for convenience.
 """
 
 from __future__ import annotations
@@ -22,9 +22,9 @@ _LAZY = {
     "MPCSettings": "gpslab.algos.mpc_settings",
     "PPO": "gpslab.algos.ppo",
     "PPOSettings": "gpslab.algos.ppo_settings",
-    "SimulatorAdapter": "gpslab.algos.adapters",
-    "MujocoAdapter": "gpslab.algos.adapters",
-    "RewardCost": "gpslab.algos.adapters",
+    "SimulatorAdapter": "gpslab.adapters",
+    "MujocoAdapter": "gpslab.adapters",
+    "RewardCost": "gpslab.adapters",
 }
 
 

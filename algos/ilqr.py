@@ -66,7 +66,7 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
     ----------
     env : gymnasium.Env | str | Simulator
         Environment whose ``unwrapped`` implements :class:`gpslab.simulator.Simulator`, its
-        id, or a simulator (e.g. :class:`gpslab.algos.adapters.SimulatorAdapter`). Its
+        id, or a simulator (e.g. :class:`gpslab.adapters.SimulatorAdapter`). Its
         ``cost`` is the objective.
     horizon : int, optional
         Control steps T; defaults to the env's ``horizon`` (or its spec's ``max_episode_steps``).

@@ -3,7 +3,7 @@
 Example (Gymnasium's ``Pendulum-v1`` through its registered adapter)::
 
     from gpslab.algos import MPC
-    from gpslab.algos.adapters import make_adapter
+    from gpslab.adapters import make_adapter
 
     sim = make_adapter("Pendulum-v1")          # the env, its own step, its reward as the cost
     model = MPC(sim, horizon=30, iterations_per_step=3, terminal="lqr", lqr_start=True)
@@ -40,9 +40,10 @@ import numpy as np
 
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.ilqr import ILQR, ILQRDivergenceError
-from gpslab.policies import StateFeedbackPredict, time_indices as _time_indices
 from gpslab.algos.mpc_settings import MPCSettings
 from gpslab.costs import Cost, RunningDerivatives, TerminalDerivatives
+from gpslab.policies import StateFeedbackPredict
+from gpslab.policies import time_indices as _time_indices
 from gpslab.serialization import PolicyFileError, load_arrays
 from gpslab.simulator import counted
 from gpslab.validation import as_array
@@ -133,7 +134,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm):
     ----------
     env : gymnasium.Env | str | Simulator
         A gpslab env (or id) or a simulator such as an adapter
-        (:func:`gpslab.algos.adapters.make_adapter`). Its ``cost`` is planned on.
+        (:func:`gpslab.adapters.make_adapter`). Its ``cost`` is planned on.
     horizon : int, optional
         Planning window H in control steps (default: :class:`MPCSettings`).
     init : "zeros" | "constant" | array (H, m)
@@ -172,7 +173,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm):
                              tensorboard_log=tensorboard_log, log_dir=log_dir)
         except TypeError as exc:
             raise TypeError(f"{exc}; for Gymnasium, MuJoCo and dm_control envs, "
-                            "gpslab.algos.adapters.make_adapter(env) builds one") from None
+                            "gpslab.adapters.make_adapter(env) builds one") from None
         self.horizon = s.horizon
         self.ilqr: ILQR | None = None
         self.P: np.ndarray | None = None
@@ -377,14 +378,14 @@ class MPC(StateFeedbackPredict, BaseAlgorithm):
     @classmethod
     def load(cls, path: str | os.PathLike, env: Any = None, **kwargs: Any) -> MPC:
         """:meth:`BaseAlgorithm.load`; without ``env``, a model planned through a registered
-        adapter (:data:`gpslab.algos.adapters.ADAPTERS`) re-makes its env and adapter (only
+        adapter (:data:`gpslab.adapters.ADAPTERS`) re-makes its env and adapter (only
         plain env kwargs are re-applied). Nothing from the file is executed."""
         if env is None:
             _, meta = load_arrays(path, kind=cls.__name__)
             adapter_id = ((meta.get("results") or {}).get("adapter_id")
                           if isinstance(meta, dict) else None)
             if adapter_id is not None:
-                from gpslab.algos.adapters import ADAPTERS, make_adapter
+                from gpslab.adapters import ADAPTERS, make_adapter
                 from gpslab.algos.base import _plain
 
                 if adapter_id not in ADAPTERS or meta.get("env_id") != adapter_id:

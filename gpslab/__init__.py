@@ -1,26 +1,54 @@
 """gpslab: optimal control and guided policy search on Gymnasium/MuJoCo environments.
 
 Importing :mod:`gpslab` registers the project's Gymnasium environments (ids under the
-``gpslab/`` namespace); the modules behind them are imported only when an env is made.
+``gpslab/`` namespace, :data:`ENV_IDS`); the modules behind them are imported only when an env
+is made::
+
+    import gymnasium, gpslab
+    env = gymnasium.make("gpslab/Pendulum-track-state-v0", horizon=137, max_torque=5.0)
+
+``gymnasium.make("gpslab:gpslab/Pendulum-energy-v0")`` imports gpslab itself first (Gymnasium's
+``module:id`` form; Gymnasium 1.x loads no plugins and imports no namespace by itself).
 
 Package map (the repository keeps the design card's top-level folders)::
 
     gpslab.envs     <- envs/      environments and their task costs
-    gpslab.algos    <- algos/     LQR family, iLQR/DDP, planners, (MDGPS, baselines)
+    gpslab.algos    <- algos/     LQR family, iLQR/DDP, planners, MDGPS, baselines
     gpslab.scripts  <- scripts/   command-line entry points (gps-train, benchmarks)
     gpslab.configs  <- configs/   Hydra YAML shipped as package data
 
-Shared plumbing lives at the namespace root, one small module each:
-:mod:`gpslab.simulator` (the simulator protocol and finite-difference derivatives),
-:mod:`gpslab.costs` (trajectory cost objects), :mod:`gpslab.serialization` (pickle-free
-policy/checkpoint files), :mod:`gpslab.logger` (logger setup) and :mod:`gpslab.validation`
-(argument checks shared by every boundary).
+The core lives at the namespace root and imports neither ``gpslab.algos`` nor ``gpslab.envs``
+(tests/test_layers.py checks it): :mod:`gpslab.simulator` (the simulator protocol and
+finite-difference derivatives), :mod:`gpslab.adapters` (simulators for envs gpslab did not
+write), :mod:`gpslab.lq`, :mod:`gpslab.backward`, :mod:`gpslab.sampling`, :mod:`gpslab.costs`,
+:mod:`gpslab.policies` (SB3's ``predict`` for state-feedback policies),
+:mod:`gpslab.serialization` (pickle-free policy/checkpoint files), :mod:`gpslab.logger` and
+:mod:`gpslab.validation` (argument checks shared by every boundary).
 """
 
-from gpslab.envs import register_envs
+import gymnasium
 
 __version__ = "0.1.0"
 
-register_envs()
+__all__ = ["ENV_IDS", "__version__", "register_envs"]
 
-__all__ = ["__version__", "register_envs"]
+#: Gymnasium id -> entry point ("module:class") of every env in :mod:`gpslab.envs`. Strings, so
+#: that registering them imports no env module (Gymnasium imports one when its id is made).
+ENV_IDS = {
+    "gpslab/Pendulum-track-state-v0": "gpslab.envs.pendulum:PendulumTrackStateEnv",
+    "gpslab/Pendulum-energy-v0": "gpslab.envs.pendulum:PendulumEnergyEnv",
+    "gpslab/Pendulum-custom-behavior-v0": "gpslab.envs.pendulum:PendulumCustomBehaviorEnv",
+    "gpslab/SUPERball-MJCF-v0": "gpslab.envs.superball:SuperballEnv",
+}
+
+
+def register_envs() -> None:
+    """Register every id of :data:`ENV_IDS` with Gymnasium (idempotent: ids already in the
+    registry are left as they are)."""
+    for env_id, entry_point in ENV_IDS.items():
+        if env_id not in gymnasium.registry:
+            # Episode length is the env's own horizon kwarg, so no TimeLimit wrapper is added.
+            gymnasium.register(id=env_id, entry_point=entry_point)
+
+
+register_envs()

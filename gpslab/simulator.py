@@ -118,15 +118,15 @@ def as_simulator(env: Any) -> Simulator:
     Accepts a simulator, a Gymnasium env (wrappers are looked through via ``unwrapped``) or an
     env id string (made with ``gymnasium.make``). An env that lacks the interface but has a
     registered adapter (its ``spec.id``, or the id given, in
-    :data:`gpslab.algos.adapters.ADAPTERS`, e.g. Gymnasium's ``Pendulum-v1``) is driven
-    through that adapter (:func:`gpslab.algos.adapters.make_adapter`, a new one each call; its
+    :data:`gpslab.adapters.ADAPTERS`, e.g. Gymnasium's ``Pendulum-v1``) is driven
+    through that adapter (:func:`gpslab.adapters.make_adapter`, a new one each call; its
     ``env`` is the env given, or the one made from the id with the recipe's wrapper). Anything
     else raises ``TypeError`` naming what is missing; an environment gpslab did not define can
-    be driven through :class:`gpslab.algos.adapters.SimulatorAdapter`.
+    be driven through :class:`gpslab.adapters.SimulatorAdapter`.
     """
     if isinstance(env, str):
         if _registered_adapter_id(env) is not None:
-            from gpslab.algos.adapters import make_adapter
+            from gpslab.adapters import make_adapter
 
             return make_adapter(env)  # made by the recipe (its wrapper, shimmy's ids)
         import gymnasium
@@ -141,23 +141,22 @@ def as_simulator(env: Any) -> Simulator:
     if missing:
         env_id = getattr(getattr(env, "spec", None), "id", None)
         if _registered_adapter_id(env_id) is not None:
-            from gpslab.algos.adapters import make_adapter
+            from gpslab.adapters import make_adapter
 
             return make_adapter(env)
         raise TypeError(
             f"{type(sim).__name__} does not expose the gpslab simulator interface (missing: "
-            f"{', '.join(missing)}); wrap it in gpslab.algos.adapters.SimulatorAdapter"
+            f"{', '.join(missing)}); wrap it in gpslab.adapters.SimulatorAdapter"
         )
     return sim
 
 
 def _registered_adapter_id(env_id: Any) -> str | None:
-    """``env_id`` when :data:`gpslab.algos.adapters.ADAPTERS` has a recipe for it, else None
-    (imported on use: this core module does not import the algorithms at import time, and
-    the algorithms import it)."""
+    """``env_id`` when :data:`gpslab.adapters.ADAPTERS` has a recipe for it, else None
+    (imported on use: only envs without the interface need the recipes)."""
     if not isinstance(env_id, str) or not env_id:
         return None
-    from gpslab.algos.adapters.recipes import ADAPTERS
+    from gpslab.adapters.recipes import ADAPTERS
 
     return env_id if env_id in ADAPTERS else None
 

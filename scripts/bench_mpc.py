@@ -59,7 +59,7 @@ def _states(name: str, rng, B: int) -> np.ndarray:
 
 
 def _bench_env(name: str, rng, repeats: int, python_rows: int, horizon: int) -> dict:
-    from gpslab.algos.adapters import make_adapter
+    from gpslab.adapters import make_adapter
 
     sim = make_adapter(name)
     sim.env.reset(seed=0)
@@ -108,8 +108,8 @@ def bench_mpc_steps(steps: int = 200, seed: int = 900) -> list[dict]:
     import gymnasium
 
     import gpslab  # noqa: F401  (registers the gpslab/ ids)
+    from gpslab.adapters import make_adapter
     from gpslab.algos import MPC
-    from gpslab.algos.adapters import make_adapter
     from gpslab.scripts.mpc_returns import CONFIGS, run_episode
 
     runs = []  # (name, what MPC plans on, the env stepped, settings)

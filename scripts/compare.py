@@ -159,8 +159,8 @@ def ilqr_pendulum(task: Task, quick: bool) -> dict[str, Any]:
     from omegaconf import OmegaConf
 
     from gpslab.algos import ILQR
-    from gpslab.reports.episodes import Evaluation, held_out_starts, run_episode
     from gpslab.algos.config import make_env
+    from gpslab.reports.episodes import Evaluation, held_out_starts, run_episode
 
     cfg = _compose(task, "algo=ilqr", "algo.horizon=180")
     ev = Evaluation.from_dict(OmegaConf.to_container(cfg.evaluation, resolve=True))

@@ -12,9 +12,9 @@ import gymnasium
 import numpy as np
 import pytest
 
-from gpslab.algos import ILQR, MDGPS, SimulatorAdapter
-from gpslab.algos.adapters import make_adapter
-from gpslab.algos.adapters.recipes import pendulum_v1_observation
+from gpslab.adapters import SimulatorAdapter, make_adapter
+from gpslab.adapters.recipes import pendulum_v1_observation
+from gpslab.algos import ILQR, MDGPS
 from gpslab.algos.mdgps.dynamics import observe
 from gpslab.simulator import CountedSimulator, as_simulator
 

@@ -7,7 +7,8 @@ import gymnasium
 import numpy as np
 import pytest
 
-from gpslab.algos import ILQR, RewardCost, SimulatorAdapter
+from gpslab.adapters import RewardCost, SimulatorAdapter
+from gpslab.algos import ILQR
 from gpslab.simulator import as_simulator
 
 
@@ -53,8 +54,8 @@ def test_adapter_is_a_simulator_and_uses_the_envs_own_step():
                                -pendulum_v1_reward(x, np.clip(u, -2, 2)) +
                                0.001 * (u[:, 0] ** 2 - np.clip(u, -2, 2)[:, 0] ** 2))
     d = sim.cost.running_derivatives(x[:1], u[:1], np.zeros(1))
-    np.testing.assert_allclose(d.l_x[0], [2 * 0.1, 0.0], atol=1e-6)
-    np.testing.assert_allclose(d.l_uu[0], [[0.002]], atol=1e-5)
+    np.testing.assert_allclose(d.lx[0], [2 * 0.1, 0.0], atol=1e-6)
+    np.testing.assert_allclose(d.luu[0], [[0.002]], atol=1e-5)
 
 
 def test_ilqr_lowers_pendulum_v1_swing_up_cost():
@@ -123,7 +124,7 @@ def test_ilqr_swings_pendulum_v1_up_with_a_longer_horizon():
 
 # -- registered adapters and files of adapter-trained models --------------------------------------
 def test_registered_adapters_are_made_in_one_call():
-    from gpslab.algos.adapters import ADAPTERS, MujocoAdapter, make_adapter
+    from gpslab.adapters import ADAPTERS, MujocoAdapter, make_adapter
 
     sim = make_adapter("Pendulum-v1")
     assert isinstance(sim, SimulatorAdapter) and sim.adapter_id == "Pendulum-v1"
@@ -156,7 +157,7 @@ def test_adapter_trained_ilqr_file_in_a_fresh_process(tmp_path):
     import subprocess
     import sys
 
-    from gpslab.algos.adapters import make_adapter
+    from gpslab.adapters import make_adapter
 
     sim = make_adapter("Pendulum-v1")
     sim.reset(seed=0)
@@ -168,8 +169,8 @@ def test_adapter_trained_ilqr_file_in_a_fresh_process(tmp_path):
     want, _ = model.predict(obs, state=state)
     code = f"""
 import json, warnings, numpy as np
+from gpslab.adapters import make_adapter
 from gpslab.algos import ILQR
-from gpslab.algos.adapters import make_adapter
 obs = np.array({obs.tolist()}); state = np.array([0, 7])
 with warnings.catch_warnings(record=True) as w:
     warnings.simplefilter("always")

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 import gpslab  # noqa: F401  (registers the gpslab/ ids)
-from gpslab.algos import ILQR, MPC, MPCSettings, SimulatorAdapter
-from gpslab.algos.adapters import make_adapter
-from gpslab.algos.adapters.recipes import pendulum_v1_reward
+from gpslab.adapters import SimulatorAdapter, make_adapter
+from gpslab.adapters.recipes import pendulum_v1_reward
+from gpslab.algos import ILQR, MPC, MPCSettings
 
 
 def episode(env, model, *, seed=None, options=None, steps=None):

@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from gpslab.algos.adapters import MujocoAdapter, make_adapter
-from gpslab.algos.adapters.recipes import dm_pendulum_reward
+from gpslab.adapters import MujocoAdapter, make_adapter
+from gpslab.adapters.recipes import dm_pendulum_reward
 from gpslab.simulator import as_simulator
 
 

@@ -26,13 +26,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from gpslab.algos.base import BaseAlgorithm
-from gpslab.policies import time_indices as _time_indices
 from gpslab.algos.mdgps import dynamics as dyn
 from gpslab.algos.mdgps.checkpoint import MDGPSPersistence
 from gpslab.algos.mdgps.init import initial_controllers
 from gpslab.algos.mdgps.settings import MDGPSSettings
 from gpslab.algos.mdgps.traj_opt import CStepError, TrajInfo, c_step, expected_cost, in_frame, kl_per_step
 from gpslab.lq import LinearGaussianController, LQApproximation
+from gpslab.policies import time_indices as _time_indices
 from gpslab.sampling import Samples, sample, simulation_context, usable_rows
 from gpslab.validation import as_array
 

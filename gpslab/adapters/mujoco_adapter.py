@@ -19,7 +19,7 @@ What it does, and the traps it closes:
   ``frame_skip`` MuJoCo steps for Gymnasium, ``control_timestep / timestep`` for dm_control,
   with the control held. Controls are clipped to the actuator limits as MuJoCo clips them.
 * **Cost**: the user's :class:`gpslab.costs.Cost`, or ``reward(x, u)`` (batched, cost = -reward,
-  :class:`gpslab.algos.adapters.RewardCost`), or, by default, the task's own reward evaluated
+  :class:`gpslab.adapters.RewardCost`), or, by default, the task's own reward evaluated
   point by point (dm_control: ``task.get_reward`` of the physics state on a private copy of
   the physics; Gymnasium: the env's own ``step`` from the state, its state restored). The
   task's reward is exact but slow (a Python call per point and finite-difference derivatives)
@@ -48,7 +48,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
-from gpslab.algos.adapters.simulator_adapter import RewardCost
+from gpslab.adapters.simulator_adapter import RewardCost
 from gpslab.costs import Cost
 from gpslab.validation import as_array, check_horizon, wrap_angle
 
@@ -126,7 +126,7 @@ class MujocoAdapter:
     state_dim, action_dim, dt, action_low, action_high, cost, horizon : the protocol's.
     model : mujoco.MjModel (the env's, read only here); n_substeps : MuJoCo steps per transition.
     kind : "gymnasium" or "dm_control".  env : the env given (algorithms evaluate on it).
-    adapter_id : the registered recipe that built it (:func:`gpslab.algos.adapters.make_adapter`),
+    adapter_id : the registered recipe that built it (:func:`gpslab.adapters.make_adapter`),
         or None.
     """
 
@@ -141,7 +141,7 @@ class MujocoAdapter:
         if gym_env is None and dm_env is None:
             raise TypeError(f"env must be a Gymnasium MujocoEnv, a dm_control Environment or "
                             f"shimmy's wrapper of one, got {type(env).__name__}; for other envs "
-                            "use gpslab.algos.adapters.SimulatorAdapter")
+                            "use gpslab.adapters.SimulatorAdapter")
         if isinstance(nthread, bool) or not isinstance(nthread, (int, np.integer)) or nthread < 0:
             raise ValueError(f"nthread must be an integer >= 0, got {nthread!r}")
         self.env = env

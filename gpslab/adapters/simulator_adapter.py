@@ -24,14 +24,14 @@ per transition for Gymnasium's ``Pendulum-v1`` through this adapter (set_state, 
 iteration needs ``T * 2 (n + m)`` transitions for the finite-difference Jacobians plus up to
 ``len(alphas) * T`` for the batched line search, e.g. 1,600 for Pendulum-v1 with T = 100:
 20-30 ms per iteration in transitions alone. For an env whose physics is MuJoCo use
-:class:`gpslab.algos.adapters.MujocoAdapter` instead (batched through ``mujoco.rollout``:
+:class:`gpslab.adapters.MujocoAdapter` instead (batched through ``mujoco.rollout``:
 2-3 us per transition on pendulum/swingup).
 
 Example (Gymnasium's own ``Pendulum-v1``: its physics run by its own ``step``)::
 
     import gymnasium, numpy as np
     from gpslab.algos import ILQR
-    from gpslab.algos.adapters import SimulatorAdapter
+    from gpslab.adapters import SimulatorAdapter
     from gpslab.validation import wrap_angle
 
     env = gymnasium.make("Pendulum-v1")
@@ -169,7 +169,7 @@ class SimulatorAdapter:
     the env's state after every batch, so :meth:`step_state` leaves the env as it was.
 
     ``adapter_id``: the registered recipe that built it
-    (:func:`gpslab.algos.adapters.make_adapter`), or None.
+    (:func:`gpslab.adapters.make_adapter`), or None.
     """
 
     adapter_id: str | None = None

@@ -13,16 +13,16 @@
 
 from __future__ import annotations
 
-from gpslab.algos.adapters.simulator_adapter import RewardCost, SimulatorAdapter
+from gpslab.adapters.simulator_adapter import RewardCost, SimulatorAdapter
 
 __all__ = ["ADAPTERS", "MujocoAdapter", "RewardCost", "SimulatorAdapter", "is_mujoco_env",
            "make_adapter"]
 
 _LAZY = {
-    "MujocoAdapter": "gpslab.algos.adapters.mujoco_adapter",
-    "is_mujoco_env": "gpslab.algos.adapters.mujoco_adapter",
-    "ADAPTERS": "gpslab.algos.adapters.recipes",
-    "make_adapter": "gpslab.algos.adapters.recipes",
+    "MujocoAdapter": "gpslab.adapters.mujoco_adapter",
+    "is_mujoco_env": "gpslab.adapters.mujoco_adapter",
+    "ADAPTERS": "gpslab.adapters.recipes",
+    "make_adapter": "gpslab.adapters.recipes",
 }
 
 
@@ -31,7 +31,7 @@ def __getattr__(name: str):
         import importlib
 
         return getattr(importlib.import_module(_LAZY[name]), name)
-    raise AttributeError(f"module 'gpslab.algos.adapters' has no attribute {name!r}")
+    raise AttributeError(f"module 'gpslab.adapters' has no attribute {name!r}")
 
 
 def __dir__():

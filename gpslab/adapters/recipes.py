@@ -26,7 +26,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from gpslab.algos.adapters.simulator_adapter import SimulatorAdapter
+from gpslab.adapters.simulator_adapter import SimulatorAdapter
 from gpslab.validation import wrap_angle
 
 __all__ = ["ADAPTERS", "Recipe", "dm_pendulum_observation", "dm_pendulum_reward",
@@ -98,7 +98,7 @@ def _pendulum_v1(env: Any):
 
 
 def _inverted_pendulum_v5(env: Any):
-    from gpslab.algos.adapters.mujoco_adapter import MujocoAdapter
+    from gpslab.adapters.mujoco_adapter import MujocoAdapter
 
     sim = MujocoAdapter(env, reward=inverted_pendulum_reward)
     sim.goal = np.zeros(sim.state_dim)
@@ -106,7 +106,7 @@ def _inverted_pendulum_v5(env: Any):
 
 
 def _dm_pendulum_swingup(env: Any):
-    from gpslab.algos.adapters.mujoco_adapter import MujocoAdapter
+    from gpslab.adapters.mujoco_adapter import MujocoAdapter
 
     sim = MujocoAdapter(env, reward=dm_pendulum_reward,
                         state_from_observation=_dm_pendulum_obs_to_state,
@@ -156,7 +156,7 @@ def make_adapter(env: Any, **kwargs: Any):
     :func:`make_env` with ``kwargs``), tagged with ``adapter_id``.
 
     An unregistered env whose physics is MuJoCo gets a plain
-    :class:`gpslab.algos.adapters.MujocoAdapter` (the task's own reward as the cost);
+    :class:`gpslab.adapters.MujocoAdapter` (the task's own reward as the cost);
     anything else raises ``ValueError`` naming the registered ids.
     """
     if isinstance(env, str):
@@ -170,7 +170,7 @@ def make_adapter(env: Any, **kwargs: Any):
         sim = ADAPTERS[env_id].build(env)
         sim.adapter_id = env_id
         return sim
-    from gpslab.algos.adapters.mujoco_adapter import MujocoAdapter, is_mujoco_env
+    from gpslab.adapters.mujoco_adapter import MujocoAdapter, is_mujoco_env
 
     if is_mujoco_env(env):
         return MujocoAdapter(env)
