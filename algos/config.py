@@ -53,13 +53,14 @@ def _settings_fields() -> dict[str, set[str]]:
     return out
 
 
-def drop_foreign_keys(name: str, algo_cfg: dict[str, Any]) -> dict[str, Any]:
+def drop_foreign_keys(algo_cls, algo_cfg: dict[str, Any]) -> dict[str, Any]:
     """``algo_cfg`` without the keys that are options of another registered algorithm but not
-    of ``name`` (logged): ``gps-train experiment=superball algo=ppo`` keeps the experiment's
-    task (env, conditions, evaluation, shared options such as ``horizon``) and leaves its
-    MDGPS options out. A key no algorithm knows still fails, naming it."""
+    of ``algo_cls`` (logged): ``gps-train experiment=superball algo=ppo`` keeps the
+    experiment's task (env, conditions, evaluation, shared options such as ``horizon``) and
+    leaves its MDGPS options out. A key no algorithm knows still fails, naming it."""
+    name = algo_cls.name
     fields = _settings_fields()
-    own = fields.get(name, set(algo_cfg))
+    own = set(algo_cls.settings_class.field_names())
     foreign = set().union(*(f for other, f in fields.items() if other != name)) - own
     dropped = sorted(k for k in algo_cfg if k in foreign)
     if dropped:
@@ -74,7 +75,7 @@ def algo_settings(cfg: DictConfig, algo_cls, **changes: Any):
     key or value."""
     algo_cfg = OmegaConf.to_container(cfg.algo, resolve=True)
     algo_cfg.pop("name", None)
-    algo_cfg = drop_foreign_keys(algo_cls.name, algo_cfg)
+    algo_cfg = drop_foreign_keys(algo_cls, algo_cfg)
     algo_cfg.update(changes)
     return build_settings(algo_cls, algo_cfg)
 
@@ -224,7 +225,7 @@ def trajectory_init(cfg: DictConfig, env, settings, algo_cls, run_dir: str | Pat
     if "init_value" in init_kwargs:
         settings = build_settings(algo_cls, {**settings.to_dict(),
                                              "init_value": init_kwargs.pop("init_value")})
-    if plan_horizon is not None and plan_horizon != settings.horizon:
+    if plan_horizon is not None and plan_horizon != getattr(settings, "horizon", plan_horizon):
         settings = settings.replace(horizon=plan_horizon)
         env = make_env(cfg, horizon=plan_horizon)
     return init_kwargs, settings, env

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -127,7 +128,7 @@ class _PlanningModel:
         return f"{type(self._sim).__name__} (planning window)"
 
 
-class MPC(StateFeedbackPredict, BaseAlgorithm):
+class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
     """Receding-horizon iLQR policy (see the module docstring).
 
     Parameters
@@ -155,13 +156,18 @@ class MPC(StateFeedbackPredict, BaseAlgorithm):
     """
 
     settings_class = MPCSettings
+    #: written by ``learn`` (MPC plans online: the model as configured), so that a killed
+    #: ``gps-train algo=mpc`` run resumes its reports from it
+    checkpoint_file = "checkpoint.safetensors"
 
     def __init__(self, env: Any, horizon: int | None = None, init: Any = "zeros", *,
                  settings: MPCSettings | None = None, env_kwargs: dict | None = None,
                  seed: int | None = None, verbose: int = 0,
                  tensorboard_log: str | os.PathLike | None = None,
-                 log_dir: str | os.PathLike | None = None, _init_setup_model: bool = True,
+                 log_dir: str | os.PathLike | None = None,
+                 checkpoint: str | os.PathLike | None = None, _init_setup_model: bool = True,
                  **options: Any):
+        self.checkpoint = None if checkpoint is None else Path(checkpoint)
         if horizon is not None:
             options["horizon"] = horizon
         base = settings.to_dict() if settings is not None else {}
@@ -241,7 +247,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm):
                              "lqr_start need an equilibrium")
         lq = quadratize(self.sim, np.stack([goal, x_next]), ug[None],
                         derivatives=s.ilqr["derivatives"], fd_eps=s.ilqr["fd_eps"])
-        # thesis convention (no 1/2): Q = l_xx / 2, R = l_uu / 2, V(dx) = dx' P dx
+        # thesis convention (no 1/2): Q = lxx / 2, R = luu / 2, V(dx) = dx' P dx
         try:
             res = infinite_horizon_lqr(lq.fx[0], lq.fu[0], 0.5 * lq.lxx[0], 0.5 * lq.luu[0])
         except ValueError as exc:
@@ -259,11 +265,30 @@ class MPC(StateFeedbackPredict, BaseAlgorithm):
                 np.broadcast_to(res.K, (H, m, n)), np.zeros((H, m)),
                 np.broadcast_to(goal, (H + 1, n)), np.broadcast_to(ug, (H, m)))
 
+    @classmethod
+    def from_config(cls, cfg: Any, env: Any, *, run_dir: str | os.PathLike | None = None) -> MPC:
+        """The MPC of a gps-train config: ``algo`` options, the ``init`` node's first controls
+        (:func:`gpslab.algos.config.trajectory_init`)."""
+        from gpslab.algos.config import algo_settings, construct, trajectory_init
+
+        init, settings, env = trajectory_init(cfg, env, algo_settings(cfg, cls), cls, run_dir)
+        return construct(cls, env, settings, cfg, run_dir, **init)
+
     # -- training (nothing to tune) ---------------------------------------------------------------
     def learn(self, total_timesteps: int | None = None, callback: Any = None,
               progress_bar: bool = False, **kwargs: Any) -> MPC:
-        """MPC plans online at every :meth:`predict`; there is nothing to learn. Returns self."""
+        """MPC plans online at every :meth:`predict`; there is nothing to learn. With a
+        ``checkpoint``, the model is written there (what ``resume`` continues from). Returns
+        self."""
+        if self.checkpoint is not None:
+            self.save_checkpoint()
         return self
+
+    def _training_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        return {}, {"finished": True}  # nothing is trained: the model is the whole state
+
+    def _restore_training_state(self, arrays, training, where: str) -> None:
+        """Nothing to restore (see :meth:`_training_state`)."""
 
     # -- acting: predict / predict_state from StateFeedbackPredict, planning in _act ------------
     def _check_ready(self) -> None:
