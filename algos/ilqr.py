@@ -15,7 +15,8 @@ Example::
         action, state = model.predict(obs, state=state)
         obs, reward, terminated, truncated, info = env.step(action)
 
-One iteration (:meth:`ILQR.learn`) is made of the shared LQ pieces:
+:meth:`ILQR.learn` is a loop over :meth:`ILQR._iterate` on one loop state
+(:class:`gpslab.algos.ilqr_checkpoint.LoopState`); an iteration is made of the shared LQ pieces:
 
 1. :func:`gpslab.lq.quadratize`: the LQ approximation along the nominal trajectory (dynamics
    from the env or by batched finite differences, thesis 3.1; DDP terms with
@@ -29,9 +30,10 @@ One iteration (:meth:`ILQR.learn`) is made of the shared LQ pieces:
    gradient, lambda > ``lambda_max``, ``max_iter`` or the ``total_timesteps`` budget.
 
 Every transition is counted by the algorithm's counted simulator (``num_timesteps``).
-``ILQR(..., checkpoint=path)`` writes the loop state after every iteration and
-``ILQR.resume(path, env).learn()`` continues a killed run exactly
-(:mod:`gpslab.algos.ilqr_checkpoint`).
+``ILQR(..., checkpoint=path)`` writes the loop state after every iteration (one hook,
+:meth:`ILQR._checkpoint_iteration`) and ``ILQR.resume(path, env).learn()`` continues a killed run
+exactly (:mod:`gpslab.algos.ilqr_checkpoint`). ``gps-train algo=ilqr`` builds it with
+``ILQR.from_config`` (:mod:`gpslab.algos.ilqr_run`: a planner's plan as the initialisation).
 """
 
 from __future__ import annotations
@@ -46,20 +48,21 @@ from typing import Any
 import numpy as np
 
 from gpslab.algos.base import BaseAlgorithm
-from gpslab.algos.ilqr_checkpoint import INTERRUPTIONS, ILQRPersistence, LoopState
+from gpslab.algos.ilqr_checkpoint import AcceptedStep, ILQRPersistence, LoopState
 from gpslab.algos.ilqr_policy import ILQRDivergenceError, TimeVaryingPolicyMixin
+from gpslab.algos.ilqr_run import ILQRRun
 from gpslab.algos.ilqr_settings import ILQRSettings
 from gpslab.backward import backward_pass
 from gpslab.lq import LinearGaussianController, quadratize
 from gpslab.sampling import NativeRollouts, open_loop, sample, simulation_context
-from gpslab.validation import as_array, check_horizon
+from gpslab.validation import as_array, resolve_horizon
 
 __all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings"]
 
 _INITS = ("zeros", "constant")
 
 
-class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
+class ILQR(ILQRRun, ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm, name="ilqr"):
     """Iterative LQR / DDP trajectory optimiser with a time-varying feedback policy.
 
     Parameters
@@ -106,6 +109,8 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
     """
 
     settings_class = ILQRSettings
+    checkpoint_file = "checkpoint.safetensors"
+    progress_unit = "iterations"
     #: alphas in the first line-search batch with a native step (see :meth:`_line_search`)
     _native_first_batch = 3
 
@@ -126,14 +131,8 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
         super().__init__(env, env_kwargs=env_kwargs, seed=seed, verbose=verbose,
                          tensorboard_log=tensorboard_log, log_dir=log_dir)
         sim = self.sim
-        self.horizon = s.horizon
-        if self.horizon is None and sim is not None:
-            h = getattr(sim, "horizon", None)
-            if h is None and self.env is not None and self.env.spec is not None:
-                h = self.env.spec.max_episode_steps
-            if h is None:
-                raise ValueError("horizon must be given: the env has no 'horizon' attribute")
-            self.horizon = check_horizon("horizon", h)
+        # without an env (load) the saved arrays give the horizon
+        self.horizon = resolve_horizon(s.horizon, sim, self.env) if sim is not None else s.horizon
         self.alphas = np.array(s.alphas if s.alphas is not None else 0.5 ** np.arange(10))
         self._alpha_list = self.alphas.tolist()
         self.history: list[dict[str, Any]] = []
@@ -258,231 +257,209 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
         With ``checkpoint`` set, the loop state is written there after every iteration.
         Returns self; raises :class:`ILQRDivergenceError` when non-finite values leave no way on.
         """
-        if self.sim is None:
-            raise ValueError("this model has no environment; pass env= to load() to train it")
-        s = self.settings
-        if total_timesteps is not None:
-            total_timesteps = check_horizon("total_timesteps", total_timesteps)
-        log_interval = check_horizon("log_interval", log_interval)
-        st, self._resume_state = self._resume_state, None
-        if st is not None and st.finished:  # a finished run's checkpoint: nothing left to do
+        loop = self._setup_learn(total_timesteps, callback, progress_bar, log_interval,
+                                 reset_num_timesteps, deadline)
+        if loop is None:  # a finished run's checkpoint: nothing left to do
             return self
-        if reset_num_timesteps and st is None:  # the setup's rollout still counts
-            self.num_timesteps = self._setup_timesteps
-            self.history = []
-            self.lam, self._dlam = s.lambda_init, 1.0
-        # the compiled step and cost for the line search, made once from the current weights
-        self._native = self._native_pair()
-        callback = self._init_callback(callback, progress_bar, total=s.max_iter)
-        callback.on_training_start(locals(), globals())
-        if not self.history:  # iteration 0: the initial trajectory, for plots
-            self.history.append(dict(
-                iteration=0, cost=self.cost, alpha=float("nan"), grad_norm=float("nan"),
-                expected_improvement=float("nan"), actual_improvement=float("nan"),
-                ratio=float("nan"), accepted=True, n_clamped=0, **{"lambda": self.lam},
-                time_s=0.0, num_timesteps=int(self.num_timesteps)))
-        if st is None:
-            st = LoopState.start(self, total_timesteps)
-        elif total_timesteps is None:
-            total_timesteps = st.total_timesteps
-        # the loop state as locals (LoopState documents each): a checkpoint writes them
-        x_lin, first_tracking, lq, fresh = st.x_lin, st.first_tracking, st.lq, st.fresh
-        k_warm, n_accepted, all_nonfinite, prev = st.k_warm, st.n_accepted, st.all_nonfinite, st.prev
-        # a run resumed after its budget stop has nothing left (an uninterrupted one stopped)
-        spent = bool(st.iteration) and total_timesteps is not None \
-            and self.num_timesteps >= total_timesteps
-        self.converged, self.stop_reason = False, "total_timesteps" if spent else "max_iter"
-        start = time.perf_counter() - st.elapsed_s
-        iteration = st.iteration
-        for iteration in range(st.iteration + 1, (st.iteration if spent else s.max_iter) + 1):
-            t_iter = time.perf_counter()
-            J = self.cost
-            if lq is None:
-                with simulation_context(lambda i=iteration: f"iteration {i}, derivatives along the "
-                                        f"trajectory from {self._where()}", wrap_any=True):
-                    lq = self._approximate(x_lin, self.u_bar)
-            t_back = time.perf_counter()
-            K, k, dV, fail_t, n_clamped, _ = self._backward(lq, self.lam, k_warm)
-            t_fwd = time.perf_counter()
-            entry: dict[str, Any] = dict(iteration=iteration, cost=J, lambda_=self.lam,
-                                         alpha=0.0, grad_norm=float("nan"),
-                                         expected_improvement=0.0, actual_improvement=0.0,
-                                         ratio=float("nan"), accepted=False,
-                                         n_clamped=int(n_clamped),
-                                         time_derivatives_s=t_back - t_iter,
-                                         time_backward_s=t_fwd - t_back)
-            if fail_t >= 0:
-                bad = [f.name for f in dataclasses.fields(lq)
-                       if isinstance(getattr(lq, f.name), np.ndarray)
-                       and not np.all(np.isfinite(getattr(lq, f.name)))]
-                if bad and prev is None:
-                    raise ILQRDivergenceError(
-                        f"iteration {iteration}: non-finite derivatives ({', '.join(bad)}) "
-                        "along the initial trajectory; the simulator or cost returned NaN/inf "
-                        "near it")
-                if bad:
-                    # the last accepted step reached states where the simulator's derivatives
-                    # are not finite: undo it and damp more (nothing accepted so far is lost)
-                    self.x_bar, self.u_bar, self.cost, lq, fresh, k_warm = prev
-                    x_lin, prev = self.x_bar, None
-                    entry["cost"] = self.cost
-                    entry["cause"] = (f"non-finite derivatives ({', '.join(bad)}) after the "
-                                      "last step; step undone")
-                else:
-                    entry["cause"] = f"non-finite Q at t={fail_t}"
-            else:
-                if not first_tracking:
-                    fresh = (K, k)
-                grad_norm = float(np.max(np.abs(k) / (np.abs(self.u_bar) + 1.0)))
-                d1, d2 = float(dV[0]), float(dV[1])
-                expected = [-(a * d1 + a * a * d2) for a in self._alpha_list]
-                entry.update(grad_norm=grad_norm, expected_improvement=expected[0])
-                # converged: (almost) no gradient, or the model itself expects no progress,
-                # at an undamped lambda (a large lambda also makes k and dV small)
-                if (self.lam <= s.lambda_init and not first_tracking
-                        and (grad_norm < s.tol_grad
-                             or expected[0] < s.tol * max(abs(J), 1e-300))):
-                    self.converged = True
-                    self.stop_reason = "tol_grad" if grad_norm < s.tol_grad else "tol"
-                    self._finish_entry(entry, t_iter, callback, log_interval, iteration)
-                    break
-                with simulation_context(lambda i=iteration: f"iteration {i}, line search from "
-                                        f"{self._where()}"):
-                    X, U, a, costs, new_cost = self._line_search(
-                        K, k, expected, J, x_lin, first_tracking, entry)
-                entry["time_line_search_s"] = time.perf_counter() - t_fwd
-                all_nonfinite = not np.any(np.isfinite(costs))
-            accepted = entry["accepted"]
-            if accepted:
-                n_accepted += 1
-                prev = (self.x_bar, self.u_bar, self.cost, lq, fresh, k_warm)
-                self.x_bar, self.u_bar = np.ascontiguousarray(X[a]), np.ascontiguousarray(U[a])
-                self.cost = entry["cost"] = new_cost
-                x_lin, lq, fresh, k_warm = self.x_bar, None, None, k
-                # a full step says the model is good (less damping), a short one that it
-                # over-reaches (more damping), as crocoddyl's th_stepdec / th_stepinc
-                if entry["alpha"] >= s.step_thresholds[1]:
-                    self._lambda_down()
-                elif entry["alpha"] <= s.step_thresholds[0]:
-                    self._lambda_up()
-            else:
-                if first_tracking:  # fall back to linearising along the rolled-out trajectory
-                    x_lin, lq = self.x_bar, None
-                self._lambda_up()
-            first_tracking = False
-            self._lin_x = None
-            keep_going = self._finish_entry(entry, t_iter, callback, log_interval, iteration)
-            if accepted and entry["actual_improvement"] < s.tol * max(abs(J), 1e-300):
-                self.converged, self.stop_reason = True, "tol"
-                break
-            if not accepted and self.lam > s.lambda_max:
-                if n_accepted == 0 and all_nonfinite:
-                    raise ILQRDivergenceError(
-                        f"iteration {iteration}: no finite candidate at any step size up to "
-                        f"lambda={self.lam:.3g} ({entry.get('cause')}); the simulator "
-                        "diverges near the initial trajectory")
-                self.converged, self.stop_reason = True, "lambda_max"
-                break
-            if self.checkpoint is not None:
-                self.save_checkpoint(self.checkpoint, LoopState(
-                    iteration, x_lin, k_warm, lq, fresh, prev, first_tracking, n_accepted,
-                    all_nonfinite, total_timesteps, time.perf_counter() - start))
-            if not keep_going:
-                self.stop_reason = "callback"
-                break
-            if total_timesteps is not None and self.num_timesteps >= total_timesteps:
-                self.stop_reason = "total_timesteps"
-                break
-            if deadline is not None and time.perf_counter() >= deadline:
-                self.stop_reason = "deadline"
-                break
-        self.n_iter = iteration
-        self._final_gains(lq if fresh is not None else None, fresh, k_warm)
-        self._make_policy()
-        self.train_time_s = time.perf_counter() - start
-        if self._logging:
-            self.logger.record("train/converged", int(self.converged))
-            self.logger.dump(step=self.num_timesteps)
-            self._log_rows += 1
-        if self.checkpoint is not None and self.stop_reason not in INTERRUPTIONS:
-            self.save_checkpoint(self.checkpoint, LoopState(
-                iteration, x_lin, k_warm, lq, fresh, prev, first_tracking, n_accepted,
-                all_nonfinite, total_timesteps, self.train_time_s, finished=True))
-        callback.on_training_end()
+        while loop.stop is None:
+            self._iterate(loop)
+            self._checkpoint_iteration(loop)
+        self._final_gains(loop)
+        self._finish_learn(loop)
         return self
 
-    def _line_search(self, K, k, expected, J, x_lin, first_tracking, entry):
-        """Batched forward passes over the alphas; fills ``entry``.
+    def _iterate(self, loop: LoopState) -> None:
+        """One iteration: approximate -> backward pass -> (converged?) -> line search ->
+        accept the step or raise lambda; recorded in ``history``, ``loop.stop`` set by the
+        stopping tests."""
+        t_iter, J = time.perf_counter(), self.cost
+        loop.iteration += 1
+        lq = self._approximation(loop)
+        t_back = time.perf_counter()
+        K, k, dV, fail_t, n_clamped, _ = self._backward(lq, self.lam, loop.k_warm)
+        t_fwd = time.perf_counter()
+        entry: dict[str, Any] = dict(iteration=loop.iteration, cost=J, lambda_=self.lam,
+                                     alpha=0.0, grad_norm=float("nan"),
+                                     expected_improvement=0.0, actual_improvement=0.0,
+                                     ratio=float("nan"), accepted=False,
+                                     n_clamped=int(n_clamped),
+                                     time_derivatives_s=t_back - t_iter,
+                                     time_backward_s=t_fwd - t_back)
+        candidate = None
+        if fail_t >= 0:
+            self._nonfinite_pass(loop, fail_t, entry)
+        else:
+            expected = self._expected_improvements(loop, K, k, dV, entry)
+            if self._converged(loop, J, expected[0], entry):
+                self._record_iteration(loop, entry, t_iter)
+                return
+            candidate = self._line_search(loop, K, k, expected, J, entry)
+            entry["time_line_search_s"] = time.perf_counter() - t_fwd
+        if candidate is not None:
+            self._accept(loop, candidate, k, entry)
+        else:
+            self._reject(loop)
+        loop.first_tracking = False
+        self._lin_x = None
+        keep_going = self._record_iteration(loop, entry, t_iter)
+        loop.stop = self._stop_test(loop, J, entry, keep_going)
 
-        Returns the candidates' X, U, the accepted one's index among them, the costs of all
-        alphas (inf where not evaluated or not finite) and the accepted cost; the candidates
-        evaluated whose rollout diverged are counted in ``entry["diverged_candidates"]``. Accepts the
-        largest alpha whose actual improvement is positive and more than ``armijo`` times the
-        expected one (any improvement in a Trajectory init's first iteration, whose model is
-        about the given, possibly infeasible, trajectory). Through ``step_state`` every alpha
-        is one batch; with a native step, where a rollout costs microseconds, the first
+    def _approximation(self, loop: LoopState):
+        """The LQ approximation along ``loop.x_lin`` (kept after a rejected step)."""
+        if loop.lq is None:
+            with simulation_context(lambda i=loop.iteration: f"iteration {i}, derivatives along "
+                                    f"the trajectory from {self._where()}", wrap_any=True):
+                loop.lq = self._approximate(loop.x_lin, self.u_bar)
+        return loop.lq
+
+    def _nonfinite_pass(self, loop: LoopState, fail_t: int, entry: dict) -> None:
+        """The backward pass met a non-finite Q at ``fail_t``. Non-finite derivatives after a
+        step undo that step (nothing accepted before it is lost); along the initial trajectory
+        they end the run. Otherwise only lambda was too small: the caller raises it."""
+        lq = loop.lq
+        bad = [f.name for f in dataclasses.fields(lq)
+               if isinstance(getattr(lq, f.name), np.ndarray)
+               and not np.all(np.isfinite(getattr(lq, f.name)))]
+        if not bad:
+            entry["cause"] = f"non-finite Q at t={fail_t}"
+            return
+        if loop.prev is None:
+            raise ILQRDivergenceError(
+                f"iteration {loop.iteration}: non-finite derivatives ({', '.join(bad)}) along "
+                "the initial trajectory; the simulator or cost returned NaN/inf near it")
+        p, loop.prev = loop.prev, None
+        self.x_bar, self.u_bar, self.cost = p.x_bar, p.u_bar, p.cost
+        loop.x_lin, loop.lq, loop.fresh, loop.k_warm = p.x_bar, p.lq, p.fresh, p.k_warm
+        entry["cost"] = self.cost
+        entry["cause"] = (f"non-finite derivatives ({', '.join(bad)}) after the last step; "
+                          "step undone")
+
+    def _expected_improvements(self, loop: LoopState, K, k, dV, entry: dict) -> list[float]:
+        """The model's expected improvement at every alpha (3.18) and the gradient norm, from
+        a finite backward pass; its gains are the fresh ones along the current trajectory."""
+        if not loop.first_tracking:
+            loop.fresh = (K, k)
+        grad_norm = float(np.max(np.abs(k) / (np.abs(self.u_bar) + 1.0)))
+        d1, d2 = float(dV[0]), float(dV[1])
+        expected = [-(a * d1 + a * a * d2) for a in self._alpha_list]
+        entry.update(grad_norm=grad_norm, expected_improvement=expected[0])
+        return expected
+
+    def _converged(self, loop: LoopState, J: float, expected: float, entry: dict) -> bool:
+        """Converged before any line search: (almost) no gradient, or the model itself expects
+        no progress, at an undamped lambda (a large lambda also makes k and dV small)."""
+        s, grad_norm = self.settings, entry["grad_norm"]
+        if (self.lam <= s.lambda_init and not loop.first_tracking
+                and (grad_norm < s.tol_grad or expected < s.tol * max(abs(J), 1e-300))):
+            self.converged = True
+            loop.stop = "tol_grad" if grad_norm < s.tol_grad else "tol"
+            return True
+        return False
+
+    def _accept(self, loop: LoopState, candidate, k: np.ndarray, entry: dict) -> None:
+        """The candidate becomes the nominal trajectory (the old one kept in ``loop.prev``);
+        a full step lowers lambda, a short one raises it (crocoddyl's th_stepdec /
+        th_stepinc: the model is good, or over-reaches)."""
+        s = self.settings
+        loop.n_accepted += 1
+        loop.prev = AcceptedStep(self.x_bar, self.u_bar, self.cost, loop.lq, loop.fresh,
+                                 loop.k_warm)
+        x, u, cost = candidate
+        self.x_bar, self.u_bar = np.ascontiguousarray(x), np.ascontiguousarray(u)
+        self.cost = entry["cost"] = cost
+        loop.x_lin, loop.lq, loop.fresh, loop.k_warm = self.x_bar, None, None, k
+        if entry["alpha"] >= s.step_thresholds[1]:
+            self._lambda_down()
+        elif entry["alpha"] <= s.step_thresholds[0]:
+            self._lambda_up()
+
+    def _reject(self, loop: LoopState) -> None:
+        """No step: more damping (and a Trajectory init linearises along its rollout now)."""
+        if loop.first_tracking:
+            loop.x_lin, loop.lq = self.x_bar, None
+        self._lambda_up()
+
+    def _stop_test(self, loop: LoopState, J: float, entry: dict, keep_going: bool) -> str | None:
+        """Why the run ends after this iteration (``stop_reason``), None: it goes on. Raises
+        :class:`ILQRDivergenceError` when lambda ran out and no candidate was ever finite."""
+        s = self.settings
+        if entry["accepted"] and entry["actual_improvement"] < s.tol * max(abs(J), 1e-300):
+            self.converged = True
+            return "tol"
+        if not entry["accepted"] and self.lam > s.lambda_max:
+            if loop.n_accepted == 0 and loop.all_nonfinite:
+                raise ILQRDivergenceError(
+                    f"iteration {loop.iteration}: no finite candidate at any step size up to "
+                    f"lambda={self.lam:.3g} ({entry.get('cause')}); the simulator diverges "
+                    "near the initial trajectory")
+            self.converged = True
+            return "lambda_max"
+        if not keep_going:
+            return "callback"
+        if self._budget_spent(loop):
+            return "total_timesteps"
+        if loop.deadline is not None and time.perf_counter() >= loop.deadline:
+            return "deadline"
+        return "max_iter" if loop.iteration >= s.max_iter else None
+
+    def _line_search(self, loop: LoopState, K, k, expected, J: float, entry: dict):
+        """Batched forward passes over the alphas (3.18) from x0; fills ``entry`` and
+        ``loop.all_nonfinite``.
+
+        Returns the accepted candidate ``(x (T+1, n), u (T, m), cost)`` or None; the candidates
+        evaluated whose rollout diverged are counted in ``entry["diverged_candidates"]``.
+        Accepts the largest alpha whose actual improvement is positive and more than ``armijo``
+        times the expected one (any improvement in a Trajectory init's first iteration, whose
+        model is about the given, possibly infeasible, trajectory). Through ``step_state`` every
+        alpha is one batch; with a native step, where a rollout costs microseconds, the first
         ``_native_first_batch`` alphas are one batch and the rest a second one, evaluated
         only when none of the first is accepted (the accepted alpha is the same either way).
         """
         A = self.alphas.shape[0]
         c = min(self._native_first_batch, A) if self.uses_native else A
         chunks = [(0, c)] + ([(c, A)] if c < A else [])
-        ctrl = LinearGaussianController._trusted(K, k, x_lin, self.u_bar)
-        all_costs = [math.inf] * A
-        first = None
-        armijo = 0.0 if first_tracking else self.settings.armijo  # 0: any improvement
-        alpha_list = self._alpha_list
-        for lo, hi in chunks:
-            alphas = self.alphas[lo:hi]
-            run = (self._native.line_search(ctrl, self.x0, alphas) if self._native  # fast path
-                   else sample(self.sim, ctrl, self.x0, alphas=alphas, native=False))
-            costs = run.cost[:, 0].tolist()
-            # the acceptance test on a few Python floats: cheaper than numpy temporaries here
-            for i, cost_i in enumerate(costs):
-                j = lo + i
-                all_costs[j] = cost_i
-                if not math.isfinite(cost_i):  # a rollout that diverged (counted in the log)
-                    entry["diverged_candidates"] = entry.get("diverged_candidates", 0) + 1
-                exp, actual = expected[j], J - cost_i
-                ratio = actual / exp if exp > 0 else math.nan
-                if first is None:
-                    first = (exp, actual, ratio)
-                ok = math.isfinite(cost_i) and actual > 0 and (armijo == 0 or not exp > 0
-                                                               or ratio > armijo)
-                if ok:
-                    entry.update(alpha=alpha_list[j], accepted=True, expected_improvement=exp,
-                                 actual_improvement=actual, ratio=ratio)
-                    return run.x[:, 0], run.u[:, 0], i, np.array(all_costs), cost_i
-        entry.update(alpha=0.0, accepted=False, expected_improvement=first[0],
-                     actual_improvement=first[1], ratio=first[2])
+        ctrl = LinearGaussianController._trusted(K, k, loop.x_lin, self.u_bar)
+        armijo = 0.0 if loop.first_tracking else self.settings.armijo  # 0: any improvement
+        costs: list[float] = []
+        with simulation_context(lambda i=loop.iteration: f"iteration {i}, line search from "
+                                f"{self._where()}"):
+            for lo, hi in chunks:
+                alphas = self.alphas[lo:hi]
+                run = (self._native.line_search(ctrl, self.x0, alphas) if self._native
+                       else sample(self.sim, ctrl, self.x0, alphas=alphas, native=False))
+                costs += run.cost[:, 0].tolist()
+                j = self._acceptable(costs, lo, expected, J, armijo, entry)
+                if j is not None:
+                    loop.all_nonfinite = False
+                    return run.x[j - lo, 0], run.u[j - lo, 0], costs[j]
+        loop.all_nonfinite = not any(math.isfinite(v) for v in costs)
+        actual = J - costs[0]
+        entry.update(alpha=0.0, accepted=False, expected_improvement=expected[0],
+                     actual_improvement=actual,
+                     ratio=actual / expected[0] if expected[0] > 0 else math.nan)
         entry["cause"] = ("every candidate non-finite (NaN/inf states or cost)"
-                          if not any(math.isfinite(v) for v in all_costs)
-                          else "insufficient decrease")
-        return None, None, 0, np.array(all_costs), J
+                          if loop.all_nonfinite else "insufficient decrease")
+        return None
 
-    def _finish_entry(self, entry, t_iter, callback, log_interval, iteration) -> bool:
-        """Record one iteration in history and the logger; run the callback. False: stop."""
-        entry["lambda"] = entry.pop("lambda_")
-        entry["time_s"] = time.perf_counter() - t_iter
-        entry["num_timesteps"] = int(self.num_timesteps)
-        self.history.append(entry)
-        if self._logging:
-            lg = self.logger
-            for key in ("cost", "lambda", "alpha", "grad_norm", "expected_improvement",
-                        "actual_improvement", "ratio"):
-                lg.record(f"train/{key}", float(entry.get(key, np.nan)))
-            lg.record("train/accepted", int(entry.get("accepted", False)))
-            lg.record("train/diverged_candidates", int(entry.get("diverged_candidates", 0)))
-            lg.record("time/iterations", iteration)
-            lg.record("time/iteration_ms", 1e3 * entry["time_s"])
-            lg.record("time/total_timesteps", int(self.num_timesteps))
-            if iteration % log_interval == 0:
-                lg.dump(step=self.num_timesteps)
-                self._log_rows += 1
-        callback.update_locals({"iteration": iteration, "entry": entry})
-        return bool(callback.on_step())
+    def _acceptable(self, costs: list[float], lo: int, expected: list[float], J: float,
+                    armijo: float, entry: dict) -> int | None:
+        """The first alpha from index ``lo`` on whose cost lowers J by more than ``armijo``
+        times the expected improvement (recorded in ``entry``), or None. A test on a few
+        Python floats: cheaper than numpy temporaries here."""
+        for j in range(lo, len(costs)):
+            cost_j = costs[j]
+            if not math.isfinite(cost_j):  # a rollout that diverged (counted in the log)
+                entry["diverged_candidates"] = entry.get("diverged_candidates", 0) + 1
+            exp, actual = expected[j], J - cost_j
+            ratio = actual / exp if exp > 0 else math.nan
+            if math.isfinite(cost_j) and actual > 0 and (armijo == 0 or not exp > 0
+                                                         or ratio > armijo):
+                entry.update(alpha=self._alpha_list[j], accepted=True, expected_improvement=exp,
+                             actual_improvement=actual, ratio=ratio)
+                return j
+        return None
 
-    def _final_gains(self, lq, fresh, k_warm) -> None:
+    def _final_gains(self, loop: LoopState) -> None:
         """Feedback gains along the final (x_bar, u_bar) for :meth:`predict`.
 
         From a backward pass along the final trajectory at ``min(lambda, lambda_init)`` (a
@@ -490,16 +467,16 @@ class ILQR(ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm):
         last iteration when it had one, computed otherwise. If that pass is not finite the
         previous finite gains are kept.
         """
-        lam = min(self.lam, self.settings.lambda_init)
+        fresh = loop.fresh
         if fresh is not None and self.lam <= self.settings.lambda_init:
             self.K, self.k = fresh
             return
-        lq = lq if lq is not None else self._approximate(self.x_bar, self.u_bar)
-        K, k, _, fail_t, _, _ = self._backward(lq, lam, k_warm)
+        lam = min(self.lam, self.settings.lambda_init)
+        lq = loop.lq if fresh is not None and loop.lq is not None else \
+            self._approximate(self.x_bar, self.u_bar)
+        K, k, _, fail_t, _, _ = self._backward(lq, lam, loop.k_warm)
         # the backward pass stops at non-finite Q; finite Q can still give inf gains
         if fail_t < 0 and np.isfinite(K.sum() + k.sum()):
             self.K, self.k = K, k
-            return
-        if fresh is not None:
+        elif fresh is not None:
             self.K, self.k = fresh
-

@@ -1,7 +1,7 @@
 """Training checkpoints of :class:`~gpslab.algos.ILQR`: the policy file plus the state of the
-``learn`` loop between two iterations, so that :meth:`ILQR.resume` continues an interrupted run
-as if it had not stopped (the same trajectory, gains, history and transition count, to
-rounding: the optimiser is deterministic).
+``learn`` loop between two iterations (:class:`LoopState`), so that ``ILQR.resume`` continues an
+interrupted run as if it had not stopped (the same trajectory, gains, history and transition
+count, to rounding: the optimiser is deterministic).
 
 A checkpoint is an ILQR policy file (the tensors and ``results`` of ``ILQR.save``) with extra
 tensors under ``train.`` and a ``training`` object in the JSON results:
@@ -20,11 +20,12 @@ tensors under ``train.`` and a ``training`` object in the JSON results:
   (``progress.csv`` rows up to this iteration), ``rng`` (``self.rng``'s bit generator state),
   ``lq`` / ``prev``: which of the parts above are present, with their scalars.
 
-Written atomically (:meth:`gpslab.algos.base.BaseAlgorithm.save`, through
-:func:`gpslab.serialization.save_arrays`: temp file, fsync, rename) after every completed
-iteration, and once more, ``finished``, with the final gains: a run killed at any moment leaves
-the last completed iteration's checkpoint intact. ``ILQR.load`` reads a finished run's
-checkpoint as a policy and refuses an unfinished one (its feedback gains are not computed yet).
+:meth:`gpslab.algos.base.BaseAlgorithm.save_checkpoint` writes it atomically (temp file, fsync,
+rename) after every iteration that leaves the run resumable, and once more, ``finished``, with
+the final gains: a run killed at any moment leaves the last completed iteration's checkpoint
+intact; :meth:`~gpslab.algos.base.BaseAlgorithm.resume` reads it back. ``ILQR.load`` reads a
+finished run's checkpoint as a policy and refuses an unfinished one (its feedback gains are not
+computed yet).
 """
 
 from __future__ import annotations
@@ -32,16 +33,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from gpslab.algos.mdgps.checkpoint import checkpoint_path
 from gpslab.lq import _LQ_SHAPES, LQApproximation
-from gpslab.serialization import PolicyFileError, load_arrays
+from gpslab.serialization import PolicyFileError
 
-__all__ = ["ILQRPersistence", "LoopState", "checkpoint_path"]
+__all__ = ["AcceptedStep", "ILQRPersistence", "LoopState"]
 
 #: stop reasons after which a run is not finished: its checkpoint stays resumable
 INTERRUPTIONS = ("callback", "total_timesteps", "deadline")
@@ -49,24 +48,44 @@ _LQ_FIELDS = tuple(name for name, _ in _LQ_SHAPES)
 
 
 @dataclasses.dataclass
+class AcceptedStep:
+    """The nominal trajectory before the last accepted step, and what the loop knew about it,
+    kept to undo that step when it leads into non-finite derivatives (shapes: T steps, n
+    states, m controls)."""
+
+    x_bar: np.ndarray  #: (T+1, n)
+    u_bar: np.ndarray  #: (T, m)
+    cost: float
+    lq: LQApproximation | None  #: the approximation along x_bar, None: not computed
+    fresh: tuple[np.ndarray, np.ndarray] | None  #: (K, k) of a backward pass along it
+    k_warm: np.ndarray  #: (T, m) the box QP's warm start
+
+
+@dataclasses.dataclass
 class LoopState:
     """Where :meth:`ILQR.learn` stands after ``iteration`` completed iterations (shapes: T
     steps, n states, m controls). The model itself holds the rest: ``x_bar``, ``u_bar``,
-    ``cost``, ``lam``, ``history``, ``num_timesteps``."""
+    ``cost``, ``lam``, ``history``, ``num_timesteps``. The fields after ``finished`` belong to
+    one ``learn`` call and are not saved."""
 
     iteration: int
     x_lin: np.ndarray  #: (T+1, n) the trajectory the next LQ approximation is taken along
     k_warm: np.ndarray  #: (T, m) warm start of the box QP
     lq: LQApproximation | None = None  #: the approximation along x_lin, None: to compute
     fresh: tuple[np.ndarray, np.ndarray] | None = None  #: (K, k) along (x_bar, u_bar)
-    #: (x_bar, u_bar, cost, lq, fresh, k_warm) before the last accepted step
-    prev: tuple | None = None
+    prev: AcceptedStep | None = None  #: before the last accepted step
     first_tracking: bool = False  #: the next iteration tracks a Trajectory init's states
     n_accepted: int = 0
     all_nonfinite: bool = False  #: no finite line-search candidate in the last iteration
     total_timesteps: int | None = None  #: the budget of the learn call
-    elapsed_s: float = 0.0  #: training time so far
+    elapsed_s: float = 0.0  #: training time so far (s)
     finished: bool = False  #: the run stopped for good (converged, lambda_max, max_iter)
+    # -- this learn call's, not saved
+    stop: str | None = None  #: why the loop ends (``stop_reason``); None: it goes on
+    callback: Any = None  #: the converted SB3 callback
+    log_interval: int = 1  #: dump the logger every that many iterations
+    deadline: float | None = None  #: ``time.perf_counter()`` after which no iteration starts
+    t_start: float = 0.0  #: ``time.perf_counter()`` at which the run (less elapsed_s) began
 
     @classmethod
     def start(cls, model, total_timesteps: int | None) -> LoopState:
@@ -77,6 +96,7 @@ class LoopState:
                    total_timesteps=total_timesteps)
 
 
+# -- writing ---------------------------------------------------------------------------------
 def _lq_arrays(lq: LQApproximation | None, prefix: str) -> tuple[dict[str, np.ndarray], Any]:
     if lq is None:
         return {}, None
@@ -84,23 +104,29 @@ def _lq_arrays(lq: LQApproximation | None, prefix: str) -> tuple[dict[str, np.nd
             {"l_final": lq.l_final})
 
 
+def _fresh_arrays(fresh, prefix: str) -> dict[str, np.ndarray]:
+    return {} if fresh is None else {f"{prefix}K": fresh[0], f"{prefix}k": fresh[1]}
+
+
+def _prev_parts(prev: AcceptedStep | None) -> tuple[dict[str, np.ndarray], Any]:
+    if prev is None:
+        return {}, None
+    arrays = {"train.prev.x_bar": prev.x_bar, "train.prev.u_bar": prev.u_bar,
+              "train.prev.k_warm": prev.k_warm}
+    lq_arrays, lq_meta = _lq_arrays(prev.lq, "train.prev.lq.")
+    arrays.update(lq_arrays)
+    arrays.update(_fresh_arrays(prev.fresh, "train.prev.fresh."))
+    return arrays, {"cost": float(prev.cost), "lq": lq_meta, "fresh": prev.fresh is not None}
+
+
 def training_state(model, st: LoopState) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The tensors (``train.`` prefixed) and the JSON object of ``model``'s loop state."""
     arrays = {"train.x_lin": st.x_lin, "train.k_warm": st.k_warm}
-    arrays_lq, lq_meta = _lq_arrays(st.lq, "train.lq.")
-    arrays.update(arrays_lq)
-    if st.fresh is not None:
-        arrays.update({"train.fresh.K": st.fresh[0], "train.fresh.k": st.fresh[1]})
-    prev_meta = None
-    if st.prev is not None:
-        x_bar, u_bar, cost, lq, fresh, k_warm = st.prev
-        arrays.update({"train.prev.x_bar": x_bar, "train.prev.u_bar": u_bar,
-                       "train.prev.k_warm": k_warm})
-        a, meta = _lq_arrays(lq, "train.prev.lq.")
-        arrays.update(a)
-        if fresh is not None:
-            arrays.update({"train.prev.fresh.K": fresh[0], "train.prev.fresh.k": fresh[1]})
-        prev_meta = {"cost": float(cost), "lq": meta, "fresh": fresh is not None}
+    lq_arrays, lq_meta = _lq_arrays(st.lq, "train.lq.")
+    arrays.update(lq_arrays)
+    arrays.update(_fresh_arrays(st.fresh, "train.fresh."))
+    prev_arrays, prev_meta = _prev_parts(st.prev)
+    arrays.update(prev_arrays)
     meta = {"iteration": int(st.iteration), "finished": bool(st.finished),
             "lambda": float(model.lam), "dlam": float(model._dlam),
             "first_tracking": bool(st.first_tracking), "n_accepted": int(st.n_accepted),
@@ -112,6 +138,7 @@ def training_state(model, st: LoopState) -> tuple[dict[str, np.ndarray], dict[st
     return arrays, meta
 
 
+# -- reading ---------------------------------------------------------------------------------
 def _expected_shapes(T: int, n: int, m: int) -> dict[str, tuple[int, ...]]:
     """Every ``train.`` tensor a checkpoint of this size may hold, with its shape."""
     sizes = {"T1n": (T + 1, n), "Tm": (T, m), "Tnn": (T, n, n), "Tnm": (T, n, m), "Tn": (T, n),
@@ -168,46 +195,51 @@ def _fresh(arrays, present, prefix: str, where: str):
     return _get(arrays, prefix + "K", where), _get(arrays, prefix + "k", where)
 
 
-def restore_training_state(model, arrays: dict[str, np.ndarray], train: Any,
+def _prev(arrays, meta, where: str) -> AcceptedStep | None:
+    if meta is None:
+        return None
+    return AcceptedStep(_get(arrays, "train.prev.x_bar", where),
+                        _get(arrays, "train.prev.u_bar", where), float(meta["cost"]),
+                        _lq(arrays, meta["lq"], "train.prev.lq.", where),
+                        _fresh(arrays, meta["fresh"], "train.prev.fresh.", where),
+                        _get(arrays, "train.prev.k_warm", where))
+
+
+def _loop_state(arrays, train: dict[str, Any], where: str, max_iter: int) -> LoopState:
+    iteration = train["iteration"]
+    if isinstance(iteration, bool) or not isinstance(iteration, int) or not (
+            0 <= iteration <= max_iter):
+        raise PolicyFileError(f"{where}: training state 'iteration' must be an integer in "
+                              f"[0, max_iter={max_iter}], got {iteration!r}")
+    total = train["total_timesteps"]
+    return LoopState(iteration, _get(arrays, "train.x_lin", where),
+                     _get(arrays, "train.k_warm", where),
+                     lq=_lq(arrays, train["lq"], "train.lq.", where),
+                     fresh=_fresh(arrays, train["fresh"], "train.fresh.", where),
+                     prev=_prev(arrays, train["prev"], where),
+                     first_tracking=bool(train["first_tracking"]),
+                     n_accepted=int(train["n_accepted"]),
+                     all_nonfinite=bool(train["all_nonfinite"]),
+                     total_timesteps=None if total is None else int(total),
+                     elapsed_s=float(train["elapsed_s"]), finished=bool(train["finished"]))
+
+
+def restore_training_state(model, arrays: dict[str, np.ndarray], train: dict[str, Any],
                            where: str) -> LoopState:
     """Check the checkpoint's training state against ``model`` (made by ``load``), put its
     scalars into the model and return the loop state ``learn`` continues from."""
-    if not isinstance(train, dict):
-        raise PolicyFileError(f"{where} is a policy file without training state (written by "
-                              f"save(), not a checkpoint); it cannot be resumed")
     _check_arrays(arrays, model, where)
     try:
-        iteration = train["iteration"]
-        if isinstance(iteration, bool) or not isinstance(iteration, int) or not (
-                0 <= iteration <= model.settings.max_iter):
-            raise PolicyFileError(f"{where}: training state 'iteration' must be an integer in "
-                                  f"[0, max_iter={model.settings.max_iter}], got {iteration!r}")
-        prev = None
-        pm = train["prev"]
-        if pm is not None:
-            prev = (_get(arrays, "train.prev.x_bar", where), _get(arrays, "train.prev.u_bar", where),
-                    float(pm["cost"]), _lq(arrays, pm["lq"], "train.prev.lq.", where),
-                    _fresh(arrays, pm["fresh"], "train.prev.fresh.", where),
-                    _get(arrays, "train.prev.k_warm", where))
-        total = train["total_timesteps"]
-        st = LoopState(iteration, _get(arrays, "train.x_lin", where),
-                       _get(arrays, "train.k_warm", where),
-                       lq=_lq(arrays, train["lq"], "train.lq.", where),
-                       fresh=_fresh(arrays, train["fresh"], "train.fresh.", where), prev=prev,
-                       first_tracking=bool(train["first_tracking"]),
-                       n_accepted=int(train["n_accepted"]),
-                       all_nonfinite=bool(train["all_nonfinite"]),
-                       total_timesteps=None if total is None else int(total),
-                       elapsed_s=float(train["elapsed_s"]), finished=bool(train["finished"]))
+        st = _loop_state(arrays, train, where, model.settings.max_iter)
         model.lam, model._dlam = float(train["lambda"]), float(train["dlam"])
         model._setup_timesteps = int(train["setup_timesteps"])
         model._log_rows = int(train["log_rows"])
         model.rng.bit_generator.state = train["rng"]
+    except PolicyFileError:
+        raise
     except (KeyError, TypeError, ValueError) as exc:
-        if isinstance(exc, PolicyFileError):
-            raise
         raise PolicyFileError(f"{where}: the training state does not load: {exc!r}") from exc
-    model.n_iter = iteration
+    model.n_iter = st.iteration
     # JSON holds NaN (no alpha at iteration 0, no ratio of a rejected step) as null
     model.history = [{k: math.nan if v is None else v for k, v in h.items()}
                      for h in model.history]
@@ -215,20 +247,13 @@ def restore_training_state(model, arrays: dict[str, np.ndarray], train: Any,
 
 
 class ILQRPersistence:
-    """Checkpoints and resume of :class:`~gpslab.algos.ILQR` (mixed into it, before the
-    policy file layout of :class:`~gpslab.algos.ilqr_policy.TimeVaryingPolicyMixin`)."""
+    """The ILQR part of checkpoints (mixed into :class:`~gpslab.algos.ILQR`; writing, reading
+    and ``resume`` are :class:`gpslab.algos.base.BaseAlgorithm`'s)."""
 
-    _training: tuple[dict[str, np.ndarray], dict[str, Any]] | None = None
-    _file_training: Any = None  # the "training" object of the file a model was loaded from
-
-    def save_checkpoint(self, path: str | os.PathLike, state: LoopState) -> Path:
-        """Write a training checkpoint: the policy file plus the loop state ``state``
-        (:mod:`gpslab.algos.ilqr_checkpoint`), atomically. :meth:`resume` continues from it."""
-        self._training = training_state(self, state)
-        try:
-            return self.save(path)
-        finally:
-            self._training = None
+    #: set while ``learn`` runs: the loop state a checkpoint saves
+    _loop: LoopState | None = None
+    #: set by ``resume``: the loop state the next ``learn`` continues from
+    _resume_state: LoopState | None = None
 
     @classmethod
     def load(cls, path: str | os.PathLike, env: Any = None, **kwargs):
@@ -244,42 +269,15 @@ class ILQRPersistence:
                 "gps-train resume=<run dir>, or load the run's policy file")
         return model
 
-    @classmethod
-    def resume(cls, path: str | os.PathLike, env: Any = None, *,
-               checkpoint: str | os.PathLike | None = None, verbose: int = 0,
-               log_dir: str | os.PathLike | None = None):
-        """The model of a training checkpoint, ready to ``learn()`` from the iteration after
-        the last completed one, with what is left of ``max_iter`` and of the interrupted
-        ``learn``'s ``total_timesteps`` (the result is the uninterrupted run's). A finished
-        run's checkpoint gives its final model, whose next ``learn()`` does nothing.
-        ``path``: the checkpoint or a gps-train run folder holding ``checkpoint.safetensors``;
-        ``checkpoint``: where to keep writing checkpoints (default the same file)."""
-        path = checkpoint_path(path)
-        model = super().load(path, env=env)  # the base load: an unfinished one is wanted here
-        if model.sim is None:
-            raise ValueError("resume needs the training env: pass env= (the saved env could "
-                             "not be re-made)")
-        arrays, meta = load_arrays(path, kind=cls.__name__)
-        model._resume_state = restore_training_state(model, arrays, model._file_training,
-                                                     repr(str(path)))
-        model.checkpoint = Path(path) if checkpoint is None else Path(checkpoint)
-        model.verbose = int(verbose)
-        model.log_dir = None if log_dir is None else str(log_dir)
-        model._keep_log_rows = model._log_rows  # progress.csv continues after them
-        return model
+    def _training_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """The running ``learn``'s loop state as checkpoint tensors and JSON (module docstring)."""
+        if self._loop is None:
+            raise ValueError("an ILQR checkpoint is written while learn() runs (checkpoint=...)")
+        return training_state(self, self._loop)
 
-    def _get_arrays(self) -> dict[str, np.ndarray]:
-        out = super()._get_arrays()
-        if self._training is not None:
-            out.update(self._training[0])
-        return out
-
-    def _extra_metadata(self) -> dict[str, Any]:
-        out = super()._extra_metadata()
-        if self._training is not None:
-            out["training"] = self._training[1]
-        return out
-
-    def _set_arrays(self, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
-        super()._set_arrays(arrays, metadata)
-        self._file_training = (metadata.get("results") or {}).get("training")
+    def _restore_training_state(self, arrays: dict[str, np.ndarray], training: dict[str, Any],
+                                where: str) -> None:
+        """Check a checkpoint's training state against this model (made by ``load``) and keep
+        it for the next ``learn`` (:class:`gpslab.serialization.PolicyFileError` naming what is
+        wrong)."""
+        self._resume_state = restore_training_state(self, arrays, training, where)
