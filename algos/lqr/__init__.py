@@ -52,6 +52,12 @@ model **with** 1/2 factors, ``l ~ 1/2 dz^T H dz + g^T dz`` with ``dz = [dx; du]`
   (``u = K x + k``) and :func:`track_trajectory_lqr` (``u = u*_t + k_t + K_t (x - x*_t)``) are
   already in that form, with the same signs.
 
+:func:`iterative_lq` is the one solver here that works in the DDP convention inside: it builds
+each LQ problem with :func:`gpslab.lq.quadratize` and solves it with the shared backward pass
+(:func:`gpslab.backward.backward_pass`), the proximity term and the convexification floor
+``min_eig`` converted from the thesis's scale by these rules; its gains ``K`` read as
+``track_trajectory_lqr``'s.
+
 ``tests/test_lqr.py::test_ddp_convention_conversion`` checks these rules against a DDP
 backward pass written out in the test.
 

@@ -4,6 +4,9 @@ trajectory (TVLQR) and the general iterative LQ scheme.
 The dynamics are a batched step ``f(x (B, n), u (B, m)) -> (B, n)`` or any object with
 ``step_state`` (a :class:`gpslab.simulator.Simulator`); they are linearised by central finite
 differences (:func:`gpslab.simulator.fd_jacobians`), one batched call per linearisation.
+The trackers solve the thesis's LQR problems (no 1/2 factors) with the package's Riccati
+backup; :func:`iterative_lq` builds its LQ problems with :func:`gpslab.lq.quadratize` and solves
+them with the backward pass every optimiser shares (:func:`gpslab.backward.backward_pass`).
 """
 
 from __future__ import annotations
@@ -15,10 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpslab.algos.lqr.discrete import infinite_horizon_lqr
-from gpslab.algos.lqr.results import IterativeLQResult, LinearizationWarning
+from gpslab.algos.lqr.results import IterativeLQResult, LinearizationWarning, LQRConvergenceError
 from gpslab.algos.lqr.riccati import _augment, _riccati, _sequence
+from gpslab.backward import backward_pass
 from gpslab.costs import Cost
-from gpslab.lq import LinearGaussianController
+from gpslab.lq import LinearGaussianController, LQApproximation, quadratize
 from gpslab.sampling import open_loop, sample
 from gpslab.simulator import fd_jacobians
 from gpslab.validation import as_array, check_horizon, check_pd, check_positive, check_psd
@@ -53,20 +57,24 @@ def _difference(diff: StateDifference | None, a: np.ndarray, b: np.ndarray) -> n
 
 
 class _StepSystem:
-    """A batched step function seen as a simulator without control limits, for the sampler."""
+    """A batched step function seen as a simulator without control limits (for the sampler
+    and :func:`gpslab.lq.quadratize`), with ``cost`` when one is given."""
 
-    def __init__(self, step: Callable, diff: StateDifference | None, n: int, m: int):
-        self._fn = step
+    def __init__(self, step: Callable, diff: StateDifference | None, n: int, m: int,
+                 cost: Cost | None = None):
+        self._fn, self._diff = step, diff
         self.state_dim, self.action_dim = n, m
         self.action_low, self.action_high = np.full(m, -np.inf), np.full(m, np.inf)
-        if diff is not None:
-            self.state_difference = lambda a, b: _difference(diff, a, b)
+        self.cost = cost
 
     def step_state(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         out = np.asarray(self._fn(x, u), dtype=float)
         if out.shape != x.shape:
             raise ValueError(f"dynamics returned shape {out.shape} for states of shape {x.shape}")
         return out
+
+    def state_difference(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _difference(self._diff, a, b)
 
 
 def _step(step: Callable, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -242,16 +250,43 @@ def _convexify(M: np.ndarray, floor: float) -> np.ndarray:
     return M + shift[:, None, None] * np.eye(M.shape[-1])
 
 
+def _proximal(lq: LQApproximation, alpha: float, min_eig: float) -> LQApproximation:
+    """The LQ model of the thesis's cost ``(1 - alpha) J + alpha (||dx||^2 + ||du||^2)``,
+    convexified (2.2.6), in the 1/2-factor form of :class:`gpslab.lq.LQApproximation`.
+
+    The thesis's quadratic model of a step, ``z^T M z`` with ``z = [dx; du]`` and no 1/2, is
+    ``M = (1 - alpha)/2 H + alpha I`` for the cost's Hessian H, raised to eigenvalues
+    >= ``min_eig`` (:func:`_convexify`); in the 1/2-factor form its Hessian is ``2 M`` and its
+    gradient ``(1 - alpha) g``. The terminal model alike, on dx alone.
+    """
+    T, n, m = lq.horizon, lq.state_dim, lq.action_dim
+    H = np.zeros((T, n + m, n + m))
+    H[:, :n, :n], H[:, n:, n:] = lq.lxx, lq.luu
+    H[:, n:, :n] = lq.lux
+    H[:, :n, n:] = np.swapaxes(lq.lux, 1, 2)
+    M = _convexify(0.5 * (1 - alpha) * H + alpha * np.eye(n + m), min_eig)
+    M_N = _convexify((0.5 * (1 - alpha) * lq.vxx + alpha * np.eye(n))[None], min_eig)[0]
+    return lq.replace(lx=(1 - alpha) * lq.lx, lu=(1 - alpha) * lq.lu, lxx=2 * M[:, :n, :n],
+                      luu=2 * M[:, n:, n:], lux=2 * M[:, n:, :n], vx=(1 - alpha) * lq.vx,
+                      vxx=2 * M_N)
+
+
+#: the backward pass's regulariser for :func:`iterative_lq`: the convexified models make
+#: Q_uu >= 2 min_eig I, so none is needed, and this is the least the pass accepts
+_NO_REGULARISATION = float(np.finfo(float).tiny)
+
+
 def iterative_lq(dynamics, x0, u_init, cost: Cost, *, alpha: float = 0.5, max_iter: int = 100,
                  tol: float = 1e-8, state_difference=None, fd_eps: float = 1e-5,
                  min_eig: float = 1e-6) -> IterativeLQResult:
     """The general iterative LQ scheme of thesis 2.2.6.
 
-    Repeats: (1) execute the current policy from ``x0``; (2) linearise the dynamics
-    (:func:`gpslab.simulator.fd_jacobians`) and take the second-order expansion of the cost
-    (``cost.running_derivatives`` / ``terminal_derivatives``) around the executed trajectory;
-    (3) solve the resulting LTV LQ problem in the deviations ``dx = x - x^(i)``,
-    ``du = u - u^(i)`` (linear cost terms by the augmentation of 2.2.1), giving
+    Repeats: (1) execute the current policy from ``x0`` (:func:`gpslab.sampling.sample`);
+    (2) take the LQ approximation around the executed trajectory
+    (:func:`gpslab.lq.quadratize`: the dynamics by central finite differences, the cost's
+    ``running_derivatives`` / ``terminal_derivatives``), with the proximity term below;
+    (3) solve the resulting LTV LQ problem in the deviations ``dx = x (-) x^(i)``,
+    ``du = u - u^(i)`` (:func:`gpslab.backward.backward_pass`, unconstrained), giving
     ``u_t = u_t^(i) + k_t + K_t (x_t - x_t^(i))``; until the cost stops changing.
 
     The proximity term: the thesis replaces the cost by
@@ -261,11 +296,11 @@ def iterative_lq(dynamics, x0, u_init, cost: Cost, *, alpha: float = 0.5, max_it
     proximity term vanishes with its gradient at a fixed point, so fixed points are those of
     the original problem. Where the expanded cost is still not convex, the penalty on each
     step's deviations is raised further (the thesis's last remark) until its quadratic model
-    ``[[Q_t, S_t^T], [S_t, R_t]]`` has eigenvalues >= ``min_eig``. Note that the proximity
-    term is in squared state/control units while J is in cost units: choose alpha with the
-    cost's scale in mind (a cost with small curvature needs a small alpha to move at all).
-    There is no line search or regularisation schedule (see the iLQR module for those), and
-    the last iterate is returned even if the cost went up.
+    ``[[Q_t, S_t^T], [S_t, R_t]]`` (thesis scale, no 1/2) has eigenvalues >= ``min_eig``.
+    Note that the proximity term is in squared state/control units while J is in cost units:
+    choose alpha with the cost's scale in mind (a cost with small curvature needs a small
+    alpha to move at all). There is no line search or regularisation schedule (see the iLQR
+    module for those), and the last iterate is returned even if the cost went up.
 
     Parameters
     ----------
@@ -276,10 +311,12 @@ def iterative_lq(dynamics, x0, u_init, cost: Cost, *, alpha: float = 0.5, max_it
     max_iter : int  LQ iterations at most.   tol : float  stop when the relative cost change
         ``|J_i - J_(i-1)| <= tol * max(1, |J_(i-1)|)``.
     state_difference, fd_eps : see :func:`track_state_lqr`.
+    min_eig : float  eigenvalue floor of each step's convexified quadratic model.
 
     Returns
     -------
-    IterativeLQResult (trajectory, gains, per-iteration costs, converged flag).
+    IterativeLQResult (trajectory, gains, per-iteration costs, converged flag). Raises
+    :class:`LQRConvergenceError` when a backward pass overflows.
     """
     step, diff = _resolve_dynamics(dynamics, state_difference)
     missing = [a for a in ("total", "running_derivatives", "terminal_derivatives")
@@ -297,9 +334,8 @@ def iterative_lq(dynamics, x0, u_init, cost: Cost, *, alpha: float = 0.5, max_it
         raise ValueError(f"alpha must be in [0, 1), got {alpha!r}")
     max_iter = check_horizon("max_iter", max_iter)
     tol = check_positive("tol", tol, allow_zero=True)
-    t_idx = np.arange(N)
-
-    system = _StepSystem(step, diff, n, m)
+    min_eig = check_positive("min_eig", min_eig, allow_zero=True)
+    system = _StepSystem(step, diff, n, m, cost)
 
     def execute(x_ref, u_ref, K, k):
         """Step (1): roll the policy out (the one sampler, :func:`gpslab.sampling.sample`)."""
@@ -316,27 +352,19 @@ def iterative_lq(dynamics, x0, u_init, cost: Cost, *, alpha: float = 0.5, max_it
     costs = [float(cost.total(x, u))]
     K = np.zeros((N, m, n))
     converged = False
-    I_z = np.eye(n + m)
-    for _ in range(max_iter):
-        # Step (2): LQ approximation around the executed trajectory. Thesis convention (no
-        # 1/2): l ~ z^T Q z + v^T R v + 2 v^T S z + 2 q^T z + 2 r^T v, so every term is halved.
-        A, B = fd_jacobians(step, x[:-1], u, eps=fd_eps, diff=diff)
-        rd = cost.running_derivatives(x[:-1], u, t_idx)
-        td = cost.terminal_derivatives(x[-1:])
-        H = np.zeros((N, n + m, n + m))
-        H[:, :n, :n], H[:, n:, n:] = rd.l_xx, rd.l_uu
-        H[:, n:, :n] = rd.l_ux
-        H[:, :n, n:] = np.swapaxes(rd.l_ux, 1, 2)
-        H = _convexify(0.5 * (1 - alpha) * H + alpha * I_z, min_eig)
-        QN = _convexify(0.5 * (1 - alpha) * td.l_xx + alpha * np.eye(n), min_eig)[0]
-        Az, Bz, Qz, QNz = _augment(A, B, np.zeros((N, n)), H[:, :n, :n], QN,
-                                   q=0.5 * (1 - alpha) * rd.l_x,
-                                   q_N=0.5 * (1 - alpha) * td.l_x[0])
-        Sz = np.concatenate([H[:, n:, :n], 0.5 * (1 - alpha) * rd.l_u[:, :, None]], axis=2)
-        # Step (3): LTV LQR backup on the deviations
-        Kz, _ = _riccati(Az, Bz, Qz, H[:, n:, n:], QNz, S=Sz)
-        K = Kz[:, :, :n]
-        x, u = execute(x, u, K, Kz[:, :, n])
+    for i in range(max_iter):
+        # Step (2): the LQ approximation around the executed trajectory, proximity included
+        lq = _proximal(quadratize(system, x, u, derivatives="fd", fd_eps=fd_eps), alpha,
+                       min_eig)
+        # Step (3): the LTV LQ backup on the deviations (no control limits)
+        res = backward_pass(lq, _NO_REGULARISATION, system.action_low, system.action_high,
+                            mode="clamp")
+        if res.fail_t >= 0:
+            raise LQRConvergenceError(
+                f"the LQ backup of iteration {i} overflowed at t={res.fail_t} of N={N} "
+                "(cost-to-go beyond float64): shorten the horizon or raise alpha")
+        K = res.K
+        x, u = execute(x, u, K, res.k)
         costs.append(float(cost.total(x, u)))
         if abs(costs[-1] - costs[-2]) <= tol * max(1.0, abs(costs[-2])):
             converged = True

@@ -3,7 +3,8 @@ affine augmentation ``z = [x; 1]`` (thesis 2.2.1) and the PBH stabilisability/de
 tests that the infinite-horizon solvers require.
 
 The backup :func:`_riccati` is the one copy used by every discrete finite-horizon problem
-(time-invariant, affine, LTV, trajectory tracking, iterative LQ).
+(time-invariant, affine, LTV, trajectory tracking); the iterative LQ scheme of 2.2.6 uses the
+shared backward pass of the iLQR family instead (:mod:`gpslab.algos.lqr.nonlinear`).
 """
 
 from __future__ import annotations
@@ -60,12 +61,12 @@ def _sequence(name: str, value, N: int, shape: tuple[int, ...]) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # The Riccati backup, shared by every discrete finite-horizon problem
 # ---------------------------------------------------------------------------------------------
-def _riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, Q_N: np.ndarray,
-             S: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Backward Riccati recursion of Algorithm 1 / 2.2.3, with an optional cross term.
+def _riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, Q_N: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Backward Riccati recursion of Algorithm 1 / 2.2.3.
 
-    Stage cost ``x^T Q_t x + u^T R_t u + 2 u^T S_t x``; A (N,n,n), B (N,n,m), Q (N,n,n),
-    R (N,m,m), S (N,m,n), Q_N (n,n). Returns K (N,m,n), P (N+1,n,n) in forward time order.
+    Stage cost ``x^T Q_t x + u^T R_t u``; A (N,n,n), B (N,n,m), Q (N,n,n), R (N,m,m),
+    Q_N (n,n). Returns K (N,m,n), P (N+1,n,n) in forward time order.
     """
     N, n, _ = A.shape
     m = B.shape[2]
@@ -73,7 +74,7 @@ def _riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, Q_N: np
     P = np.empty((N + 1, n, n))
     P[N] = Q_N
     with np.errstate(over="ignore", invalid="ignore"):  # overflow is reported below
-        _backup(A, B, Q, R, S, K, P)
+        _backup(A, B, Q, R, K, P)
     if not (np.all(np.isfinite(P)) and np.all(np.isfinite(K))):
         t = max(i for i in range(N) if not (np.all(np.isfinite(P[i])) and
                                             np.all(np.isfinite(K[i]))))
@@ -84,12 +85,12 @@ def _riccati(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, Q_N: np
     return K, P
 
 
-def _backup(A, B, Q, R, S, K, P) -> None:
+def _backup(A, B, Q, R, K, P) -> None:
     """The backward sweep of :func:`_riccati`, filling K (N, m, n) and P[:N] in place."""
     for t in range(A.shape[0] - 1, -1, -1):  # the recursion is inherently sequential
         Pn = P[t + 1]
         BtP = B[t].T @ Pn
-        G = BtP @ A[t] if S is None else BtP @ A[t] + S[t]
+        G = BtP @ A[t]
         try:
             K[t] = -np.linalg.solve(R[t] + BtP @ B[t], G)
         except np.linalg.LinAlgError as exc:
@@ -97,17 +98,11 @@ def _backup(A, B, Q, R, S, K, P) -> None:
         Acl = A[t] + B[t] @ K[t]
         # Joseph form (thesis line 4): a sum of PSD terms, so P stays PSD under round-off
         Pt = Q[t] + K[t].T @ R[t] @ K[t] + Acl.T @ Pn @ Acl
-        if S is not None:
-            Pt += K[t].T @ S[t] + S[t].T @ K[t]
         P[t] = 0.5 * (Pt + Pt.T)
 
 
-def _augment(A: np.ndarray, B: np.ndarray, c: np.ndarray, Q: np.ndarray, Q_N: np.ndarray,
-             q: np.ndarray | None = None, q_N: np.ndarray | None = None):
-    """Augmented system of 2.2.1 for z = [x; 1]: A_z = [[A, c], [0, 1]], B_z = [[B], [0]].
-
-    Optional linear cost terms ``2 q_t^T x`` enter as the off-diagonal block of Q_z.
-    """
+def _augment(A: np.ndarray, B: np.ndarray, c: np.ndarray, Q: np.ndarray, Q_N: np.ndarray):
+    """Augmented system of 2.2.1 for z = [x; 1]: A_z = [[A, c], [0, 1]], B_z = [[B], [0]]."""
     N, n, _ = A.shape
     m = B.shape[2]
     Az = np.zeros((N, n + 1, n + 1))
@@ -120,10 +115,6 @@ def _augment(A: np.ndarray, B: np.ndarray, c: np.ndarray, Q: np.ndarray, Q_N: np
     Qz[:, :n, :n] = Q
     QNz = np.zeros((n + 1, n + 1))
     QNz[:n, :n] = Q_N
-    if q is not None:
-        Qz[:, :n, n] = Qz[:, n, :n] = q
-    if q_N is not None:
-        QNz[:n, n] = QNz[n, :n] = q_N
     return Az, Bz, Qz, QNz
 
 
