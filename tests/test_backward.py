@@ -229,6 +229,25 @@ def test_kernel_equals_reference_many_seeds():
     assert n_clamped > 10
 
 
+def test_limits_and_warm_start_of_any_array_kind_give_the_same_pass():
+    """Lists, integer arrays and strided views of the limits and warm start are converted at
+    the boundary (gpslab._fastpath.as_float_c): the same gains, bit for bit."""
+    rng = np.random.default_rng(11)
+    T, n, m = 5, 3, 2
+    lq, _, _ = random_lq(rng, T, n, m, limits="none")
+    lq = lq.replace(u_ref=np.zeros((T, m)))
+    low, high = np.array([-1.0, -2.0]), np.array([1.0, 3.0])
+    k_warm = rng.normal(size=(T, 2 * m))[:, ::2]  # not contiguous
+    want = backward_pass(lq, 0.1, low, high, k_warm=np.ascontiguousarray(k_warm))
+    for lo, hi in ((low.tolist(), high.tolist()), (np.array([-1, -2]), np.array([1, 3])),
+                   (np.array([-1.0, 9.0, -2.0])[::2], np.array([1.0, 9.0, 3.0])[::2])):
+        got = backward_pass(lq, 0.1, lo, hi, k_warm=k_warm)
+        np.testing.assert_array_equal(got.K, want.K)
+        np.testing.assert_array_equal(got.k, want.k)
+        assert got.n_clamped == want.n_clamped
+    assert want.n_clamped > 0  # the limits acted, so a wrong conversion would show
+
+
 def test_compiled_box_qp_equals_reference():
     rng = np.random.default_rng(3)
     for _ in range(50):

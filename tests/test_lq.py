@@ -1,4 +1,5 @@
-"""The shared LQ records (gpslab.lq): LinearGaussianController, LQApproximation, quadratize.
+"""The shared LQ records (gpslab.lq): LinearGaussianController, LQApproximation, quadratize,
+quadratize_cost, and the unchecked constructors of gpslab._fastpath.
 
 References: the controller law written out per row in the test, numpy's Cholesky/inverse
 identities, a file round trip, central finite differences of the pendulum's ``step_state``
@@ -8,13 +9,17 @@ simulator evaluated, taken by wrapping its ``step_state`` in the test.
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium
 import numpy as np
 import pytest
 from conftest import count_rows  # tests/ is on sys.path
 
 import gpslab  # noqa: F401  (registers the env ids)
-from gpslab.lq import LinearGaussianController, LQApproximation, quadratize
+from gpslab import _fastpath
+from gpslab.costs import Cost
+from gpslab.lq import LinearGaussianController, LQApproximation, quadratize, quadratize_cost
 from gpslab.serialization import load_arrays, save_arrays
 from gpslab.simulator import counted
 
@@ -352,3 +357,114 @@ def test_quadratize_counts_simulating_env_jacobians_on_superball():
     sim = counted(raw)
     quadratize(sim, x, u, derivatives="fd")
     assert sim.num_transitions == raw.rows_evaluated == T * 2 * (n + m)
+
+
+# ------------------------------------------------------------------------ quadratize_cost ----
+
+
+def test_quadratize_cost_equals_finite_differences_and_quadratize():
+    """The cost fields against central differences of the cost computed here, and against
+    quadratize's (the same expansion); the dynamics fields are zero."""
+    sim = _pendulum("semi_implicit")
+    rng = np.random.default_rng(8)
+    T = 6
+    u = rng.uniform(-3, 3, (T, 1))
+    x = _rollout(sim, np.array([0.7, -0.3]), u)
+    cq = quadratize_cost(sim.cost, x, u)
+    cost = sim.cost
+    for t in range(T):
+        z = np.concatenate([x[t], u[t]])
+
+        def run(zz, t=t):
+            return np.atleast_1d(cost.running(zz[None, :2], zz[None, 2:], np.array([t]))[0])
+
+        g, H = _fd_jac(run, z, 1e-5)[0], _fd_hess(run, z, 1e-3)[0]
+        np.testing.assert_allclose(cq.lx[t], g[:2], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(cq.lu[t], g[2:], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(cq.lxx[t], H[:2, :2], rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(cq.luu[t], H[2:, 2:], rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(cq.lux[t], H[2:, :2], rtol=1e-5, atol=1e-7)
+        assert cq.l[t] == pytest.approx(run(z)[0], rel=1e-14)
+
+    def term(xx):
+        return np.atleast_1d(cost.terminal(xx[None])[0])
+
+    np.testing.assert_allclose(cq.vx, _fd_jac(term, x[T], 1e-5)[0], rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(cq.vxx, _fd_hess(term, x[T], 1e-3)[0], rtol=1e-5, atol=1e-6)
+    assert cq.l_final == pytest.approx(term(x[T])[0], rel=1e-14)
+    assert not np.any(cq.fx) and not np.any(cq.fu) and cq.fx.shape == (T, 2, 2)
+    assert cq.fc is None and not cq.second_order
+    full = quadratize(sim, x, u)
+    for name in ("x_ref", "u_ref", "l", "lx", "lu", "lxx", "luu", "lux", "vx", "vxx"):
+        np.testing.assert_array_equal(getattr(cq, name), getattr(full, name), err_msg=name)
+    assert cq.l_final == full.l_final
+    assert np.any(full.fx)
+
+
+class _TimeWeightedCost(Cost):
+    """l = (1 + t) x_0^2 + u_0^2: a running cost that depends on the time index."""
+
+    state_dim, action_dim = 2, 1
+
+    def running(self, x, u, t):
+        return (1.0 + t) * x[:, 0] ** 2 + u[:, 0] ** 2
+
+
+def test_quadratize_cost_takes_the_time_indices():
+    """``t`` reaches the running cost (default 0..T-1)."""
+    T = 5
+    x = np.linspace(0.1, 0.5, 2 * (T + 1)).reshape(T + 1, 2)
+    u = np.full((T, 1), 0.5)
+    cost = _TimeWeightedCost()
+    t = np.arange(T) + 100
+    shifted = quadratize_cost(cost, x, u, t)
+    np.testing.assert_allclose(shifted.lxx[:, 0, 0], 2.0 * (1.0 + t), rtol=1e-6)
+    np.testing.assert_allclose(shifted.l, (1.0 + t) * x[:-1, 0] ** 2 + 0.25, rtol=1e-14)
+    np.testing.assert_allclose(quadratize_cost(cost, x, u).lxx[:, 0, 0], 2.0 * (1.0 + np.arange(T)),
+                               rtol=1e-6)
+
+
+def test_quadratize_cost_names_bad_shapes():
+    sim = _pendulum("semi_implicit")
+    x, u = np.zeros((4, 2)), np.zeros((4, 1))
+    with pytest.raises(ValueError, match=r"x must have shape \(T\+1, n\)"):
+        quadratize_cost(sim.cost, x, u)
+
+    class Wrong:
+        def running_derivatives(self, x, u, t):
+            d = sim.cost.running_derivatives(x, u, t)
+            return d._replace(luu=d.luu[:, 0])
+
+        def terminal_derivatives(self, x):
+            return sim.cost.terminal_derivatives(x)
+
+    with pytest.raises(ValueError, match=r"luu \(3, 1\) \(expected \(3, 1, 1\)\)"):
+        quadratize_cost(Wrong(), np.zeros((4, 2)), np.zeros((3, 1)))
+
+
+# ------------------------------------------------------------------- the unchecked records ----
+
+
+def test_unchecked_records_equal_the_checked_constructors():
+    """gpslab._fastpath.unchecked gives the record the checked constructor gives from the
+    same (already float64, contiguous) arrays, defaults included; a missing field is named."""
+    rng = np.random.default_rng(3)
+    ctrl = random_controller(rng, cov=False)
+    fast = LinearGaussianController._trusted(ctrl.K, ctrl.k, ctrl.x_ref, ctrl.u_ref)
+    assert type(fast) is LinearGaussianController
+    for f in dataclasses.fields(LinearGaussianController):
+        a, b = getattr(fast, f.name), getattr(ctrl, f.name)
+        assert (a is None and b is None) or np.array_equal(a, b), f.name
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.k = ctrl.k  # still frozen
+    sim = _pendulum("semi_implicit")
+    u = np.full((4, 1), 0.3)
+    x = _rollout(sim, np.array([0.2, 0.0]), u)
+    lq = quadratize(sim, x, u)
+    checked = LQApproximation(**{f.name: getattr(lq, f.name)
+                                 for f in dataclasses.fields(LQApproximation)})
+    for f in dataclasses.fields(LQApproximation):
+        a, b = getattr(lq, f.name), getattr(checked, f.name)
+        assert (a is None and b is None) or np.array_equal(a, b), f.name
+    with pytest.raises(TypeError, match=r"missing fields \['u_ref'\]"):
+        _fastpath.unchecked(LinearGaussianController, K=ctrl.K, k=ctrl.k, x_ref=ctrl.x_ref)

@@ -550,6 +550,77 @@ def test_iterative_lq_convexifies_nonconvex_cost():
     assert abs(abs(res.x[-1, 0]) - 1.0) < 0.2  # it reached one of the wells
 
 
+def _thesis_iterative_lq_step(step, diff, x, u, cost, alpha, min_eig=1e-6):
+    """One step of 2.2.6 in the thesis's own form, written out here: the model
+    ``z^T M z + 2 g^T z`` (no 1/2) of ``(1 - alpha) J + alpha (|dx|^2 + |du|^2)``, convexified
+    to eigenvalues >= min_eig, solved by the Riccati recursion on ``[dx; 1]`` with the cross
+    term ``S`` and the linear terms. Returns K (N, m, n), k (N, m)."""
+    N, n, m = u.shape[0], x.shape[1], u.shape[1]
+    eps = 1e-5
+    J = np.empty((N, n, n + m))
+    for j in range(n + m):  # central differences, one coordinate at a time
+        e = np.zeros(n + m)
+        e[j] = eps
+        fp = step(x[:-1] + e[:n], u + e[n:])
+        fm = step(x[:-1] - e[:n], u - e[n:])
+        J[:, :, j] = diff(fp, fm) / (2 * eps)
+    A, B = J[:, :, :n], J[:, :, n:]
+    rd = cost.running_derivatives(x[:-1], u, np.arange(N))
+    td = cost.terminal_derivatives(x[-1:])
+
+    def floor(M):
+        w = np.linalg.eigvalsh(M)[0]
+        return M + max(0.0, min_eig - w) * np.eye(M.shape[0])
+
+    b = 0.5 * (1 - alpha)
+    P = np.zeros((n + 1, n + 1))
+    P[:n, :n] = floor(b * td.lxx[0] + alpha * np.eye(n))
+    P[:n, n] = P[n, :n] = b * td.lx[0]
+    K, k = np.empty((N, m, n)), np.empty((N, m))
+    for t in range(N - 1, -1, -1):
+        H = np.block([[rd.lxx[t], rd.lux[t].T], [rd.lux[t], rd.luu[t]]])
+        M = floor(b * H + alpha * np.eye(n + m))
+        Qz = np.zeros((n + 1, n + 1))
+        Qz[:n, :n] = M[:n, :n]
+        Qz[:n, n] = Qz[n, :n] = b * rd.lx[t]
+        Sz = np.concatenate([M[n:, :n], b * rd.lu[t][:, None]], axis=1)  # (m, n + 1)
+        Az = np.eye(n + 1)
+        Az[:n, :n] = A[t]
+        Bz = np.zeros((n + 1, m))
+        Bz[:n] = B[t]
+        R = M[n:, n:]
+        Kz = -np.linalg.solve(R + Bz.T @ P @ Bz, Bz.T @ P @ Az + Sz)
+        P = Qz + Az.T @ P @ Az + (Bz.T @ P @ Az + Sz).T @ Kz
+        P = 0.5 * (P + P.T)
+        K[t], k[t] = Kz[:, :n], Kz[:, n]
+    return K, k
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.3])
+def test_iterative_lq_step_equals_the_thesis_form_solve(alpha):
+    """iterative_lq solves each LQ problem with the shared backward pass (1/2 factors): one
+    step gives the gains and the trajectory of the thesis's own form of 2.2.6, to rounding."""
+    N, x0 = 60, np.array([np.pi / 2, 0.3])
+    cost = PendulumSwingCost()
+    u0 = np.sin(0.1 * np.arange(N))[:, None]
+    x = np.empty((N + 1, 2))
+    x[0] = x0
+    for t in range(N):
+        x[t + 1] = pendulum_step(x[t:t + 1], u0[t:t + 1])[0]
+    res = iterative_lq(PendulumSim(), x0, u0, cost, alpha=alpha, max_iter=1)
+    K, k = _thesis_iterative_lq_step(pendulum_step, pendulum_diff, x, u0, cost, alpha)
+    np.testing.assert_allclose(res.K, K, rtol=1e-9, atol=1e-9 * np.max(np.abs(K)))
+    xs = np.empty_like(x)
+    xs[0] = x0
+    us = np.empty_like(u0)
+    for t in range(N):
+        us[t] = u0[t] + k[t] + K[t] @ pendulum_diff(xs[t], x[t])
+        xs[t + 1] = pendulum_step(xs[t:t + 1], us[t:t + 1])[0]
+    np.testing.assert_allclose(res.u, us, rtol=1e-9, atol=1e-9)
+    assert res.costs[1] == pytest.approx(float(cost.total(xs, us)), rel=1e-12)
+    assert res.costs[1] < res.costs[0]
+
+
 def test_iterative_lq_rejects_non_cost():
     with pytest.raises(TypeError, match="cost"):
         iterative_lq(pendulum_step, [0.0, 0.0], np.zeros((5, 1)), object())

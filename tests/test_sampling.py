@@ -210,6 +210,15 @@ def test_prepared_native_rollouts_equal_the_general_path(integrator):
     assert sim.num_transitions == 3 * 30
     slow = sample(sim, ctrl, x0, alphas=alphas, native=False)
     assert_same_rollouts(fast, slow)
+    # the line-search shortcut (gpslab._fastpath) and the general compiled path agree exactly,
+    # also for a stochastic controller sampled without noise (its means)
+    general = sample(sim, ctrl, x0[None], alphas=alphas, native=prepared)
+    np.testing.assert_array_equal(fast.x, general.x)
+    np.testing.assert_array_equal(fast.cost, general.cost)
+    noisy = random_controller(rng, 30, cov=True)
+    np.testing.assert_array_equal(sample(sim, noisy, x0, alphas=alphas, native=prepared).x,
+                                  sample(sim, noisy.deterministic(), x0[None], alphas=alphas,
+                                         native=prepared).x)
 
 
 # ------------------------------------------------- controls, replay, hand-written loop ----
