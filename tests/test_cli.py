@@ -112,11 +112,61 @@ def test_horizon_sweep_runs_in_parallel_and_writes_summary(tmp_path):
 @pytest.mark.slow
 def test_sweep_through_submitit_launcher(tmp_path):
     """The cluster path: the same sweep through Hydra's submitit launcher (local executor, the
-    engine behind ``hydra/launcher=submitit_slurm``)."""
+    engine behind ``hydra/launcher=submitit_slurm``). Each job ran its own swept horizon and
+    found what a direct run of its config finds; summary.csv holds each job's own results."""
     pytest.importorskip("hydra_plugins.hydra_submitit_launcher")
+    import yaml
+
     sweep = tmp_path / "sweep"
     rows = _sweep_78_137(sweep, "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5")
-    assert all((sweep / r["job"] / "policy.safetensors").exists() for r in rows)
+    assert sorted(r["job"] for r in rows) == ["0", "1"]  # one row per job, no more
+    for row in rows:
+        job = sweep / row["job"]
+        s = json.loads((job / "summary.json").read_text())
+        overrides = yaml.safe_load((job / ".hydra" / "overrides.yaml").read_text())
+        assert f"algo.horizon={s['horizon']}" in overrides  # the job ran the value it was given
+        assert s["algo"] == "ilqr" and s["experiment"] == "track_state_final"
+        # the row is the job's summary (CSV keeps floats exactly: repr round-trips)
+        assert int(row["horizon"]) == s["horizon"] and int(row["iterations"]) == s["iterations"]
+        for key in ("final_cost", "initial_cost", "final_angle_error", "closed_loop_cost"):
+            assert float(row[key]) == s[key], key
+        assert s["final_cost"] < s["initial_cost"]
+        # a direct run of the job's config (its overrides, its thread count) finds the same
+        direct = tmp_path / f"direct{row['job']}"
+        res = gps_train(*overrides, f"threads={s['threads']}", f"hydra.run.dir={direct}")
+        assert res.returncode == 0, res.stderr[-3000:]
+        d = json.loads((direct / "summary.json").read_text())
+        for key in ("horizon", "final_cost", "initial_cost", "iterations", "env_steps",
+                    "closed_loop_cost", "final_state_error"):
+            assert d[key] == s[key], (key, d[key], s[key])
+    assert sorted(int(r["horizon"]) for r in rows) == [78, 137]
+
+
+def test_checkout_check_lists_what_a_run_leaves_and_not_caches(tmp_path):
+    """The session-end check of tests/conftest.py: new run folders, figures and logs in a git
+    checkout are listed (inside ignored folders too), tool caches and new sources are not."""
+    from conftest import stray_paths  # tests/ is on sys.path
+
+    assert stray_paths(tmp_path) is None  # not a git checkout: no check
+    subprocess.run(["git", "-C", str(tmp_path), "init", "-q"], check=True)
+    (tmp_path / ".gitignore").write_text("outputs/\n__pycache__/\n*.png\nMUJOCO_LOG.TXT\n")
+    (tmp_path / "outputs" / "old").mkdir(parents=True)
+    (tmp_path / "outputs" / "old" / "summary.json").write_text("{}")
+    before = stray_paths(tmp_path)
+    assert "outputs/old/summary.json" in before
+    run = "outputs/track_state_final/2026-01-01_00-00-00"
+    (tmp_path / run / ".hydra").mkdir(parents=True)
+    (tmp_path / run / ".hydra" / "config.yaml").write_text("seed: 0\n")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "phase.png").write_bytes(b"png")
+    (tmp_path / "MUJOCO_LOG.TXT").write_text("warning")
+    (tmp_path / "policy.safetensors").write_bytes(b"")  # not ignored: untracked
+    (tmp_path / "pkg" / "__pycache__").mkdir(parents=True)
+    (tmp_path / "pkg" / "__pycache__" / "m.cpython-311.pyc").write_bytes(b"")
+    (tmp_path / "pkg" / "new_module.py").write_text("")  # a source being written, not output
+    assert stray_paths(tmp_path) - before == {
+        "outputs/track_state_final/", f"{run}/", f"{run}/.hydra/", f"{run}/.hydra/config.yaml",
+        "docs/phase.png", "MUJOCO_LOG.TXT", "policy.safetensors"}
 
 
 @pytest.mark.slow

@@ -162,8 +162,9 @@ def test_killed_ppo_run_resumes_without_losing_work(tmp_path):
         kill(proc)
         saved = PPO.load(ck)  # the checkpoint is whole (written atomically)
         assert 0 < saved.num_timesteps < 8192
-        cmd = [sys.executable, "-m", "gpslab.scripts.train", f"resume={run}", "verbose=0"]
-    res = gps_train(f"resume={run}")
+        cmd = [sys.executable, "-m", "gpslab.scripts.train", f"resume={run}", "verbose=0",
+               f"hydra.run.dir={tmp_path / f'resumed{kill_after_steps}'}"]  # Hydra's own files
+    res = gps_train(f"resume={run}", f"hydra.run.dir={tmp_path / 'resumed'}")
     assert res.returncode == 0, res.stderr[-3000:]
     s = json.loads((run / "summary.json").read_text())
     assert s["env_steps"] == 8192
