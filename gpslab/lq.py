@@ -1,5 +1,9 @@
 """Typed LQ data shared by iLQR, MPC and MDGPS: the LQ approximation of a trajectory and the
-linear-Gaussian controller that a backward pass produces.
+linear-Gaussian controller that a backward pass produces, and the two functions that build
+the approximation: :func:`quadratize` (a simulator's dynamics and cost along a trajectory) and
+:func:`quadratize_cost` (the cost alone, for dynamics from elsewhere, e.g. fitted from samples).
+The records' constructors check their arrays; the optimisers' hot paths build them through
+:mod:`gpslab._fastpath`, which says what it skips.
 
 Conventions (the DDP convention, used by every optimiser in gpslab; ``gpslab.algos.lqr``
 uses the thesis's LQR convention and names the difference in its docstring):
