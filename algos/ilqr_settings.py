@@ -8,7 +8,7 @@ as JSON.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Literal
 
 from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
 
@@ -69,24 +69,24 @@ class ILQRSettings(Settings):
         Use the simulator's compiled one-step transition (``native_step()``) for rollouts.
     """
 
-    horizon: Any = None
-    init_value: Any = 2.0
-    max_iter: Any = 100
-    tol: Any = 1e-6
-    tol_grad: Any = 1e-5
-    lambda_init: Any = 1e-4
-    lambda_min: Any = 1e-9
-    lambda_max: Any = 1e10
-    lambda_factor: Any = 10.0
-    lambda_schedule: Any = "multiplicative"
-    alphas: Any = None
-    armijo: Any = 1e-2
-    step_thresholds: Any = (0.1, 0.9)
-    derivatives: Any = "auto"
-    fd_eps: Any = 1e-5
-    second_order: Any = False
-    control_limits: Any = "boxqp"
-    native: Any = "auto"
+    horizon: int | None = None
+    init_value: float | tuple[float, ...] = 2.0
+    max_iter: int = 100
+    tol: float = 1e-6
+    tol_grad: float = 1e-5
+    lambda_init: float = 1e-4
+    lambda_min: float = 1e-9
+    lambda_max: float = 1e10
+    lambda_factor: float = 10.0
+    lambda_schedule: Literal["multiplicative", "quadratic"] = "multiplicative"
+    alphas: tuple[float, ...] | None = None
+    armijo: float = 1e-2
+    step_thresholds: tuple[float, float] = (0.1, 0.9)
+    derivatives: Literal["auto", "fd", "env"] = "auto"
+    fd_eps: float = 1e-5
+    second_order: bool = False
+    control_limits: Literal["boxqp", "clamp"] = "boxqp"
+    native: Literal["auto"] | bool = "auto"
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -4,25 +4,15 @@ baseline of thesis 4.3): every option's default, type and range, once.
 Light on purpose (no torch, no stable-baselines3): the Hydra configs import it to register the
 defaults as ``algo/ppo_settings``.
 
-The defaults start from rl-baselines3-zoo's tuned ``Pendulum-v1`` PPO (4 envs, n_steps 1024,
-gae_lambda 0.95, lr 1e-3, n_epochs 10, clip 0.2, gSDE with sde_sample_freq 4, reward
-normalisation) and change what gpslab's tasks need:
-
-- ``gamma`` 0.9 -> 0.99: Pendulum-v1 steps at 20 Hz with a per-step reward; gpslab's pendulum
-  steps at 100 Hz for 180 steps with most of its cost near and at the end of the horizon, so
-  a 10-step discount horizon (0.1 s) cannot see the goal; 0.99 sees about 1 s ahead;
-- ``batch_size`` 64 -> 256: the same number of epochs over each 4096-step rollout in a quarter
-  of the gradient steps, so each env step costs less wall time;
-- observations are not normalised (rl-zoo's ``normalize: true`` normalises both): the network
-  then reads the env's raw observation and the saved zip works with SB3's own ``PPO.load`` +
-  ``predict`` without a separate statistics file; rewards are still normalised during
-  training (``normalize_reward``), which does not touch the saved policy.
+The defaults are rl-baselines3-zoo's tuned ``Pendulum-v1`` PPO with three changes for
+gpslab's 100 Hz tasks (``gamma`` 0.99, ``batch_size`` 256, raw observations); the table of them
+and why is docs/ppo.md, "Settings: why these defaults".
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Literal
 
 from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
 
@@ -72,27 +62,27 @@ class PPOSettings(Settings):
         0: none).
     """
 
-    horizon: Any = None
-    total_timesteps: Any = 1_000_000
-    n_envs: Any = 4
-    n_steps: Any = 1024
-    batch_size: Any = 256
-    n_epochs: Any = 10
-    gamma: Any = 0.99
-    gae_lambda: Any = 0.95
-    learning_rate: Any = 1e-3
-    clip_range: Any = 0.2
-    ent_coef: Any = 0.0
-    vf_coef: Any = 0.5
-    max_grad_norm: Any = 0.5
-    use_sde: Any = True
-    sde_sample_freq: Any = 4
-    log_std_init: Any = 0.0
-    net_arch: Any = (64, 64)
-    activation: Any = "tanh"
-    normalize_reward: Any = True
-    eval_freq: Any = 50_000
-    checkpoint_freq: Any = 1
+    horizon: int | None = None
+    total_timesteps: int = 1_000_000
+    n_envs: int = 4
+    n_steps: int = 1024
+    batch_size: int = 256
+    n_epochs: int = 10
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    learning_rate: float = 1e-3
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    use_sde: bool = True
+    sde_sample_freq: int = 4
+    log_std_init: float = 0.0
+    net_arch: tuple[int, ...] = (64, 64)
+    activation: Literal["tanh", "relu"] = "tanh"
+    normalize_reward: bool = True
+    eval_freq: int = 50_000
+    checkpoint_freq: int = 1
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -7,6 +7,11 @@ as keyword arguments and builds its settings from them; policy files store them 
 defaults through :func:`register` (``configs/algo/ilqr.yaml`` then only chooses and
 overrides); the docs point at the dataclass.
 
+Fields carry real types (``int``, ``float``, ``bool``, ``str``, ``Literal`` choices, tuples,
+``int | None``). :func:`register` turns them into a typed structured-config node, so Hydra
+refuses a value of the wrong type while it composes, naming the key (``algo.max_iter=abc``:
+``Value 'abc' of type 'str' could not be converted to Integer ... full_key: algo.max_iter``).
+
 Every field is checked in ``__post_init__`` and a wrong value raises ``ValueError`` naming the
 key and the value (``horizon must be an integer >= 1, got 'abc'``), so a bad configuration
 fails before any work starts.
@@ -14,9 +19,12 @@ fails before any work starts.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
-from collections.abc import Sequence
+import types
+import typing
+from collections.abc import Mapping, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
@@ -28,6 +36,8 @@ __all__ = [
     "check_float",
     "check_int",
     "register",
+    "schema",
+    "schema_type",
 ]
 
 S = TypeVar("S", bound="Settings")
@@ -157,16 +167,110 @@ class Settings:
         return type(self).from_dict(self.to_dict(), **changes)
 
 
-def register(group: str, node_name: str, settings_cls: type[Settings], **extra: Any) -> None:
-    """Register ``settings_cls``'s defaults (plus ``extra`` keys, e.g. ``name: ilqr``) with
+#: primitive types OmegaConf nodes hold, each with its own conversion and check
+_PRIMITIVES = (int, float, bool, str)
+
+
+def schema_type(tp: Any) -> Any:
+    """The OmegaConf 2.3 structured-config type of a settings field annotated ``tp``.
+
+    OmegaConf knows primitives, ``Optional``, unions of primitives, ``List`` and ``Dict`` but not
+    ``Literal`` or tuples, so: a ``Literal`` becomes the type of its choices (``str``; a union
+    such as ``str | bool`` when they mix), ``tuple[T, ...]`` and ``list[T]`` a ``List[T]``, a
+    tuple of mixed element types a ``List[Any]``, a container inside a container ``Any`` (nested
+    typed lists refuse ``1`` for a float), and a union holding a container ``Any``. The choices,
+    ranges and lengths are then checked by the settings class's ``__post_init__``.
+    """
+    return _schema_type(tp, top=True)
+
+
+def _schema_type(tp: Any, *, top: bool) -> Any:
+    if tp is Any or tp in _PRIMITIVES:
+        return tp
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is typing.Literal:
+        kinds = list(dict.fromkeys(type(a) for a in args))
+        if not all(k in _PRIMITIVES for k in kinds):
+            return Any
+        return kinds[0] if len(kinds) == 1 else typing.Union[tuple(kinds)]
+    if origin in (typing.Union, types.UnionType):
+        optional = type(None) in args
+        parts = [_schema_type(a, top=top) for a in args if a is not type(None)]
+        flat = list(dict.fromkeys(
+            p for part in parts
+            for p in (typing.get_args(part) if typing.get_origin(part) is typing.Union
+                      else (part,))))
+        if len(flat) == 1:
+            inner = flat[0]
+        elif all(p in _PRIMITIVES for p in flat):
+            inner = typing.Union[tuple(flat)]
+        else:
+            inner = Any
+        return typing.Optional[inner] if optional and inner is not Any else inner
+    if not top:
+        return Any
+    if origin in (tuple, list):
+        elems = [a for a in args if a is not Ellipsis]
+        kinds = list(dict.fromkeys(elems))
+        elem = _schema_type(kinds[0], top=False) if len(kinds) == 1 else Any
+        return typing.List[elem]
+    if origin is dict:
+        return typing.Dict[str, _schema_type(args[1], top=False) if args else Any]
+    if dataclasses.is_dataclass(tp):
+        return tp
+    return Any
+
+
+def schema(settings_cls: type[Settings], *, class_name: str | None = None,
+           exclude: Sequence[str] = (), nested: Mapping[str, type] | None = None,
+           extra: Mapping[str, Any] | None = None) -> type:
+    """A structured-config dataclass of ``settings_cls``: one field per option, its type from
+    :func:`schema_type` and its default from ``settings_cls()``, less the ``exclude`` fields,
+    after the ``extra`` keys (typed from their values, e.g. ``{"name": "ilqr"}``). ``nested``
+    gives a field the schema of a sub-node (MPC's ``ilqr``: the inner iLQR's options).
+    """
+    hints = typing.get_type_hints(settings_cls)
+    defaults = settings_cls().to_dict()
+    nested = dict(nested or {})
+    fields: list[tuple[str, Any, Any]] = []
+    for key, value in (extra or {}).items():
+        fields.append((key, type(value) if type(value) in _PRIMITIVES else Any,
+                       dataclasses.field(default=value)))
+    for f in dataclasses.fields(settings_cls):
+        if f.name in exclude:
+            continue
+        tp = nested.get(f.name) or schema_type(hints[f.name])
+        value = defaults[f.name]
+        if f.name in nested:
+            sub = nested[f.name]
+            known = {g.name for g in dataclasses.fields(sub)}
+            value = {k: v for k, v in (value or {}).items() if k in known}
+            default = dataclasses.field(default_factory=lambda sub=sub, v=value: sub(**v))
+        elif isinstance(value, (list, dict)):
+            default = dataclasses.field(default_factory=lambda v=value: copy.deepcopy(v))
+        else:
+            default = dataclasses.field(default=value)
+        fields.append((f.name, tp, default))
+    return dataclasses.make_dataclass(class_name or f"{settings_cls.__name__}Node", fields)
+
+
+def register(group: str, node_name: str, settings_cls: type[Settings], *,
+             nested: Mapping[str, type] | None = None, **extra: Any) -> None:
+    """Register ``settings_cls``'s typed defaults (plus ``extra`` keys, e.g. ``name: ilqr``) with
     Hydra's ConfigStore as ``group/node_name``, so that a YAML file of that group can start with
     ``defaults: [<node_name>, _self_]`` and only override.
 
-    The node is stored untyped: values are checked by the settings class when the algorithm
-    is built (one message naming key and value), not by OmegaConf's type system.
+    The node is the structured config :func:`schema` builds, so OmegaConf refuses a value of the
+    wrong type (``algo.max_iter=abc``) when Hydra composes, naming the key; ranges, choices and
+    lengths are checked by the settings class when the algorithm is built. The node is left
+    open to keys it does not declare: an experiment may set another algorithm's options
+    (``experiment=superball algo=ppo`` keeps MDGPS's), which
+    :func:`gpslab.algos.config.drop_foreign_keys` drops, and any other unknown key is refused,
+    named, by :meth:`Settings.from_dict`.
     """
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
 
-    node = dict(extra)
-    node.update(settings_cls().to_dict())
+    node = OmegaConf.structured(schema(settings_cls, nested=nested, extra=extra))
+    OmegaConf.set_struct(node, False)
     ConfigStore.instance().store(group=group, name=node_name, node=node)

@@ -7,7 +7,7 @@ defaults as ``algo/mdgps_settings``.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Literal
 
 from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
 
@@ -94,35 +94,35 @@ class MDGPSSettings(Settings):
     dual_alpha : float > 0
     """
 
-    horizon: Any = None
-    iterations: Any = 10
-    samples_per_condition: Any = 5
-    variant: Any = "mdgps"
-    on_policy: Any = False
-    kl_step: Any = 0.2
-    min_step_mult: Any = 0.01
-    max_step_mult: Any = 10.0
-    init: Any = "ilqr"
-    init_var: Any = 1.0
-    init_value: Any = 0.0
-    continue_conditions: Any = False
-    init_ilqr_iterations: Any = 20
-    planner_iterations: Any = 20000
-    max_clusters: Any = 20
-    min_samples_per_cluster: Any = 20
-    max_samples: Any = 20
-    prior_strength: Any = 1.0
-    hidden: Any = (64, 64)
-    activation: Any = "relu"
-    policy_iterations: Any = 2000
-    batch_size: Any = 25
-    lr: Any = 1e-3
-    weight_decay: Any = 5e-3
-    time_input: Any = False
-    policy_linearization: Any = "jacobian"
-    s_step_targets: Any = "controller"
-    dual_variables: Any = False
-    dual_alpha: Any = 0.1
+    horizon: int | None = None
+    iterations: int = 10
+    samples_per_condition: int = 5
+    variant: Literal["mdgps", "trajopt"] = "mdgps"
+    on_policy: bool = False
+    kl_step: float = 0.2
+    min_step_mult: float = 0.01
+    max_step_mult: float = 10.0
+    init: Literal["ilqr", "rrt", "sst", "modelfree", "baseline"] = "ilqr"
+    init_var: float = 1.0
+    init_value: float = 0.0
+    continue_conditions: bool = False
+    init_ilqr_iterations: int = 20
+    planner_iterations: int = 20000
+    max_clusters: int = 20
+    min_samples_per_cluster: int = 20
+    max_samples: int = 20
+    prior_strength: float = 1.0
+    hidden: tuple[int, ...] = (64, 64)
+    activation: Literal["relu", "tanh"] = "relu"
+    policy_iterations: int = 2000
+    batch_size: int = 25
+    lr: float = 1e-3
+    weight_decay: float = 5e-3
+    time_input: bool = False
+    policy_linearization: Literal["jacobian", "regression"] = "jacobian"
+    s_step_targets: Literal["controller", "residual"] = "controller"
+    dual_variables: bool = False
+    dual_alpha: float = 0.1
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from types import MappingProxyType
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
 
@@ -100,21 +100,21 @@ class PlannerSettings(Settings):
         when none reaches the goal region.
     """
 
-    goal_tolerance: Any = 0.1
-    goal_weights: Any = None
-    max_iterations: Any = 20_000
-    time_budget: Any = 30.0
-    horizon: Any = None
-    goal_bias: Any = 0.05
-    min_duration: Any = 1
-    max_duration: Any = 20
-    state_bounds: Any = None
-    angle_dims: Any = None
-    backend: Any = "auto"
-    stop_on_first: Any = True
-    intermediate_states: Any = None
-    batch_size: Any = 16
-    allow_approximate: Any = False
+    goal_tolerance: float = 0.1
+    goal_weights: tuple[float, ...] | None = None
+    max_iterations: int = 20_000
+    time_budget: float = 30.0
+    horizon: int | None = None
+    goal_bias: float = 0.05
+    min_duration: int = 1
+    max_duration: int = 20
+    state_bounds: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    angle_dims: tuple[int, ...] | None = None
+    backend: Literal["auto", "ompl", "numpy"] = "auto"
+    stop_on_first: bool = True
+    intermediate_states: bool | None = None
+    batch_size: int = 16
+    allow_approximate: bool = False
 
     #: the planner these settings belong to ("rrt" | "sst"); set by the subclasses
     planner: ClassVar[str] = ""
@@ -205,9 +205,9 @@ class SSTSettings(PlannerSettings):
         as large as a 0.1 goal region and SST often never lands a representative inside it).
     """
 
-    stop_on_first: Any = False
-    selection_radius: Any = None
-    pruning_radius: Any = None
+    stop_on_first: bool = False
+    selection_radius: float | None = None
+    pruning_radius: float | None = None
 
     planner: ClassVar[str] = "sst"
 

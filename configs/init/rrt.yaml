@@ -1,12 +1,7 @@
-# iLQR starts from the open-loop plan of OMPL's kinodynamic RRT (thesis 3.5.3).
-# Every option, with its default and meaning, is a field of
-# gpslab.algos.planners.RRTSettings, registered as init/rrt_settings together with
-# `kind: rrt`; this file only overrides, e.g. `init=rrt init.goal_tolerance=0.05`.
-# The defaults are the choices of 3.5.3 and need no override here:
-# - the plan is deterministic given the run's seed: max_iterations is the budget, time_budget
-#   only a wall-clock safety cap;
-# - horizon: null lets the planner choose N (the env and the algorithm then use the plan's
-#   length); an integer pads/truncates the plan to it.
+# iLQR starts from the open-loop plan of OMPL's kinodynamic RRT (thesis 3.5.3). Defaults and
+# types: gpslab.algos.planners.RRTSettings (registered as init/rrt_settings with `kind: rrt`);
+# this file overrides, e.g. `init=rrt init.goal_tolerance=0.05`. The defaults are 3.5.3's:
+# max_iterations is the (deterministic) budget, and `horizon: null` lets the planner choose N.
 defaults:
   - rrt_settings
   - _self_

@@ -1,14 +1,8 @@
-# iLQR starts from the open-loop plan of kinodynamic SST (Stable Sparse-RRT, thesis 3.5.3),
-# run by gpslab's numpy backend (OMPL's SST cannot be constructed from Python).
-# Every option, with its default and meaning, is a field of
-# gpslab.algos.planners.SSTSettings, registered as init/sst_settings together with
-# `kind: sst`; this file only overrides, e.g. `init=sst init.max_iterations=5000`.
-# The defaults are the choices of 3.5.3 and need no override here:
-# - the plan is deterministic given the run's seed: max_iterations is the budget (SST spends
-#   all of it improving the plan's duration), time_budget only a wall-clock safety cap;
-# - horizon: null lets the planner choose N;
-# - selection_radius / pruning_radius: null resolve to 2 * and 1/2 * goal_tolerance, so that
-#   the witness balls are smaller than the goal region.
+# iLQR starts from the open-loop plan of kinodynamic SST (thesis 3.5.3), on gpslab's numpy
+# backend (OMPL's SST cannot be constructed from Python). Defaults and types:
+# gpslab.algos.planners.SSTSettings (registered as init/sst_settings with `kind: sst`); this file
+# overrides, e.g. `init=sst init.max_iterations=5000`. The defaults are 3.5.3's: SST spends all
+# of max_iterations improving the plan's duration, and `horizon: null` lets it choose N.
 defaults:
   - sst_settings
   - _self_
