@@ -21,180 +21,20 @@ that count.
 from __future__ import annotations
 
 import os
-import re
 import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gpslab.algos.callbacks import init_callback
+from gpslab.algos.files import checkpoint_path, jsonable, remake_saved_env
+from gpslab.algos.registry import REGISTRY
 from gpslab.serialization import PolicyFileError, load_arrays, save_arrays
 from gpslab.settings import Settings
 from gpslab.simulator import Simulator, as_simulator, counted
 
-__all__ = ["REGISTRY", "BaseAlgorithm", "IterationProgressBar", "available_algorithms",
-           "checkpoint_path", "get_algorithm"]
-
-#: algorithm name (``algo.name`` of gps-train) -> class. An algorithm registers itself by
-#: naming itself in its class statement, ``class ILQR(BaseAlgorithm, name="ilqr")``; the
-#: built-in ones are imported on first lookup from ``gpslab.algos.<name>``, so that looking up
-#: one algorithm never imports the others (torch, numba).
-REGISTRY: dict[str, type] = {}
-
-
-def _builtin_names() -> list[str]:
-    """The algorithm names of gps-train's ``algo`` config group (``configs/algo/*.yaml``)."""
-    from importlib.resources import files
-
-    return sorted(f.name.removesuffix(".yaml") for f in files("gpslab.configs").joinpath("algo")
-                  .iterdir() if f.name.endswith(".yaml"))
-
-
-def get_algorithm(name: str) -> type:
-    """The algorithm class registered as ``name``, importing ``gpslab.algos.<name>`` when it
-    is not registered yet; ``ValueError`` naming the known ones otherwise."""
-    if name not in REGISTRY and isinstance(name, str) and name.isidentifier():
-        import importlib
-
-        try:
-            importlib.import_module(f"gpslab.algos.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"gpslab.algos.{name}":  # a missing dependency of a real module
-                raise
-    if name not in REGISTRY:
-        raise ValueError(f"algo.name must be one of {available_algorithms()}, got {name!r}")
-    return REGISTRY[name]
-
-
-def available_algorithms() -> list[str]:
-    """The algorithm names gps-train knows: those registered and those of its config group
-    (nothing is imported to list them)."""
-    return sorted(set(REGISTRY) | set(_builtin_names()))
-
-
-def checkpoint_path(path: str | os.PathLike, file_name: str = "checkpoint.safetensors") -> Path:
-    """The checkpoint file of a gps-train run folder (``file_name`` in it), or ``path``
-    itself when it is a file."""
-    p = Path(path)
-    return p / file_name if p.is_dir() else p
-
-
-def _jsonable(value: Any) -> Any:
-    """``value`` made JSON-serialisable (tuples/arrays -> lists, non-finite floats -> None)."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        v = float(value)
-        return v if np.isfinite(v) else None
-    if value is None or isinstance(value, str):
-        return value
-    raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
-
-
-_PLAIN_STRING = re.compile(r"^[A-Za-z0-9_.+-]{1,64}$")
-
-
-def _plain(value: Any) -> bool:
-    """JSON values a policy file may pass to an env constructor: numbers, bools, None, short
-    identifier-like strings (no path separators) and lists of those."""
-    if value is None or isinstance(value, (bool, int, float)):
-        return True
-    if isinstance(value, str):
-        return bool(_PLAIN_STRING.match(value))
-    if isinstance(value, list):
-        return all(_plain(v) for v in value)
-    return False
-
-
-def _remake_saved_env(env_id: Any, env_kwargs: dict) -> Any:
-    """The env a policy file names, re-made only when that is safe; else None (with a warning)."""
-    from gpslab.envs import ENV_IDS
-
-    if not isinstance(env_id, str) or env_id not in ENV_IDS:
-        warnings.warn(f"the policy file names env {env_id!r}, which is not a gpslab env id; "
-                      "it is not re-made (pass env=...)", stacklevel=3)
-        return None
-    safe = {k: v for k, v in env_kwargs.items() if isinstance(k, str) and _plain(v)
-            and k != "render_mode"}
-    dropped = sorted(set(env_kwargs) - set(safe))
-    if dropped:
-        warnings.warn(f"env kwargs {dropped} from the policy file are not re-applied (only plain "
-                      "numbers and names are)", stacklevel=3)
-    try:
-        import gymnasium
-
-        import gpslab  # noqa: F401
-
-        return gymnasium.make(env_id, **safe)
-    except Exception as exc:  # noqa: BLE001 (a bad saved kwarg: load without an env)
-        warnings.warn(f"could not re-make env {env_id!r} ({exc}); loaded without an env, "
-                      "observations are taken as simulator states", stacklevel=3)
-        return None
-
-
-class IterationProgressBar:
-    """Factory of the progress-bar callback (tqdm's rich bar) over optimiser iterations.
-
-    Built lazily so that importing :mod:`gpslab.algos` never imports rich or tqdm.
-    """
-
-    def __new__(cls, total: int):
-        from stable_baselines3.common.callbacks import BaseCallback
-
-        class _Bar(BaseCallback):
-            def __init__(self, total: int):
-                super().__init__()
-                self.total = total
-                self.pbar = None
-
-            def _on_training_start(self) -> None:
-                try:
-                    from tqdm.rich import tqdm
-                except ImportError:  # rich missing: plain tqdm
-                    from tqdm import tqdm
-                with warnings.catch_warnings():  # tqdm.rich warns that it is experimental
-                    warnings.simplefilter("ignore")
-                    self.pbar = tqdm(total=self.total, desc="iterations")
-
-            def _on_step(self) -> bool:
-                if self.pbar is not None:
-                    self.pbar.update(1)
-                return True
-
-            def _on_training_end(self) -> None:
-                if self.pbar is not None:
-                    self.pbar.refresh()
-                    self.pbar.close()
-
-        return _Bar(total)
-
-
-class _NoCallback:
-    """What ``ConvertCallback(None)`` does (nothing), without importing stable-baselines3."""
-
-    def init_callback(self, model) -> None:
-        pass
-
-    def on_training_start(self, locals_, globals_) -> None:
-        pass
-
-    def update_locals(self, locals_) -> None:
-        pass
-
-    def on_step(self) -> bool:
-        return True
-
-    def on_training_end(self) -> None:
-        pass
-
+__all__ = ["BaseAlgorithm"]
 
 class BaseAlgorithm:
     """Common plumbing of gpslab algorithms (SB3 contract where it applies).
@@ -293,7 +133,7 @@ class BaseAlgorithm:
         if spec is not None and getattr(spec, "id", None):
             env_id = spec.id
             try:
-                env_kwargs.update(_jsonable(dict(spec.kwargs or {})))
+                env_kwargs.update(jsonable(dict(spec.kwargs or {})))
             except TypeError:  # kwargs that JSON cannot hold: the env cannot be re-made on load
                 env_id = None
         return gym_env, sim, env_id
@@ -459,26 +299,9 @@ class BaseAlgorithm:
 
     # -- callbacks --------------------------------------------------------------------------------
     def _init_callback(self, callback: Any, progress_bar: bool = False, total: int = 0):
-        """Convert ``callback`` as SB3 does and call its ``init_callback(self)``.
-
-        ``None`` and callables ``f(locals, globals) -> bool`` become ``ConvertCallback``, lists
-        ``CallbackList``; ``progress_bar`` appends a bar over ``total`` iterations.
-        """
-        if callback is None and not progress_bar:
-            return _NoCallback()  # no stable-baselines3 (and torch) import when not needed
-        from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback
-
-        if isinstance(callback, list):
-            callback = CallbackList(callback)
-        if not isinstance(callback, BaseCallback):
-            if callback is not None and not callable(callback):
-                raise TypeError(f"callback must be a BaseCallback, a list of them, a callable or "
-                                f"None, got {type(callback).__name__}")
-            callback = ConvertCallback(callback)
-        if progress_bar:
-            callback = CallbackList([callback, IterationProgressBar(total)])
-        callback.init_callback(self)
-        return callback
+        """``callback`` converted as SB3 does, ``init_callback(self)`` called
+        (:func:`gpslab.algos.callbacks.init_callback`); ``progress_bar``: a bar over ``total``."""
+        return init_callback(self, callback, progress_bar, total)
 
     # -- checkpoints ------------------------------------------------------------------------------
     #: set by :meth:`save_checkpoint` while it writes: (``train.`` arrays, JSON ``training``)
@@ -579,12 +402,12 @@ class BaseAlgorithm:
             results = {**results, "training": self._training[1]}
         meta = {
             "class": type(self).__name__,
-            "hyperparameters": _jsonable(self._hyperparameter_values()),
+            "hyperparameters": jsonable(self._hyperparameter_values()),
             "env_id": self.env_id,
-            "env_kwargs": _jsonable(self.env_kwargs) if self.env_id else None,
+            "env_kwargs": jsonable(self.env_kwargs) if self.env_id else None,
             "seed": self.seed,
             "num_timesteps": int(self.num_timesteps),
-            "results": _jsonable(results),
+            "results": jsonable(results),
         }
         return self._write_file(path, arrays, meta)
 
@@ -633,7 +456,7 @@ class BaseAlgorithm:
         if not isinstance(env_kwargs, dict):
             raise PolicyFileError(f"{where}: env_kwargs must be a JSON object")
         if env is None and meta.get("env_id"):
-            env = _remake_saved_env(meta["env_id"], env_kwargs)
+            env = remake_saved_env(meta["env_id"], env_kwargs)
         try:
             model = cls(env, env_kwargs=None, seed=meta.get("seed"), _init_setup_model=False,
                         settings=settings)

@@ -15,7 +15,7 @@ name: ${hydra:runtime.choices.experiment}
 seed: 0              # seeds env reset, planners and the algorithm: same seed, same run
 progress_bar: false
 verbose: 1
-# torch/BLAS/OpenMP threads per job (scripts/threads.py), so that parallel sweep jobs do not
+# torch/BLAS/OpenMP threads per job (gpslab/threads.py), so that parallel sweep jobs do not
 # oversubscribe the cores. null: a single run keeps the libraries' defaults; a multirun takes the
 # launcher's share of the cores (joblib: cores // n_jobs; Ray: remote.num_cpus, default 1;
 # submitit: cpus_per_task, default 1), at least 1. An integer >= 1 forces that count.
@@ -40,6 +40,6 @@ hydra:
     subdir: ${hydra:job.num}
   callbacks:
     summary:
-      _target_: gpslab.scripts.callbacks.SweepSummary
+      _target_: gpslab.reports.sweep.SweepSummary
   job:
     chdir: false

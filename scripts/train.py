@@ -63,7 +63,7 @@ def _checked(fn, *args, **kwargs):
 def _prepare(cfg: DictConfig):
     """The algorithm class and the report classes of ``cfg``, every value checked before
     any env or planner work."""
-    from gpslab.algos.base import get_algorithm
+    from gpslab.algos.registry import get_algorithm
     from gpslab.reports import reports_for
 
     if cfg.get("mode", "train") not in ("train", "eval"):

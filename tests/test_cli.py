@@ -27,8 +27,8 @@ def test_every_experiment_composes(experiment):
     # YAML file fails here, before anyone runs it)
     from omegaconf import OmegaConf
 
-    from gpslab.algos.base import get_algorithm
     from gpslab.algos.config import algo_settings, make_env
+    from gpslab.algos.registry import get_algorithm
 
     settings = algo_settings(cfg, get_algorithm(cfg.algo.name))
     env = make_env(cfg)

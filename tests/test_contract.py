@@ -14,7 +14,8 @@ import pytest
 from hydra import compose, initialize_config_module
 from hydra.core.config_store import ConfigStore
 
-from gpslab.algos.base import REGISTRY, BaseAlgorithm, available_algorithms, get_algorithm
+from gpslab.algos.base import BaseAlgorithm
+from gpslab.algos.registry import REGISTRY, available_algorithms, get_algorithm
 from gpslab.costs import Cost
 from gpslab.policies import time_indices
 from gpslab.sampling import sample
