@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["StateFeedbackPredict", "time_indices"]
+__all__ = ["StateFeedbackPredict", "as_rows", "env_actions", "in_action_dtype", "time_indices"]
 
 
 def time_indices(state, episode_start, B: int) -> np.ndarray:
@@ -48,7 +48,7 @@ def time_indices(state, episode_start, B: int) -> np.ndarray:
     return t
 
 
-def _rows(name: str, value: np.ndarray) -> tuple[np.ndarray, bool]:
+def as_rows(name: str, value: np.ndarray) -> tuple[np.ndarray, bool]:
     """``value`` (d,) or (B, d) as float rows (B, d), and whether it was a single row."""
     a = np.asarray(value, dtype=float)
     single = a.ndim == 1
@@ -86,7 +86,7 @@ class StateFeedbackPredict:
         """
         self._check_ready()
         # the observation's own shape against the env's observation_space, before it is made 2-D
-        obs2, single = _rows("observation", self._check_observation(observation))
+        obs2, single = as_rows("observation", self._check_observation(observation))
         x = self.states_from_observations(obs2)
         return self._act(x, state, episode_start, single)
 
@@ -97,24 +97,39 @@ class StateFeedbackPredict:
         ``info["state"]`` or ``env.unwrapped.get_state()``). Actions are in the env's units
         when the model has an env, else in simulator control units."""
         self._check_ready()
-        x2, single = _rows("x", x)
+        x2, single = as_rows("x", x)
         if x2.shape[1] != self.state_dim:
             raise ValueError(f"x must have {self.state_dim} columns, got shape {x2.shape}")
         return self._act(x2, state, episode_start, single)
 
     def _to_action_dtype(self, a: np.ndarray) -> np.ndarray:
         """Actions ``a`` in the dtype of the env's action space, still inside its limits."""
-        space = getattr(self.env, "action_space", None) if self.env is not None else None
-        dtype = getattr(space, "dtype", None)
-        if dtype is None or dtype == a.dtype or not np.issubdtype(dtype, np.floating):
-            return a
-        out = a.astype(dtype)
-        hi_lim = getattr(space, "high", np.inf)
-        lo_lim = getattr(space, "low", -np.inf)
-        # rounding to a coarser float must not step over a limit
-        hi, lo = out > hi_lim, out < lo_lim
-        if hi.any():
-            out[hi] = np.nextafter(out[hi], dtype.type(-np.inf))
-        if lo.any():
-            out[lo] = np.nextafter(out[lo], dtype.type(np.inf))
-        return out
+        return in_action_dtype(getattr(self.env, "action_space", None)
+                               if self.env is not None else None, a)
+
+
+def in_action_dtype(space, a: np.ndarray) -> np.ndarray:
+    """Actions ``a`` (B, m) in the dtype of the action space ``space`` (None: unchanged), still
+    inside its limits: a value that rounding to a coarser float put past a limit moves one
+    float back."""
+    dtype = getattr(space, "dtype", None)
+    if dtype is None or dtype == a.dtype or not np.issubdtype(dtype, np.floating):
+        return a
+    out = a.astype(dtype)
+    hi_lim = getattr(space, "high", np.inf)
+    lo_lim = getattr(space, "low", -np.inf)
+    hi, lo = out > hi_lim, out < lo_lim
+    if hi.any():
+        out[hi] = np.nextafter(out[hi], dtype.type(-np.inf))
+    if lo.any():
+        out[lo] = np.nextafter(out[lo], dtype.type(np.inf))
+    return out
+
+
+def env_actions(model, u: np.ndarray) -> np.ndarray:
+    """Controls ``u`` (B, m) in simulator units as the env's actions: clipped to the model's
+    ``action_low``/``action_high``, mapped by its ``controls_to_actions`` and put in the dtype of
+    its env's action space (:func:`in_action_dtype`; no env: simulator units)."""
+    a = model.controls_to_actions(np.clip(u, model.action_low, model.action_high))
+    env = getattr(model, "env", None)
+    return in_action_dtype(getattr(env, "action_space", None) if env is not None else None, a)

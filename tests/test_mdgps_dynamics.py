@@ -25,21 +25,22 @@ from gpslab.validation import wrap_angle
 
 # -- a known time-varying linear-Gaussian system ------------------------------------------------
 def make_system(rng, n, m, T, *, drift=0.3, noise=0.1):
-    """Fm (T, n, n+m) = a common stable part + a drift growing with t; fv (T, n); W (T, n, n)."""
+    """F (T, n, n+m) = [fx | fu], a common stable part + a drift growing with t; fc (T, n);
+    W (T, n, n)."""
     A = np.eye(n) + 0.2 * rng.normal(size=(n, n)) / np.sqrt(n)
     B = 0.5 * rng.normal(size=(n, m))
-    Fm0 = np.concatenate([A, B], axis=1)
+    F0 = np.concatenate([A, B], axis=1)
     dF = rng.normal(size=(n, n + m))
-    Fm = np.stack([Fm0 + drift * t / max(T - 1, 1) * dF for t in range(T)])
-    fv = 0.3 * rng.normal(size=(T, n))
+    F = np.stack([F0 + drift * t / max(T - 1, 1) * dF for t in range(T)])
+    fc = 0.3 * rng.normal(size=(T, n))
     L = noise * (np.eye(n) + 0.3 * np.tril(rng.normal(size=(T, n, n)), -1))
     W = L @ np.swapaxes(L, 1, 2)
-    return Fm, fv, W
+    return F, fc, W
 
 
-def rollout(rng, Fm, fv, W, S, *, x0=None, gain=None, u_scale=1.0):
+def rollout(rng, F, fc, W, S, *, x0=None, gain=None, u_scale=1.0):
     """S samples of the system under u = gain x + N(0, u_scale^2): X (S, T+1, n), U (S, T, m)."""
-    T, n, nm = Fm.shape
+    T, n, nm = F.shape
     m = nm - n
     L = np.linalg.cholesky(W)
     X = np.zeros((S, T + 1, n))
@@ -50,18 +51,19 @@ def rollout(rng, Fm, fv, W, S, *, x0=None, gain=None, u_scale=1.0):
         if gain is not None:
             U[:, t] += X[:, t] @ gain.T
         XU = np.concatenate([X[:, t], U[:, t]], axis=1)
-        X[:, t + 1] = XU @ Fm[t].T + fv[t] + rng.normal(size=(S, n)) @ L[t].T
+        X[:, t + 1] = XU @ F[t].T + fc[t] + rng.normal(size=(S, n)) @ L[t].T
     return X, U
 
 
 def test_fit_dynamics_recovers_a_known_system_within_its_standard_errors():
     rng = np.random.default_rng(0)
     n, m, T, S = 3, 2, 4, 4000
-    Fm, fv, W = make_system(rng, n, m, T)
-    X, U = rollout(rng, Fm, fv, W, S)
+    F, fc, W = make_system(rng, n, m, T)
+    X, U = rollout(rng, F, fc, W, S)
     dyn = fit_dynamics(X, U)
-    assert dyn.Fm.shape == (T, n, n + m) and dyn.fv.shape == (T, n) and dyn.dyn_cov.shape == (T, n, n)
-    assert np.array_equal(dyn.fx, dyn.Fm[:, :, :n]) and np.array_equal(dyn.fu, dyn.Fm[:, :, n:])
+    assert dyn.fx.shape == (T, n, n) and dyn.fu.shape == (T, n, m) and dyn.fc.shape == (T, n)
+    assert dyn.dyn_cov.shape == (T, n, n)
+    fitted = np.concatenate([dyn.fx, dyn.fu], axis=2)
     for t in range(T):
         Z = np.concatenate([X[:, t], U[:, t]], axis=1)
         mz, Czz = Z.mean(0), np.cov(Z.T, bias=True)
@@ -72,27 +74,28 @@ def test_fit_dynamics_recovers_a_known_system_within_its_standard_errors():
         se_f = np.sqrt(w * (1 + mz @ Ci @ mz) / S)
         # sample covariance: var(W_ij) = (W_ii W_jj + W_ij^2) / S
         se_W = np.sqrt((np.outer(w, w) + W[t] ** 2) / S)
-        assert np.all(np.abs(dyn.Fm[t] - Fm[t]) < 5 * se_F), t
-        assert np.all(np.abs(dyn.fv[t] - fv[t]) < 5 * se_f), t
+        assert np.all(np.abs(fitted[t] - F[t]) < 5 * se_F), t
+        assert np.all(np.abs(dyn.fc[t] - fc[t]) < 5 * se_f), t
         assert np.all(np.abs(dyn.dyn_cov[t] - W[t]) < 5 * se_W + 1e-6), t
     # and the record's prediction is the fitted mean
     pred = dyn.predict(X[:, :-1], U)
-    assert np.allclose(pred[:, 1], np.concatenate([X[:, 1], U[:, 1]], 1) @ dyn.Fm[1].T + dyn.fv[1])
+    assert np.allclose(pred[:, 1], X[:, 1] @ dyn.fx[1].T + U[:, 1] @ dyn.fu[1].T + dyn.fc[1])
 
 
 @pytest.mark.parametrize("S", [9, 50])
 def test_fit_dynamics_without_prior_is_least_squares(S):
     rng = np.random.default_rng(S)
     n, m, T = 3, 2, 5
-    Fm, fv, W = make_system(rng, n, m, T)
-    X, U = rollout(rng, Fm, fv, W, S)
+    F, fc, W = make_system(rng, n, m, T)
+    X, U = rollout(rng, F, fc, W, S)
     dyn = fit_dynamics(X, U, reg=0.0)
     for t in range(T):
         Z1 = np.concatenate([X[:, t], U[:, t], np.ones((S, 1))], axis=1)
         coef = np.linalg.lstsq(Z1, X[:, t + 1], rcond=None)[0]          # (n+m+1, n)
         res = X[:, t + 1] - Z1 @ coef
-        np.testing.assert_allclose(dyn.Fm[t], coef[:-1].T, rtol=0, atol=1e-10)
-        np.testing.assert_allclose(dyn.fv[t], coef[-1], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(dyn.fx[t], coef[:n].T, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(dyn.fu[t], coef[n:-1].T, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(dyn.fc[t], coef[-1], rtol=0, atol=1e-10)
         np.testing.assert_allclose(dyn.dyn_cov[t], res.T @ res / S, rtol=0, atol=1e-10)
 
 
@@ -116,38 +119,40 @@ def test_fit_dynamics_is_the_per_step_fit_batched():
     """fit_dynamics (all steps in one solve) equals fit_linear_gaussian step by step, with a prior."""
     rng = np.random.default_rng(2)
     n, m, T, S = 2, 1, 6, 4
-    Fm, fv, W = make_system(rng, n, m, T)
+    F, fc, W = make_system(rng, n, m, T)
     prior = GMMPrior(max_clusters=3, min_samples_per_cluster=10, seed=0)
-    X0, U0 = rollout(rng, Fm, fv, W, 10)
+    X0, U0 = rollout(rng, F, fc, W, 10)
     prior.update(transition_tuples(X0, U0), 10)
-    X, U = rollout(rng, Fm, fv, W, S)
+    X, U = rollout(rng, F, fc, W, S)
     dyn = fit_dynamics(X, U, prior=prior)
     for t in range(T):
         Z = np.concatenate([X[:, t], U[:, t]], axis=1)
-        F, f, cov = fit_linear_gaussian(Z, X[:, t + 1], prior=prior)
-        np.testing.assert_allclose(dyn.Fm[t], F, atol=1e-10)
-        np.testing.assert_allclose(dyn.fv[t], f, atol=1e-10)
+        F_t, f, cov = fit_linear_gaussian(Z, X[:, t + 1], prior=prior)
+        np.testing.assert_allclose(dyn.fx[t], F_t[:, :n], atol=1e-10)
+        np.testing.assert_allclose(dyn.fu[t], F_t[:, n:], atol=1e-10)
+        np.testing.assert_allclose(dyn.fc[t], f, atol=1e-10)
         np.testing.assert_allclose(dyn.dyn_cov[t], cov, atol=1e-12)
 
 
 # -- the prior ----------------------------------------------------------------------------------
 def prior_error(seed: int) -> tuple[float, float]:
-    """Relative Fm error with and without the GMM prior, S = 3 < n + m + 1 = 7 samples per step,
+    """Relative [fx | fu] error with and without the GMM prior, S = 3 < n + m + 1 = 7 samples per step,
     the prior holding the tuples of earlier MDGPS-like iterations (other controllers, same system)."""
     rng = np.random.default_rng(seed)
     n, m, T = 4, 2, 20
-    Fm, fv, W = make_system(rng, n, m, T, drift=0.1, noise=0.05)
+    F, fc, W = make_system(rng, n, m, T, drift=0.1, noise=0.05)
     prior = GMMPrior(max_clusters=4, min_samples_per_cluster=20, max_samples=20, seed=seed)
     for _ in range(8):
         gain = 0.3 * rng.normal(size=(m, n))
-        Xi, Ui = rollout(rng, Fm, fv, W, 5, gain=gain)
+        Xi, Ui = rollout(rng, F, fc, W, 5, gain=gain)
         prior.update(transition_tuples(Xi, Ui), 5)
-    X, U = rollout(rng, Fm, fv, W, 3, gain=0.3 * rng.normal(size=(m, n)))
-    norm = np.linalg.norm(Fm, axis=(1, 2))
+    X, U = rollout(rng, F, fc, W, 3, gain=0.3 * rng.normal(size=(m, n)))
+    norm = np.linalg.norm(F, axis=(1, 2))
     err = {}
     for name, p in (("prior", prior), ("none", None)):
         dyn = fit_dynamics(X, U, prior=p)
-        err[name] = float(np.mean(np.linalg.norm(dyn.Fm - Fm, axis=(1, 2)) / norm))
+        fitted = np.concatenate([dyn.fx, dyn.fu], axis=2)
+        err[name] = float(np.mean(np.linalg.norm(fitted - F, axis=(1, 2)) / norm))
     return err["prior"], err["none"]
 
 
@@ -395,7 +400,7 @@ def test_bad_inputs_raise_value_errors_naming_the_argument():
         unwrap(np.zeros(4), np.subtract)
     with pytest.raises(ValueError, match="dyn_cov must be positive definite .* t = \\[1\\]"):
         cov = np.stack([np.eye(2), -np.eye(2)])
-        LinearGaussianDynamics(np.zeros((2, 2, 3)), np.zeros((2, 2)), cov)
+        LinearGaussianDynamics(np.zeros((2, 2, 2)), np.zeros((2, 2, 1)), np.zeros((2, 2)), cov)
 
     prior = GMMPrior(seed=0)
     with pytest.raises(RuntimeError, match="before any update"):

@@ -28,7 +28,6 @@ def linear_problem(seed: int, T: int = 12, n: int = 3, m: int = 2, noise: float 
     rng = np.random.default_rng(seed)
     A = np.eye(n) + 0.1 * rng.standard_normal((T, n, n))
     B = 0.3 * rng.standard_normal((T, n, m))
-    Fm = np.concatenate([A, B], axis=2)
     Q = np.eye(n)
     R = luu_scale * np.eye(m)
     cost = LQApproximation(
@@ -36,7 +35,7 @@ def linear_problem(seed: int, T: int = 12, n: int = 3, m: int = 2, noise: float 
         lx=np.zeros((T, n)), lu=np.zeros((T, m)), lxx=np.broadcast_to(Q, (T, n, n)).copy(),
         luu=np.broadcast_to(R, (T, m, m)).copy(), lux=np.zeros((T, m, n)), vx=np.zeros(n),
         vxx=10 * np.eye(n), l=np.zeros(T))
-    info = TrajInfo(Fm, np.zeros((T, n)), noise * np.broadcast_to(np.eye(n), (T, n, n)).copy(),
+    info = TrajInfo(A.copy(), B.copy(), np.zeros((T, n)), noise * np.broadcast_to(np.eye(n), (T, n, n)).copy(),
                     np.zeros((T + 1, n)), np.zeros((T, m)), cost, rng.standard_normal(n),
                     0.01 * np.eye(n))
     return info, A, B, Q, R
@@ -103,7 +102,7 @@ def test_marginals_and_expected_cost_match_monte_carlo():
         total += 0.5 * np.einsum("bi,ij,bj->b", x, c.lxx[t], x) + 0.5 * np.einsum(
             "bi,ij,bj->b", u, c.luu[t], u)
         w = rng.multivariate_normal(np.zeros(n), info.dyn_cov[t], N)
-        x = np.einsum("ij,bj->bi", info.Fm[t], np.concatenate([x, u], 1)) + w
+        x = x @ info.fx[t].T + u @ info.fu[t].T + info.fc[t] + w
     total += 0.5 * np.einsum("bi,ij,bj->b", x, c.vxx, x)
     se = total.std() / np.sqrt(N)
     assert expected_cost(info, K, k, cov) == pytest.approx(total.mean(), abs=4 * se)
@@ -152,8 +151,8 @@ def test_large_reference_gains_keep_quu_definite(gain):
     info, *_ = linear_problem(11, T=10, n=6, m=3)
     T, m = info.u_ref.shape
     n = info.x_ref.shape[1]
-    info.Fm[:, 0, :] = 0.0
-    info.Fm[:, 0, 0] = 1.0                    # x_0 stays where it is ...
+    info.fx[:, 0, :] = info.fu[:, 0, :] = 0.0
+    info.fx[:, 0, 0] = 1.0                    # x_0 stays where it is ...
     info.dyn_cov[:, 0, :] = info.dyn_cov[:, :, 0] = 0.0
     info.dyn_cov[:, 0, 0] = 1e-14
     info.x0_mean[0] = 0.0                     # ... at the reference, with a tiny spread

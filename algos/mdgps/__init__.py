@@ -7,8 +7,9 @@ module              piece                                                       
 ``dynamics``        per-step linear-Gaussian dynamics fit with a GMM/NIW prior,    4.2, Alg. 3
                     the continuous chart of wrapped states, policy linearisation   line 3
 ``prior``           the Gaussian-mixture Normal-inverse-Wishart prior              4.2
+``linearization``   the network's linear-Gaussian approximation (MDGPS's reference)
 ``traj_opt``        the C-step: KL-constrained LQ with its dual eta, marginals,    Alg. 3
-                    KL, expected cost                                              line 4
+                    KL, expected cost, the step-size rule                          line 4
 ``policy``          the S-step: a PyTorch MLP fitted by precision-weighted         Alg. 3
                     regression                                                     line 5
 ``init``            initial controllers (iLQR, planner + iLQR, model-free)
@@ -19,16 +20,8 @@ module              piece                                                       
 
 from __future__ import annotations
 
+# importing the package registers MDGPS as algo.name "mdgps" (gpslab.algos.base.get_algorithm)
+from gpslab.algos.mdgps.algorithm import MDGPS
+from gpslab.algos.mdgps.settings import MDGPSSettings
+
 __all__ = ["MDGPS", "MDGPSSettings"]
-
-
-def __getattr__(name: str):
-    if name == "MDGPS":
-        from gpslab.algos.mdgps.algorithm import MDGPS
-
-        return MDGPS
-    if name == "MDGPSSettings":
-        from gpslab.algos.mdgps.settings import MDGPSSettings
-
-        return MDGPSSettings
-    raise AttributeError(f"module 'gpslab.algos.mdgps' has no attribute {name!r}")

@@ -1,21 +1,30 @@
 """Mirror Descent Guided Policy Search (Montgomery & Levine 2016) with unknown dynamics
 (Levine & Abbeel 2014): thesis chapter 4, Algorithm 3.
 
-One iteration (:meth:`MDGPS.iteration`) reads like the paper::
+One iteration (:meth:`MDGPS.iteration`) reads like the paper, one named step each::
 
-    samples  = sample(local controllers or the network, every condition)      # Alg. 3 line 2
-    dynamics = fit_dynamics(samples, GMM prior)                               # line 3
-    p_bar    = linearise(network, samples)                 # MDGPS's reference for the C-step
-    step     = adjust(step, predicted vs actual improvement)      # Montgomery & Levine's rule
-    controllers = c_step(dynamics, cost, p_bar, epsilon = kl_step * step)     # line 4
-    network  = s_step(controllers' means at the sampled states, precisions)   # line 5
+    _sample_conditions   samples of the local controllers (or the network), every condition
+                                                                        # Alg. 3 line 2
+    _fit_dynamics        per-step linear-Gaussian dynamics with the GMM prior, the cost
+                         expanded about each condition's mean sample    # line 3
+    _linearize_policies  p_bar, the network's linear-Gaussian approximation, MDGPS's
+                         reference for the C-step
+    _update_step_sizes   Montgomery & Levine's rule: predicted vs actual improvement
+    _c_step              controllers = argmin cost s.t. KL(p || p_bar) <= kl_step * step_mult
+                                                                        # line 4
+    _s_step              network = fit to the controllers' means at the sampled states, weighted
+                         by their precisions                            # line 5
+    _update_duals        Algorithm 3's lambda += alpha KL (with ``dual_variables``)  # line 6
 
-The network acts on the env's observations, the local controllers on the full simulator
-state. ``predict`` runs the network alone (no controller, no planner, no model).
+The steps share one :class:`IterationData`. The network acts on the env's observations, the
+local controllers on the full simulator state. ``predict`` runs the network alone (no
+controller, no planner, no model).
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import os
 import time
 import warnings
@@ -30,19 +39,61 @@ from gpslab.algos.mdgps import dynamics as dyn
 from gpslab.algos.mdgps.checkpoint import MDGPSPersistence
 from gpslab.algos.mdgps.init import initial_controllers
 from gpslab.algos.mdgps.settings import MDGPSSettings
-from gpslab.algos.mdgps.traj_opt import CStepError, TrajInfo, c_step, expected_cost, in_frame, kl_per_step
-from gpslab.lq import LinearGaussianController, LQApproximation
-from gpslab.policies import time_indices as _time_indices
+from gpslab.algos.mdgps.linearization import linearize_network
+from gpslab.algos.mdgps.traj_opt import CStepError, TrajInfo, c_step, in_frame, kl_per_step, step_change
+from gpslab.lq import LinearGaussianController, quadratize_cost
+from gpslab.policies import as_rows, env_actions, time_indices
 from gpslab.sampling import Samples, sample, simulation_context, usable_rows
-from gpslab.validation import as_array
+from gpslab.validation import as_array, resolve_horizon
 
-__all__ = ["MDGPS"]
+__all__ = ["MDGPS", "IterationData"]
 
 #: the parts of an iteration's wall time, as logged
 _TIME_SPLIT = ("sampling_s", "dynamics_s", "policy_linearization_s", "c_step_s", "s_step_s")
 
 
-class MDGPS(MDGPSPersistence, BaseAlgorithm):
+@dataclasses.dataclass(eq=False)
+class IterationData:
+    """What the steps of one iteration hand each other (C conditions, S samples, T steps).
+
+    ``number`` the iteration (0-based), ``rng`` its random stream; filled by the steps in turn:
+    ``X`` (C, S, T+1, n) the sampled states in the continuous chart (NaN where a sample
+    diverged), ``U`` (C, S, T, m) the controls, ``keep`` (C, S) the usable samples, ``cost``
+    (C, S) their costs; ``infos`` the C-step's :class:`TrajInfo` of each condition, ``refs``
+    its references (the network's linearisations, or the previous controllers); ``kl``,
+    ``eta`` (C,) and ``kept`` (the conditions whose C-step kept its reference) of the C-step;
+    ``policy_loss`` of the S-step; ``seconds`` the wall time of each part (``_TIME_SPLIT``).
+    """
+
+    number: int
+    rng: np.random.Generator
+    X: np.ndarray | None = None
+    U: np.ndarray | None = None
+    keep: np.ndarray | None = None
+    cost: np.ndarray | None = None
+    infos: list[TrajInfo] = dataclasses.field(default_factory=list)
+    refs: list[LinearGaussianController] = dataclasses.field(default_factory=list)
+    kl: list[float] = dataclasses.field(default_factory=list)
+    eta: list[float] = dataclasses.field(default_factory=list)
+    kept: list[int] = dataclasses.field(default_factory=list)
+    policy_loss: float | None = None
+    seconds: dict[str, float] = dataclasses.field(default_factory=dict)
+
+    def samples(self, c: int) -> tuple[np.ndarray, np.ndarray]:
+        """Condition c's usable samples: states (S_c, T+1, n) and controls (S_c, T, m)."""
+        return self.X[c, self.keep[c]], self.U[c, self.keep[c]]
+
+    @contextlib.contextmanager
+    def timed(self, part: str):
+        """Add the wall time of the block to ``seconds[part]``."""
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[part] = self.seconds.get(part, 0.0) + time.perf_counter() - t0
+
+
+class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
     """MDGPS: a neural-network policy trained from local linear-Gaussian controllers.
 
     Parameters
@@ -59,10 +110,11 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         same seed, env and settings give the same run.
     verbose, tensorboard_log, log_dir, env_kwargs : see :class:`gpslab.algos.base.BaseAlgorithm`.
     checkpoint : path, optional
-        Written (atomically, pickle-free) after every iteration.
+        Written (atomically, pickle-free) after every iteration; :meth:`resume` continues it.
     """
 
     settings_class = MDGPSSettings
+    checkpoint_file = "checkpoint.safetensors"
 
     def __init__(self, env: Any, conditions: Any = 1, *, settings: MDGPSSettings | None = None,
                  env_kwargs: dict | None = None, seed: int | None = None, verbose: int = 0,
@@ -78,21 +130,34 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         self.policy = None
         self.history: list[dict[str, Any]] = []
         self.iteration_count = 0
+        self._log_rows = 0  # progress.csv rows written (a resumed run keeps them)
         sim = self.sim
         if sim is None:
             return
         self.state_dim, self.action_dim = int(sim.state_dim), int(sim.action_dim)
         self.action_low = np.asarray(sim.action_low, dtype=float).reshape(self.action_dim)
         self.action_high = np.asarray(sim.action_high, dtype=float).reshape(self.action_dim)
-        self.horizon = s.horizon or getattr(sim, "horizon", None)
-        if self.horizon is None:
-            raise ValueError("horizon must be given: the env has no 'horizon' attribute")
+        self.horizon = resolve_horizon(s.horizon, sim, self.env)
         self.x0s = self._conditions(conditions)
         obs = dyn.observe(sim, self.x0s[:1])
         self.obs_dim = int(obs.shape[-1])  # the env's observation; the network may add time
         if _init_setup_model:
             self._setup_model()
 
+    @classmethod
+    def from_config(cls, cfg: Any, env: Any, *, run_dir: str | os.PathLike | None = None):
+        """MDGPS of a composed ``gps-train`` config: ``cfg.algo`` as its settings, the
+        experiment's ``conditions`` (:func:`gpslab.algos.config.build_conditions`)."""
+        from gpslab.algos.config import algo_settings, build_conditions, construct
+
+        return construct(cls, env, algo_settings(cfg, cls), cfg, run_dir,
+                         conditions=build_conditions(cfg, env))
+
+    def progress(self) -> dict[str, Any]:
+        return {"done": int(self.iteration_count), "total": int(self.settings.iterations),
+                "unit": "iterations", "env_steps": int(self.num_timesteps)}
+
+    # -- setup ------------------------------------------------------------------------------------
     def _canonical(self, x: np.ndarray) -> np.ndarray:
         """States moved by the env's ``canonical_state`` (its symmetries), if it has one."""
         fn = getattr(self.sim, "canonical_state", None)
@@ -104,7 +169,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         C = self.x0s.shape[0]
         return C // 2 if self.settings.continue_conditions else C
 
-    def _continue(self, run, keep: np.ndarray) -> None:
+    def _continue(self, run: Samples, keep: np.ndarray) -> None:
         """Continuing conditions start where sample 0 of their source condition just ended
         (its first sample that did not diverge)."""
         C0 = self.n_given_conditions
@@ -167,7 +232,142 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         self._dyn_prior = dyn.GMMPrior(seed=self.seed, **prior)
         self._pol_prior = dyn.GMMPrior(seed=None if self.seed is None else self.seed + 1, **prior)
 
-    # -- pieces of an iteration -----------------------------------------------------------------
+    # -- the steps of an iteration ----------------------------------------------------------------
+    def iteration(self, rng: np.random.Generator) -> dict[str, Any]:
+        """One MDGPS iteration (module docstring); returns its log entry."""
+        it = IterationData(self.iteration_count, rng)
+        with it.timed("sampling_s"):
+            self._sample_conditions(it)         # Alg. 3 line 2
+        with it.timed("dynamics_s"):
+            self._fit_dynamics(it)              # line 3
+        with it.timed("s_step_s"):
+            self._first_s_step(it)
+        with it.timed("policy_linearization_s"):
+            self._linearize_policies(it)
+            self._update_step_sizes(it)
+        with it.timed("c_step_s"):
+            self._c_step(it)                    # line 4
+        with it.timed("s_step_s"):
+            self._s_step(it)                    # line 5
+            self._update_duals(it)              # line 6
+        self.iteration_count += 1
+        return self._entry(it)
+
+    def _sample_conditions(self, it: IterationData) -> None:
+        """Sample every condition (one batch); unwrap the usable samples into the continuous
+        chart about their start, and move the continuing conditions' starts."""
+        run, keep = self._sample(it.rng)
+        X = np.full_like(run.x, np.nan)  # diverged samples stay NaN, and out of every fit
+        for c in range(len(self.x0s)):
+            X[c, keep[c]] = dyn.unwrap(run.x[c, keep[c]], self.sim.state_difference, self.x0s[c])
+        self._continue(run, keep)
+        it.X, it.U, it.keep, it.cost = X, run.u, keep, run.cost
+
+    def _fit_dynamics(self, it: IterationData) -> None:
+        """Update the dynamics prior with this iteration's transitions, then fit each
+        condition's dynamics from its samples alone (never the simulator's derivatives)."""
+        X, U, keep = it.X, it.U, it.keep
+        tuples = np.concatenate([X[:, :, :-1], U, X[:, :, 1:]], axis=-1)[keep]
+        self._dyn_prior.update(tuples.reshape(-1, tuples.shape[-1]), n_trajectories=len(tuples))
+        for c in range(len(self.x0s)):
+            Xc, Uc = it.samples(c)
+            dynamics = dyn.fit_dynamics(Xc, Uc, prior=self._dyn_prior)
+            n = Xc.shape[-1]
+            x0_cov = np.cov(Xc[:, 0].T, bias=True).reshape(n, n) + 1e-6 * np.eye(n)
+            it.infos.append(self._condition_info(dynamics, Xc.mean(axis=0), Uc.mean(axis=0),
+                                                 Xc[:, 0].mean(axis=0), x0_cov))
+
+    def _first_s_step(self, it: IterationData) -> None:
+        """Iteration 0 of ``variant="mdgps"``: the network first fits the initial controllers,
+        so that its linearisation is a reference worth staying near."""
+        if self.settings.variant == "mdgps" and it.number == 0:
+            self._fit_policy(it, weights=None)
+
+    def _linearize_policies(self, it: IterationData) -> None:
+        """The C-step's references: the network's linearisation about each condition's
+        samples (``variant="mdgps"``), or the current controllers (``"trajopt"``)."""
+        s = self.settings
+        if s.variant != "mdgps":
+            it.refs = list(self.controllers)
+            return
+        if s.policy_linearization == "regression":
+            self._update_policy_prior(it)
+        it.refs = [self._linearize_policy(it.samples(c)[0], it.infos[c])
+                   for c in range(len(self.x0s))]
+
+    def _update_step_sizes(self, it: IterationData) -> None:
+        """Each condition's step multiplier by Montgomery & Levine's rule, against the
+        previous iteration's model and linearisation (kept for the next one)."""
+        if self.settings.variant != "mdgps":
+            return
+        s = self.settings
+        for c, (info, pol) in enumerate(zip(it.infos, it.refs)):
+            if self._prev[c] is not None:
+                mult = step_change(*self._prev[c], info, pol) * self.step_mult[c]
+                self.step_mult[c] = float(np.clip(mult, s.min_step_mult, s.max_step_mult))
+            self._prev[c] = (info, pol)
+
+    def _c_step(self, it: IterationData) -> None:
+        """New controllers, one condition at a time: the expected cost under the fitted
+        dynamics, with mean KL per step from the reference at most kl_step * step_mult."""
+        new = []
+        for c, (info, ref) in enumerate(zip(it.infos, it.refs)):
+            ref = in_frame(ref, info, self.sim.state_difference)
+            try:
+                res = c_step(info, ref, self.settings.kl_step * self.step_mult[c],
+                             eta=self.eta[c], condition=c)
+            except CStepError as exc:
+                # no eta gave a positive definite Q_uu (in floating point: the KL term's
+                # K' P K and -P K cancel for large network gains). The C-step's limit as eta
+                # grows is the reference itself: keep it, say so, and count it in the log.
+                warnings.warn(f"iteration {it.number}: {exc}; condition {c} keeps its "
+                              f"reference this iteration", RuntimeWarning, stacklevel=3)
+                it.kept.append(c)
+                new.append(LinearGaussianController(*ref[:2], info.x_ref, info.u_ref, ref[2]))
+                it.kl.append(0.0)
+                it.eta.append(float(self.eta[c]))
+                continue
+            new.append(res.controller)
+            self.eta[c] = res.eta
+            it.kl.append(res.kl)
+            it.eta.append(res.eta)
+        self.controllers = new
+
+    def _s_step(self, it: IterationData) -> None:
+        """Fit the network to the new controllers (``variant="mdgps"``), each (condition,
+        t) weighted by Algorithm 3's lambda with ``dual_variables``."""
+        s = self.settings
+        if s.variant == "mdgps":
+            fit = self._fit_policy(it, self.dual if s.dual_variables else None, it.refs)
+            it.policy_loss = float(fit["loss"])
+
+    def _update_duals(self, it: IterationData) -> None:
+        """Algorithm 3 line 6 (``dual_variables``): ``lambda_{i,t} += alpha KL(p_i pi_theta ||
+        p_i)`` per step, the new network linearised about the same samples."""
+        s = self.settings
+        if s.variant != "mdgps" or not s.dual_variables:
+            return
+        for c, (info, ctrl) in enumerate(zip(it.infos, self.controllers)):
+            pol = self._linearize_policy(it.samples(c)[0], info)
+            kl_t = kl_per_step(info, in_frame(ctrl, info), in_frame(pol, info))
+            self.dual[c] += s.dual_alpha * kl_t
+
+    def _entry(self, it: IterationData) -> dict[str, Any]:
+        """The iteration's log entry: sampled costs (per condition, over its usable samples),
+        the C-step's KL and duals, the step multipliers, transitions and the time split."""
+        keep, cost = it.keep, it.cost
+        entry: dict[str, Any] = {
+            "iteration": it.number,
+            "cost": (np.where(keep, cost, 0.0).sum(axis=1) / keep.sum(axis=1)).tolist(),
+            "cost_mean": float(cost[keep].mean()), "dropped_samples": int((~keep).sum()),
+            "c_step_kept_reference": it.kept}
+        if it.policy_loss is not None:
+            entry["policy_loss"] = it.policy_loss
+        entry.update(kl=it.kl, eta=it.eta, step_mult=self.step_mult.tolist(),
+                     num_timesteps=int(self.num_timesteps), **it.seconds)
+        return entry
+
+    # -- pieces of the steps ----------------------------------------------------------------------
     def _inputs(self, X: np.ndarray, t: np.ndarray | int) -> np.ndarray:
         """Network inputs (..., d_in) of states X (..., n) at time steps t (broadcast against
         X's leading shape): the env's observation, plus ``t / T`` with ``time_input``."""
@@ -202,202 +402,60 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
                              seed=rng, step_costs=True)
         return run, usable_rows(run, min_per_condition=min(2, S), context=f"iteration {it}")
 
-    def _traj_info(self, Xc: np.ndarray, Uc: np.ndarray, dynamics) -> TrajInfo:
-        """Reference, cost expansion and start distribution of one condition's samples."""
-        n = Xc.shape[-1]
-        X0 = Xc[:, 0]
-        x0_cov = np.cov(X0.T, bias=True).reshape(n, n) + 1e-6 * np.eye(n)
-        return self._make_traj_info(dynamics.Fm, dynamics.fv, dynamics.dyn_cov, Xc.mean(axis=0),
-                                    Uc.mean(axis=0), X0.mean(axis=0), x0_cov)
+    def _condition_info(self, dynamics: dyn.LinearGaussianDynamics, x_ref: np.ndarray,
+                        u_ref: np.ndarray, x0_mean: np.ndarray, x0_cov: np.ndarray) -> TrajInfo:
+        """A condition's :class:`TrajInfo`: its fitted dynamics, reference x_ref (T+1, n),
+        u_ref (T, m), start distribution and the task cost expanded about the reference."""
+        return TrajInfo(dynamics.fx, dynamics.fu, dynamics.fc, dynamics.dyn_cov, x_ref, u_ref,
+                        quadratize_cost(self.sim.cost, x_ref, u_ref), x0_mean, x0_cov,
+                        self.action_low, self.action_high)
 
-    def _make_traj_info(self, Fm, fv, dyn_cov, x_ref, u_ref, x0_mean, x0_cov) -> TrajInfo:
-        """A :class:`TrajInfo` with the cost expanded about ``(x_ref, u_ref)``."""
-        T, n = u_ref.shape[0], x_ref.shape[1]
-        cost = self.sim.cost
-        rd = cost.running_derivatives(x_ref[:-1], u_ref, np.arange(T))
-        td = cost.terminal_derivatives(x_ref[-1:])
-        lq = LQApproximation(x_ref=x_ref, u_ref=u_ref, fx=np.zeros((T, n, n)),
-                             fu=np.zeros((T, n, u_ref.shape[1])), lx=rd.l_x, lu=rd.l_u,
-                             lxx=rd.l_xx, luu=rd.l_uu, lux=rd.l_ux, vx=td.l_x[0],
-                             vxx=td.l_xx[0], l=rd.l, l_final=float(td.l[0]))
-        return TrajInfo(Fm, fv, dyn_cov, x_ref, u_ref, lq, x0_mean, x0_cov, self.action_low,
-                        self.action_high)
+    def _update_policy_prior(self, it: IterationData) -> None:
+        """The policy prior of ``policy_linearization="regression"``: rows ``[x_t, pi(x_t)]``
+        of every usable sample under the current network."""
+        T = self.horizon
+        Xk = it.X[it.keep][:, :T]
+        U_pol = self.policy.act(self._inputs(Xk, np.arange(T)).reshape(-1, self.policy.obs_dim))
+        pts = np.concatenate([Xk, U_pol.reshape(Xk.shape[0], T, -1)], axis=-1)
+        self._pol_prior.update(pts.reshape(-1, pts.shape[-1]), n_trajectories=Xk.shape[0])
 
     def _linearize_policy(self, Xc: np.ndarray, info: TrajInfo) -> LinearGaussianController:
-        """The network's linear-Gaussian approximation about the condition's samples.
+        """The network's linear-Gaussian approximation about the condition's samples Xc
+        (S_c, T+1, n) (:func:`~gpslab.algos.mdgps.linearization.linearize_network`)."""
+        return linearize_network(self.policy.act, self._inputs, Xc, info.x_ref, self.policy.var,
+                                 method=self.settings.policy_linearization,
+                                 prior=self._pol_prior)
 
-        ``"jacobian"`` (default): the first-order expansion of the network's mean about the
-        samples' mean state ``x_ref_t`` (central differences through the env's observation
-        map; the network is ours, so this costs no simulator transition), with covariance the
-        policy's variance plus the residual of that linear model at the sampled states (the
-        network's curvature over the samples' spread). ``"regression"``: cbfinn/gps's per-step
-        linear regression of the network's outputs on the sampled states with the GMM policy
-        prior (few samples per step make it noisy; kept for comparison).
-        """
-        T, m, n = self.horizon, self.action_dim, self.state_dim
-        d_in = self.policy.obs_dim
-        times = np.arange(T)
-        U_pol = self.policy.act(self._inputs(Xc[:, :T], times).reshape(-1, d_in))
-        U_pol = U_pol.reshape(Xc.shape[0], T, m)
-        if self.settings.policy_linearization == "regression":
-            # u ~ K x + k_abs in the continuous chart, i.e. u = K (x - x_ref) + (K x_ref + k_abs)
-            K, k_abs, cov = dyn.fit_policy_linearization(Xc[:, :T], U_pol, self.policy.var,
-                                                         prior=self._pol_prior)
-            k = k_abs + np.einsum("tmn,tn->tm", K, info.x_ref[:T])
-            return LinearGaussianController(K, k, info.x_ref, np.zeros((T, m)), cov)
-        x = info.x_ref[:T]
-        h = 1e-4 * np.maximum(1.0, np.abs(x))  # (T, n)
-        pts = np.concatenate([x[:, None] + np.eye(n)[None] * h[:, :, None],
-                              x[:, None] - np.eye(n)[None] * h[:, :, None], x[:, None]], axis=1)
-        out = self.policy.act(self._inputs(pts, times[:, None]).reshape(-1, d_in)).reshape(
-            T, 2 * n + 1, m)
-        K = np.swapaxes((out[:, :n] - out[:, n:2 * n]) / (2 * h[:, :, None]), 1, 2)  # (T, m, n)
-        k = out[:, 2 * n]
-        res = U_pol - (k[None] + np.einsum("tmn,stn->stm", K, Xc[:, :T] - x[None]))
-        cov = np.einsum("sti,stj->tij", res, res) / Xc.shape[0] + np.diag(self.policy.var)
-        return LinearGaussianController(K, k, info.x_ref, np.zeros((T, m)), cov)
-
-    def _adjust_step(self, c: int, info: TrajInfo, pol: LinearGaussianController) -> None:
-        """Montgomery & Levine's step rule: compare the improvement the previous model predicted
-        for the new global policy with the one the new model sees (Laplace estimates)."""
-        prev = self._prev[c]
-        if prev is None:
-            return
-        prev_info, prev_pol = prev
-        prev_obj = expected_cost(prev_info, *in_frame(prev_pol, prev_info))
-        pred_obj = expected_cost(prev_info, *in_frame(pol, prev_info))
-        new_obj = expected_cost(info, *in_frame(pol, info))
-        predicted, actual = prev_obj - pred_obj, prev_obj - new_obj
-        mult = predicted / (2.0 * max(1e-4, predicted - actual))
-        mult = float(np.clip(mult, 0.1, 5.0)) if np.isfinite(mult) else 0.1
-        s = self.settings
-        self.step_mult[c] = float(np.clip(mult * self.step_mult[c], s.min_step_mult,
-                                          s.max_step_mult))
-
-    def _s_step(self, X: np.ndarray, weights: np.ndarray | None, rng: np.random.Generator,
-                refs: list[LinearGaussianController] | None = None,
-                keep: np.ndarray | None = None) -> dict:
-        """Fit the network to the controllers' means at the sampled states (Alg. 3 line 5),
-        each point weighted by its controller's precision.
+    def _fit_policy(self, it: IterationData, weights: np.ndarray | None,
+                    refs: list[LinearGaussianController] | None = None) -> dict:
+        """Fit the network to the controllers' means at the usable sampled states, each point
+        weighted by its controller's precision (and by ``weights`` (C, T), when given).
 
         With ``s_step_targets="residual"`` and the C-step's references ``refs`` (the network's
         linearisations), the target is the network's own action plus the C-step's change,
         ``pi(o) + (mu_new(x) - mu_ref(x))``: the same as the controller's mean where the
         linearisation is exact, and no pull towards the linearisation's error where it is not.
-        ``keep`` (C, S): the samples fitted on (default all)."""
-        s, T, m = self.settings, self.horizon, self.action_dim
-        C, S = X.shape[:2]
-        cs, js = np.nonzero(np.ones((C, S), dtype=bool) if keep is None else keep)  # the rows
+        Returns :meth:`GaussianMLPPolicy.fit`'s record."""
+        s, T, m, X = self.settings, self.horizon, self.action_dim, it.X
+        cs, js = np.nonzero(it.keep)  # the rows
         obs = self._inputs(X[cs, js, :T], np.arange(T))  # (R, T, d_in)
         R = cs.shape[0]
-        targets = np.empty((R, T, m))
-        prec = np.empty((R, T, m, m))
-        diff = self.sim.state_difference
+        targets, prec = np.empty((R, T, m)), np.empty((R, T, m, m))
+        diff, times = self.sim.state_difference, np.arange(T)
         residual = refs is not None and s.s_step_targets == "residual"
         if residual:
             own = self.policy.act(obs.reshape(-1, obs.shape[-1])).reshape(R, T, m)
-        times = np.arange(T)
         for r, (c, j) in enumerate(zip(cs, js)):
             ctrl = self.controllers[c]
             targets[r] = ctrl.mean(X[c, j, :T], times, diff)
             if residual:
                 targets[r] += own[r] - refs[c].mean(X[c, j, :T], times, diff)
             prec[r] = ctrl.inv_cov
-        w = None if weights is None else weights[cs]  # (R, T): the dual of each row's condition
+        w = None if weights is None else weights[cs].reshape(-1)  # each row's condition's dual
         return self.policy.fit(obs.reshape(-1, obs.shape[-1]), targets.reshape(-1, m),
                                prec.reshape(-1, m, m), iterations=s.policy_iterations,
                                batch_size=s.batch_size, lr=s.lr, weight_decay=s.weight_decay,
-                               seed=int(rng.integers(2**31)),
-                               weights=None if w is None else w.reshape(-1))
-
-    def iteration(self, rng: np.random.Generator) -> dict[str, Any]:
-        """One MDGPS iteration (module docstring); returns its log entry."""
-        s, C, T = self.settings, self.x0s.shape[0], self.horizon
-        times: dict[str, float] = {}
-        t0 = time.perf_counter()
-        run, keep = self._sample(rng)  # line 2 (keep: the samples that did not diverge)
-        X = np.full_like(run.x, np.nan)  # diverged samples stay NaN, and out of every fit
-        for c in range(C):
-            X[c, keep[c]] = dyn.unwrap(run.x[c, keep[c]], self.sim.state_difference, self.x0s[c])
-        U = run.u
-        self._continue(run, keep)
-        times["sampling_s"] = time.perf_counter() - t0
-
-        t0 = time.perf_counter()  # line 3: dynamics from samples, never the simulator's
-        tuples = np.concatenate([X[:, :, :-1], U, X[:, :, 1:]], axis=-1)[keep]
-        self._dyn_prior.update(tuples.reshape(-1, tuples.shape[-1]), n_trajectories=len(tuples))
-        infos = [self._traj_info(X[c, keep[c]], U[c, keep[c]], dyn.fit_dynamics(
-            X[c, keep[c]], U[c, keep[c]], prior=self._dyn_prior)) for c in range(C)]
-        times["dynamics_s"] = time.perf_counter() - t0
-
-        costs = np.where(keep, run.cost, 0.0).sum(axis=1) / keep.sum(axis=1)
-        entry: dict[str, Any] = {"iteration": self.iteration_count, "cost": costs.tolist(),
-                                 "cost_mean": float(run.cost[keep].mean()),
-                                 "dropped_samples": int((~keep).sum())}
-        t0 = time.perf_counter()
-        if s.variant == "mdgps" and self.iteration_count == 0:
-            self._s_step(X, None, rng, keep=keep)  # the network catches up with the controllers
-        times["s_step_s"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        refs = []
-        if s.variant == "mdgps":
-            if s.policy_linearization == "regression":
-                Xk = X[keep][:, :T]
-                pol_pts = np.concatenate([Xk, self.policy.act(self._inputs(
-                    Xk, np.arange(T)).reshape(-1, self.policy.obs_dim)).reshape(
-                        Xk.shape[0], T, -1)], axis=-1)
-                self._pol_prior.update(pol_pts.reshape(-1, pol_pts.shape[-1]),
-                                       n_trajectories=Xk.shape[0])
-            for c in range(C):
-                pol = self._linearize_policy(X[c, keep[c]], infos[c])
-                self._adjust_step(c, infos[c], pol)
-                self._prev[c] = (infos[c], pol)
-                refs.append(pol)
-        else:
-            refs = list(self.controllers)
-        times["policy_linearization_s"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        new, kls, etas, kept = [], [], [], []
-        for c in range(C):  # line 4: the C-step, one condition at a time
-            ref = in_frame(refs[c], infos[c], self.sim.state_difference)
-            try:
-                res = c_step(infos[c], ref, s.kl_step * self.step_mult[c], eta=self.eta[c],
-                             condition=c)
-            except CStepError as exc:
-                # no eta gave a positive definite Q_uu (in floating point: the KL term's
-                # K' P K and -P K cancel for large network gains). The C-step's limit as eta
-                # grows is the reference itself: keep it, say so, and count it in the log.
-                warnings.warn(f"iteration {self.iteration_count}: {exc}; condition {c} keeps "
-                              f"its reference this iteration", RuntimeWarning, stacklevel=2)
-                kept.append(c)
-                ctrl = LinearGaussianController(*ref[:2], infos[c].x_ref, infos[c].u_ref, ref[2])
-                new.append(ctrl)
-                kls.append(0.0)
-                etas.append(float(self.eta[c]))
-                continue
-            new.append(res.controller)
-            self.eta[c] = res.eta
-            kls.append(res.kl)
-            etas.append(res.eta)
-        self.controllers = new
-        entry["c_step_kept_reference"] = kept
-        times["c_step_s"] = time.perf_counter() - t0
-
-        t0 = time.perf_counter()
-        if s.variant == "mdgps":  # line 5: the S-step
-            fit = self._s_step(X, self.dual if s.dual_variables else None, rng, refs, keep)
-            entry["policy_loss"] = float(fit["loss"])
-            if s.dual_variables:  # line 6: lambda_{i,t} += alpha KL(p_i pi_theta || p_i)
-                for c in range(C):
-                    pol = self._linearize_policy(X[c, keep[c]], infos[c])
-                    kl_t = kl_per_step(infos[c], in_frame(new[c], infos[c]),
-                                       in_frame(pol, infos[c]))
-                    self.dual[c] += s.dual_alpha * kl_t
-        times["s_step_s"] += time.perf_counter() - t0
-        entry.update(kl=kls, eta=etas, step_mult=self.step_mult.tolist(),
-                     num_timesteps=int(self.num_timesteps), **times)
-        self.iteration_count += 1
-        return entry
+                               seed=int(it.rng.integers(2**31)), weights=w)
 
     # -- training ---------------------------------------------------------------------------------
     def learn(self, total_timesteps: int | None = None, callback: Any = None,
@@ -462,6 +520,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         lg.record("time/total_timesteps", int(self.num_timesteps))
         if (entry["iteration"] + 1) % log_interval == 0:
             lg.dump(step=self.num_timesteps)
+            self._log_rows += 1
 
     # -- policy -----------------------------------------------------------------------------------
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
@@ -475,25 +534,15 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm):
         ``episode_start`` resets it)."""
         if self.policy is None:
             raise ValueError("the model has no policy yet")
-        obs = np.asarray(observation, dtype=float)
-        single = obs.ndim == 1
-        obs2 = np.atleast_2d(obs)
-        if obs2.ndim != 2 or obs2.shape[1] != self.obs_dim:
+        obs, single = as_rows("observation", observation)
+        if obs.shape[1] != self.obs_dim:
             raise ValueError(f"observation must have shape ({self.obs_dim},) or (B, "
-                             f"{self.obs_dim}), got {obs.shape}")
-        if not np.all(np.isfinite(obs2)):
-            raise ValueError("observation contains non-finite entries (NaN or inf)")
+                             f"{self.obs_dim}), got {np.shape(observation)}")
         if self.settings.time_input:
-            t = _time_indices(state, episode_start, obs2.shape[0])
-            inp, state = self._with_time(obs2, np.minimum(t, self.horizon)), t + 1
-        else:
-            inp = obs2
-        u = self.policy.act(inp) if deterministic else self.policy.sample(inp, self.rng)
-        u = np.clip(u, self.action_low, self.action_high)
-        a = self.controls_to_actions(u)
-        space = getattr(self.env, "action_space", None) if self.env is not None else None
-        if getattr(space, "dtype", None) is not None and np.issubdtype(space.dtype, np.floating):
-            a = np.clip(a.astype(space.dtype), space.low, space.high)
+            t = time_indices(state, episode_start, obs.shape[0])
+            obs, state = self._with_time(obs, np.minimum(t, self.horizon)), t + 1
+        u = self.policy.act(obs) if deterministic else self.policy.sample(obs, self.rng)
+        a = env_actions(self, u)
         return (a[0] if single else a), state
 
     def summary(self) -> dict[str, Any]:

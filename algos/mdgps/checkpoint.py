@@ -1,6 +1,6 @@
-"""Training checkpoints of :class:`~gpslab.algos.MDGPS`: the policy file plus everything the
-next iteration depends on, so that :meth:`MDGPS.resume` continues an interrupted run as if it
-had not stopped (same seed: the same samples, fits and policy, to rounding).
+"""Training checkpoints of :class:`~gpslab.algos.MDGPS`: everything the next iteration depends on
+besides the policy file, so that :meth:`MDGPS.resume` (the base class's) continues an
+interrupted run as if it had not stopped (same seed: the same samples, fits and policy).
 
 A checkpoint is an ordinary MDGPS policy file (``MDGPS.load`` reads it and ignores the rest)
 with extra arrays under ``train.`` and a ``training`` object in the JSON results:
@@ -8,56 +8,32 @@ with extra arrays under ``train.`` and a ``training`` object in the JSON results
 - ``train.ctrl<c>.{K,k,x_ref,u_ref,cov}``: the local controllers;
 - ``train.eta``, ``train.step_mult``, ``train.dual``, ``train.x0s``: per-condition duals, step
   multipliers, Algorithm 3's lambda and the current starts (continuing conditions move);
-- ``train.prev<c>.*``: the previous iteration's fitted dynamics, start distribution and policy
+- ``train.prev<c>.{fx,fu,fc,dyn_cov,x_ref,u_ref,x0_mean,x0_cov}`` and ``train.prevpol<c>.*``:
+  the previous iteration's fitted dynamics, reference, start distribution and policy
   linearisation (the step-size rule compares against them);
 - ``train.dyn_prior.*`` / ``train.pol_prior.*``: the GMM priors' kept trajectories and mixtures;
-- JSON ``training``: the random streams (numpy ``bit_generator`` states), the iterations left,
-  the initial controllers' info and transitions.
+- JSON ``training``: the random streams (numpy ``bit_generator`` states), the progress.csv rows
+  written, the initial controllers' info and transitions.
 
-Written atomically (:func:`gpslab.serialization.save_arrays`: temp file, fsync, rename), so a
-run killed while writing leaves the previous checkpoint intact.
+:class:`gpslab.algos.base.BaseAlgorithm` writes it (atomically) and reads it back; this module
+says what is in it.
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gpslab.algos.mdgps.dynamics import LinearGaussianDynamics
 from gpslab.lq import LinearGaussianController
-from gpslab.serialization import PolicyFileError, load_arrays
+from gpslab.serialization import PolicyFileError
 
-__all__ = ["MDGPSPersistence", "checkpoint_path", "restore_training_state", "training_state"]
+__all__ = ["MDGPSPersistence"]
 
-_TRAJ = ("Fm", "fv", "dyn_cov", "x_ref", "u_ref", "x0_mean", "x0_cov")
-
-
-def training_state(model) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The arrays (``train.`` prefixed) and the JSON object of ``model``'s training state."""
-    arrays: dict[str, np.ndarray] = {"train.eta": model.eta, "train.step_mult": model.step_mult,
-                                     "train.dual": model.dual, "train.x0s": model.x0s}
-    for c, ctrl in enumerate(model.controllers):
-        arrays.update(ctrl.to_arrays(f"train.ctrl{c}."))
-    has_prev = []
-    for c, prev in enumerate(model._prev):
-        has_prev.append(prev is not None)
-        if prev is None:
-            continue
-        info, pol = prev
-        arrays.update({f"train.prev{c}.{k}": getattr(info, k) for k in _TRAJ})
-        arrays.update(pol.to_arrays(f"train.prevpol{c}."))
-    priors = {}
-    for name in ("dyn_prior", "pol_prior"):
-        a, meta = getattr(model, "_" + name).state(f"train.{name}.")
-        arrays.update(a)
-        priors[name] = meta
-    meta = {"conditions": int(model.x0s.shape[0]), "has_prev": has_prev, "priors": priors,
-            "rng": model._train_rng.bit_generator.state,
-            "policy_rng": model.policy._rng.bit_generator.state,
-            "init_transitions": int(model.init_transitions), "init_info": model.init_info}
-    return arrays, meta
+#: the fitted dynamics and the condition's reference kept of the previous iteration
+_DYNAMICS = ("fx", "fu", "fc", "dyn_cov")
+_REFERENCE = ("x_ref", "u_ref", "x0_mean", "x0_cov")
 
 
 def _check_arrays(arrays: dict[str, np.ndarray], model, C: int, where: str) -> None:
@@ -67,8 +43,8 @@ def _check_arrays(arrays: dict[str, np.ndarray], model, C: int, where: str) -> N
     fixed = {"train.eta": (C,), "train.step_mult": (C,), "train.dual": (C, T),
              "train.x0s": (C, n)}
     per = {"K": (T, m, n), "k": (T, m), "x_ref": (T + 1, n), "u_ref": (T, m), "cov": (T, m, m),
-           "Fm": (T, n, n + m), "fv": (T, n), "dyn_cov": (T, n, n), "x0_mean": (n,),
-           "x0_cov": (n, n)}
+           "fx": (T, n, n), "fu": (T, n, m), "fc": (T, n), "dyn_cov": (T, n, n),
+           "x0_mean": (n,), "x0_cov": (n, n)}
     for key, a in arrays.items():
         if not key.startswith("train."):
             continue
@@ -82,99 +58,81 @@ def _check_arrays(arrays: dict[str, np.ndarray], model, C: int, where: str) -> N
             raise PolicyFileError(f"{where}: array {key!r} has shape {a.shape}, expected {want}")
 
 
-def restore_training_state(model, path: str | os.PathLike) -> None:
-    """Put the training state of the checkpoint ``path`` into ``model`` (made by ``load``)."""
-    arrays, meta = load_arrays(path, kind=type(model).__name__)
-    where = repr(str(path))
-    train = (meta.get("results") or {}).get("training")
-    if not isinstance(train, dict):
-        raise PolicyFileError(f"{where} is a policy file without training state (written by "
-                              f"save(), not a checkpoint); it cannot be resumed")
-    if not isinstance(train.get("conditions"), int) or train["conditions"] < 1:
-        raise PolicyFileError(f"{where}: training state has no valid 'conditions' count")
-    _check_arrays(arrays, model, int(train["conditions"]), where)
-    try:
-        C = int(train["conditions"])
-        model.x0s = np.array(arrays["train.x0s"], dtype=float)
-        model.eta = np.array(arrays["train.eta"], dtype=float)
-        model.step_mult = np.array(arrays["train.step_mult"], dtype=float)
-        model.dual = np.array(arrays["train.dual"], dtype=float)
-        model.controllers = [LinearGaussianController.from_arrays(arrays, f"train.ctrl{c}.")
-                             for c in range(C)]
-        model._setup_priors()
-        model._prev = []
-        for c, has in enumerate(train["has_prev"]):
-            if not has:
-                model._prev.append(None)
-                continue
-            a = {k: np.array(arrays[f"train.prev{c}.{k}"], dtype=float) for k in _TRAJ}
-            info = model._make_traj_info(a["Fm"], a["fv"], a["dyn_cov"], a["x_ref"],
-                                         a["u_ref"], a["x0_mean"], a["x0_cov"])
-            pol = LinearGaussianController.from_arrays(arrays, f"train.prevpol{c}.")
-            model._prev.append((info, pol))
-        for name in ("dyn_prior", "pol_prior"):
-            getattr(model, "_" + name).restore(arrays, train["priors"][name], f"train.{name}.")
-        model._train_rng = np.random.default_rng()
-        model._train_rng.bit_generator.state = train["rng"]
-        model.policy._rng.bit_generator.state = train["policy_rng"]
-        model.init_transitions = int(train["init_transitions"])
-        model.init_info = list(train["init_info"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise PolicyFileError(f"{where}: the training state does not load: {exc!r}") from exc
-    if model.x0s.shape != (C, model.state_dim) or len(model.controllers) != C:
-        raise PolicyFileError(f"{where}: the training state does not fit the env "
-                              f"({C} conditions of state size {model.x0s.shape[-1]}, env "
-                              f"state size {model.state_dim})")
-    model._iterations_left = max(0, model.settings.iterations - model.iteration_count)
-
-
-def checkpoint_path(run_dir: str | os.PathLike) -> Path:
-    """The checkpoint file of a gps-train run folder (or the file itself)."""
-    p = Path(run_dir)
-    return p / "checkpoint.safetensors" if p.is_dir() else p
+def _previous(model, arrays: dict[str, np.ndarray], c: int):
+    """Condition c's previous (TrajInfo, policy linearisation) from the checkpoint arrays."""
+    a = {k: np.array(arrays[f"train.prev{c}.{k}"], dtype=float) for k in _DYNAMICS + _REFERENCE}
+    dynamics = LinearGaussianDynamics(*(a[k] for k in _DYNAMICS))
+    info = model._condition_info(dynamics, *(a[k] for k in _REFERENCE))
+    return info, LinearGaussianController.from_arrays(arrays, f"train.prevpol{c}.")
 
 
 class MDGPSPersistence:
-    """Saving, loading and resuming of :class:`~gpslab.algos.MDGPS` (mixed into it)."""
+    """The policy file and the training state of :class:`~gpslab.algos.MDGPS` (mixed into it;
+    :class:`~gpslab.algos.base.BaseAlgorithm` writes and reads them)."""
 
-    # -- persistence ------------------------------------------------------------------------------
-    def save_checkpoint(self, path: str | os.PathLike) -> Path:
-        """Write a training checkpoint: the policy file plus the whole training state
-        (:mod:`gpslab.algos.mdgps.checkpoint`), atomically. :meth:`resume` continues from it;
-        :meth:`load` reads it as a policy."""
-        self._training = training_state(self)
+    # -- the training state -----------------------------------------------------------------------
+    def _training_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """The arrays (``train.`` prefixed) and the JSON object of the training state."""
+        arrays: dict[str, np.ndarray] = {"train.eta": self.eta, "train.step_mult": self.step_mult,
+                                         "train.dual": self.dual, "train.x0s": self.x0s}
+        for c, ctrl in enumerate(self.controllers):
+            arrays.update(ctrl.to_arrays(f"train.ctrl{c}."))
+        for c, prev in enumerate(self._prev):
+            if prev is not None:
+                info, pol = prev
+                arrays.update({f"train.prev{c}.{k}": getattr(info, k)
+                               for k in _DYNAMICS + _REFERENCE})
+                arrays.update(pol.to_arrays(f"train.prevpol{c}."))
+        priors = {}
+        for name in ("dyn_prior", "pol_prior"):
+            a, priors[name] = getattr(self, "_" + name).state(f"train.{name}.")
+            arrays.update(a)
+        meta = {"conditions": int(self.x0s.shape[0]),
+                "has_prev": [prev is not None for prev in self._prev], "priors": priors,
+                "rng": self._train_rng.bit_generator.state,
+                "policy_rng": self.policy._rng.bit_generator.state,
+                "log_rows": int(self._log_rows), "init_transitions": int(self.init_transitions),
+                "init_info": self.init_info}
+        return arrays, meta
+
+    def _restore_training_state(self, arrays: dict[str, np.ndarray], training: dict[str, Any],
+                                where: str) -> None:
+        """Put the training state of the checkpoint ``where`` back (this model was loaded
+        from it); :class:`PolicyFileError` naming what does not fit."""
+        C = training.get("conditions")
+        if not isinstance(C, int) or isinstance(C, bool) or C < 1:
+            raise PolicyFileError(f"{where}: training state has no valid 'conditions' count")
+        _check_arrays(arrays, self, C, where)
         try:
-            return self.save(path)
-        finally:
-            self._training = None
+            for key in ("x0s", "eta", "step_mult", "dual"):
+                setattr(self, key, np.array(arrays[f"train.{key}"], dtype=float))
+            self.controllers = [LinearGaussianController.from_arrays(arrays, f"train.ctrl{c}.")
+                                for c in range(C)]
+            self._setup_priors()
+            self._prev = [_previous(self, arrays, c) if has else None
+                          for c, has in enumerate(training["has_prev"])]
+            for name in ("dyn_prior", "pol_prior"):
+                getattr(self, "_" + name).restore(arrays, training["priors"][name],
+                                                  f"train.{name}.")
+            self._train_rng = np.random.default_rng()
+            self._train_rng.bit_generator.state = training["rng"]
+            self.policy._rng.bit_generator.state = training["policy_rng"]
+            self._log_rows = int(training["log_rows"])
+            self.init_transitions = int(training["init_transitions"])
+            self.init_info = list(training["init_info"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise PolicyFileError(f"{where}: the training state does not load: {exc!r}") from exc
+        if self.x0s.shape != (C, self.state_dim) or len(self.controllers) != C:
+            raise PolicyFileError(f"{where}: the training state does not fit the env "
+                                  f"({C} conditions of state size {self.x0s.shape[-1]}, env "
+                                  f"state size {self.state_dim})")
+        self._iterations_left = max(0, self.settings.iterations - self.iteration_count)
 
-    @classmethod
-    def resume(cls, path: str | os.PathLike, env: Any = None, *,
-               checkpoint: str | os.PathLike | None = None, verbose: int = 0,
-               log_dir: str | os.PathLike | None = None):
-        """The model of a training checkpoint, ready to ``learn()`` the iterations its run had
-        left (from the last completed iteration; the same seed gives the run it would have
-        been). ``path``: the checkpoint file or a gps-train run folder holding
-        ``checkpoint.safetensors``; ``checkpoint``: where to keep writing checkpoints (default
-        the same file)."""
-        path = checkpoint_path(path)
-        model = cls.load(path, env=env)
-        if model.sim is None:
-            raise ValueError("resume needs the training env: pass env= (the saved env could "
-                             "not be re-made)")
-        restore_training_state(model, path)
-        model.checkpoint = Path(path) if checkpoint is None else Path(checkpoint)
-        model.verbose = int(verbose)
-        model.log_dir = None if log_dir is None else str(log_dir)
-        model._keep_log_rows = len(model.history)  # progress.csv continues after them
-        return model
-
+    # -- the policy file --------------------------------------------------------------------------
     def _get_arrays(self) -> dict[str, np.ndarray]:
         out = self.policy.to_arrays("policy.")
         out.update({"x0s": self.x0s, "action_low": self.action_low,
                     "action_high": self.action_high})
-        if getattr(self, "_training", None) is not None:
-            out.update(self._training[0])
         return out
 
     def _extra_metadata(self) -> dict[str, Any]:
@@ -182,8 +140,6 @@ class MDGPSPersistence:
                "state_dim": self.state_dim, "action_dim": self.action_dim,
                "horizon": self.horizon, "history": self.history,
                "iteration_count": self.iteration_count}
-        if getattr(self, "_training", None) is not None:
-            out["training"] = self._training[1]
         return out
 
     def _set_arrays(self, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:

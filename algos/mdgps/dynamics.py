@@ -11,8 +11,8 @@ function                               what (reference)
 :func:`policy_tuples`                  rows ``[x_t, u_pol_t]`` for the policy prior
 :func:`fit_linear_gaussian`            one regression ``y ~ N(F z + f, cov)``: MAP joint Gaussian
                                        under an NIW prior, then conditioning (L&A 2014, app. A)
-:func:`fit_dynamics`                   ``x_{t+1} ~ N(Fm_t [x_t; u_t] + fv_t, dyn_cov_t)``, every t
-                                       at once (L&A 2014 sec. 3.1-3.2; thesis 4.2)
+:func:`fit_dynamics`                   ``x_{t+1} ~ N(fx_t x_t + fu_t u_t + fc_t, dyn_cov_t)``,
+                                       every t at once (L&A 2014 sec. 3.1-3.2; thesis 4.2)
 :func:`fit_policy_linearization`       ``pi(u | x_t) ~ N(K_t x + k_t, Sigma_t)`` around the samples
                                        (Montgomery & Levine 2016 sec. 4; cbfinn/gps's policy prior)
 :class:`~gpslab.algos.mdgps.prior.GMMPrior`  the mixture prior itself
@@ -52,6 +52,7 @@ from gpslab.validation import as_array, check_positive
 __all__ = [
     "GMMPrior",
     "LinearGaussianDynamics",
+    "affine",
     "fit_dynamics",
     "fit_linear_gaussian",
     "fit_policy_linearization",
@@ -73,30 +74,36 @@ def _sym(a: np.ndarray) -> np.ndarray:
 # -- the record ---------------------------------------------------------------------------------
 @dataclasses.dataclass(frozen=True, eq=False)
 class LinearGaussianDynamics:
-    """x_{t+1} = Fm_t [x_t; u_t] + fv_t + w_t, w_t ~ N(0, dyn_cov_t), in the chart the data were
-    given in (for wrapping states, the continuous chart of :func:`unwrap`).
+    """x_{t+1} = fx_t x_t + fu_t u_t + fc_t + w_t, w_t ~ N(0, dyn_cov_t), in the chart the data
+    were given in (for wrapping states, the continuous chart of :func:`unwrap`). The names are
+    those of :class:`gpslab.lq.LQApproximation`, whose defect ``fc`` about the origin is this
+    constant term.
 
     Attributes
     ----------
-    Fm : (T, n, n+m)   state-action Jacobian, [fx | fu]
-    fv : (T, n)        offset (state units)
+    fx : (T, n, n)       d x_{t+1} / d x_t
+    fu : (T, n, m)       d x_{t+1} / d u_t
+    fc : (T, n)          constant term (state units)
     dyn_cov : (T, n, n)  transition-noise covariance (state units^2), symmetric positive definite
 
-    Properties ``fx`` (T, n, n) = ``Fm[:, :, :n]``, ``fu`` (T, n, m) = ``Fm[:, :, n:]``,
-    ``horizon`` T, ``state_dim`` n, ``action_dim`` m. Arrays are float64, C-contiguous; treat
-    them as read-only.
+    Properties ``horizon`` T, ``state_dim`` n, ``action_dim`` m. Arrays are float64,
+    C-contiguous; treat them as read-only.
     """
 
-    Fm: np.ndarray
-    fv: np.ndarray
+    fx: np.ndarray
+    fu: np.ndarray
+    fc: np.ndarray
     dyn_cov: np.ndarray
 
     def __post_init__(self) -> None:
-        Fm = as_array("Fm", self.Fm, ndim=3)
-        T, n, nm = Fm.shape
-        if nm <= n:
-            raise ValueError(f"Fm must have shape (T, n, n+m) with m >= 1, got {Fm.shape}")
-        fv = as_array("fv", self.fv, shape=(T, n))
+        fx = as_array("fx", self.fx, ndim=3)
+        T, n, n2 = fx.shape
+        if n2 != n:
+            raise ValueError(f"fx must have shape (T, n, n), got {fx.shape}")
+        fu = as_array("fu", self.fu, ndim=3)
+        if fu.shape[:2] != (T, n) or fu.shape[2] < 1:
+            raise ValueError(f"fu must have shape ({T}, {n}, m) with m >= 1, got {fu.shape}")
+        fc = as_array("fc", self.fc, shape=(T, n))
         cov = _sym(as_array("dyn_cov", self.dyn_cov, shape=(T, n, n)))
         try:
             np.linalg.cholesky(cov)
@@ -104,33 +111,23 @@ class LinearGaussianDynamics:
             bad = np.flatnonzero(np.linalg.eigvalsh(cov)[:, 0] <= 0)
             raise ValueError(f"dyn_cov must be positive definite at every step; it is not at "
                              f"t = {bad[:5].tolist()}") from None
-        for name, v in (("Fm", Fm), ("fv", fv), ("dyn_cov", cov)):
+        for name, v in (("fx", fx), ("fu", fu), ("fc", fc), ("dyn_cov", cov)):
             object.__setattr__(self, name, np.ascontiguousarray(v))
 
     @property
-    def fx(self) -> np.ndarray:
-        """(T, n, n), d x_{t+1} / d x_t."""
-        return self.Fm[:, :, :self.state_dim]
-
-    @property
-    def fu(self) -> np.ndarray:
-        """(T, n, m), d x_{t+1} / d u_t."""
-        return self.Fm[:, :, self.state_dim:]
-
-    @property
     def horizon(self) -> int:
-        return self.Fm.shape[0]
+        return self.fx.shape[0]
 
     @property
     def state_dim(self) -> int:
-        return self.Fm.shape[1]
+        return self.fx.shape[1]
 
     @property
     def action_dim(self) -> int:
-        return self.Fm.shape[2] - self.Fm.shape[1]
+        return self.fu.shape[2]
 
     def predict(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """Mean next states ``Fm_t [x_t; u_t] + fv_t`` for X (..., T, n), U (..., T, m) ->
+        """Mean next states ``fx_t x_t + fu_t u_t + fc_t`` for X (..., T, n), U (..., T, m) ->
         (..., T, n) (same chart as the fit)."""
         T, n, m = self.horizon, self.state_dim, self.action_dim
         X = as_array("X", X)
@@ -138,8 +135,16 @@ class LinearGaussianDynamics:
         if X.shape[-2:] != (T, n) or U.shape[-2:] != (T, m) or X.shape[:-2] != U.shape[:-2]:
             raise ValueError(f"X and U must have shapes (..., {T}, {n}) and (..., {T}, {m}) with "
                              f"the same leading dimensions, got {X.shape} and {U.shape}")
-        XU = np.concatenate([X, U], axis=-1)
-        return np.einsum("tij,...tj->...ti", self.Fm, XU) + self.fv
+        return affine(self.fx, self.fu, self.fc, X, U, "tij,...tj->...ti")
+
+
+def affine(fx: np.ndarray, fu: np.ndarray, fc: np.ndarray, X: np.ndarray, U: np.ndarray,
+           subscripts: str = "tij,tj->ti") -> np.ndarray:
+    """``fx_t x_t + fu_t u_t + fc_t``, as one product of ``[fx | fu]`` with ``[x; u]`` (the
+    regression's own form, so every caller rounds alike); ``subscripts`` the einsum of that
+    product for the leading shapes of X (..., T, n) and U (..., T, m)."""
+    F = np.concatenate([fx, fu], axis=2)
+    return np.einsum(subscripts, F, np.concatenate([X, U], axis=-1)) + fc
 
 
 # -- charts and tuples --------------------------------------------------------------------------
@@ -419,7 +424,7 @@ def fit_dynamics(X: np.ndarray, U: np.ndarray, *, prior: GMMPrior | None = None,
     else:
         niw = _prior_for(prior, np.concatenate([Z, Y], axis=2), "[x_t, u_t, x_{t+1}] tuples")
     F, f, cov = _fit_joint(Z, Y, None, niw, reg, where="t")
-    return LinearGaussianDynamics(F, f, cov)
+    return LinearGaussianDynamics(F[:, :, :n], F[:, :, n:], f, cov)
 
 
 @_one_thread

@@ -27,11 +27,12 @@ import dataclasses
 
 import numpy as np
 
+from gpslab.algos.mdgps.dynamics import affine
 from gpslab.backward import backward_pass
 from gpslab.lq import LinearGaussianController, LQApproximation
 
 __all__ = ["CStepError", "CStepResult", "TrajInfo", "c_step", "expected_cost", "forward_marginals",
-           "in_frame", "kl_per_step"]
+           "in_frame", "kl_per_step", "step_change"]
 
 
 class CStepError(RuntimeError):
@@ -43,14 +44,17 @@ class TrajInfo:
     """What the C-step knows about one condition: fitted dynamics, quadratic cost, start
     distribution, all in the continuous chart, about the reference ``(x_ref, u_ref)``.
 
-    Attributes: ``Fm`` (T, n, n+m), ``fv`` (T, n), ``dyn_cov`` (T, n, n) (the fitted
-    dynamics ``x' = Fm [x; u] + fv + w``); ``x_ref`` (T+1, n), ``u_ref`` (T, m); ``cost`` an
-    :class:`LQApproximation` holding the cost's expansion about the reference (its dynamics
-    fields unused); ``x0_mean`` (n,), ``x0_cov`` (n, n).
+    Attributes: ``fx`` (T, n, n), ``fu`` (T, n, m), ``fc`` (T, n), ``dyn_cov`` (T, n, n) (the
+    fitted dynamics ``x' = fx x + fu u + fc + w`` in absolute coordinates, as
+    :class:`~gpslab.algos.mdgps.dynamics.LinearGaussianDynamics`); ``x_ref`` (T+1, n),
+    ``u_ref`` (T, m); ``cost`` an :class:`LQApproximation` holding the cost's expansion about
+    the reference (its dynamics fields unused); ``x0_mean`` (n,), ``x0_cov`` (n, n); ``low``,
+    ``high`` (m,) the control limits, or None.
     """
 
-    Fm: np.ndarray
-    fv: np.ndarray
+    fx: np.ndarray
+    fu: np.ndarray
+    fc: np.ndarray
     dyn_cov: np.ndarray
     x_ref: np.ndarray
     u_ref: np.ndarray
@@ -65,12 +69,10 @@ class TrajInfo:
         return self.u_ref.shape[0]
 
     def deviation_dynamics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``fx`` (T, n, n), ``fu`` (T, n, m), ``fc`` (T, n): ``dx' = fx dx + fu du + fc``."""
-        n = self.x_ref.shape[1]
-        fx, fu = self.Fm[:, :, :n], self.Fm[:, :, n:]
-        xu = np.concatenate([self.x_ref[:-1], self.u_ref], axis=1)
-        fc = np.einsum("tij,tj->ti", self.Fm, xu) + self.fv - self.x_ref[1:]
-        return np.ascontiguousarray(fx), np.ascontiguousarray(fu), fc
+        """The dynamics in deviations from the reference, ``dx' = fx dx + fu du + fc``:
+        ``fx`` (T, n, n), ``fu`` (T, n, m) and the defect ``fc`` (T, n) (the LQ record's)."""
+        fc = affine(self.fx, self.fu, self.fc, self.x_ref[:-1], self.u_ref) - self.x_ref[1:]
+        return np.ascontiguousarray(self.fx), np.ascontiguousarray(self.fu), fc
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,6 +142,21 @@ def expected_cost(info: TrajInfo, K: np.ndarray, k: np.ndarray, cov: np.ndarray)
     mx, Sx = mu[T, :n], sigma[T, :n, :n]
     fin = c.l_final + c.vx @ mx + 0.5 * mx @ c.vxx @ mx + 0.5 * np.trace(c.vxx @ Sx)
     return float(run.sum() + fin)
+
+
+def step_change(prev_info: TrajInfo, prev_pol: LinearGaussianController, info: TrajInfo,
+                pol: LinearGaussianController) -> float:
+    """Montgomery & Levine's step-size rule: the factor in [0.1, 5] that a condition's step
+    multiplier is scaled by, from the improvement of the global policy (its linearisations
+    ``prev_pol``, then ``pol``) that the previous model ``prev_info`` predicted and the one the
+    new model ``info`` sees (Laplace estimates, :func:`expected_cost`): ``predicted /
+    (2 (predicted - actual))``, 0.1 when that is not finite."""
+    prev_obj = expected_cost(prev_info, *in_frame(prev_pol, prev_info))
+    pred_obj = expected_cost(prev_info, *in_frame(pol, prev_info))
+    new_obj = expected_cost(info, *in_frame(pol, info))
+    predicted, actual = prev_obj - pred_obj, prev_obj - new_obj
+    mult = predicted / (2.0 * max(1e-4, predicted - actual))
+    return float(np.clip(mult, 0.1, 5.0)) if np.isfinite(mult) else 0.1
 
 
 def kl_per_step(info: TrajInfo, new: tuple, ref: tuple) -> np.ndarray:
