@@ -50,7 +50,8 @@ import gymnasium
 import numpy as np
 
 from gpslab.algos import ppo_files
-from gpslab.algos.base import BaseAlgorithm, _jsonable
+from gpslab.algos.base import BaseAlgorithm
+from gpslab.algos.files import jsonable
 from gpslab.algos.ppo_files import META_NAME
 from gpslab.algos.ppo_settings import PPOSettings
 from gpslab.serialization import PolicyFileError
@@ -156,7 +157,7 @@ class PPO(BaseAlgorithm, name="ppo"):
                            Path(log_dir) / self.checkpoint_file if log_dir is not None else None)
         if self.checkpoint is not None:
             try:
-                _jsonable(self.reset_options)
+                jsonable(self.reset_options)
             except TypeError as exc:
                 raise ValueError(f"reset_options must be JSON values (numbers, strings, lists) "
                                  f"to be checkpointed: {exc}") from None
@@ -334,7 +335,7 @@ class PPO(BaseAlgorithm, name="ppo"):
         rms = getattr(self.model.get_env(), "ret_rms", None)
         return {}, {
             "updates": int(self._updates), "wall_time_s": float(self.wall_time_s + running),
-            "reset_options": _jsonable(self.reset_options),
+            "reset_options": jsonable(self.reset_options),
             "ret_rms": None if rms is None else {"mean": float(np.asarray(rms.mean)),
                                                  "var": float(np.asarray(rms.var)),
                                                  "count": float(rms.count)}}
