@@ -278,13 +278,7 @@ class ILQR(ILQRRun, ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm, name
         t_back = time.perf_counter()
         K, k, dV, fail_t, n_clamped, _ = self._backward(lq, self.lam, loop.k_warm)
         t_fwd = time.perf_counter()
-        entry: dict[str, Any] = dict(iteration=loop.iteration, cost=J, lambda_=self.lam,
-                                     alpha=0.0, grad_norm=float("nan"),
-                                     expected_improvement=0.0, actual_improvement=0.0,
-                                     ratio=float("nan"), accepted=False,
-                                     n_clamped=int(n_clamped),
-                                     time_derivatives_s=t_back - t_iter,
-                                     time_backward_s=t_fwd - t_back)
+        entry = self._entry(loop, J, n_clamped, t_back - t_iter, t_fwd - t_back)
         candidate = None
         if fail_t >= 0:
             self._nonfinite_pass(loop, fail_t, entry)
@@ -303,6 +297,14 @@ class ILQR(ILQRRun, ILQRPersistence, TimeVaryingPolicyMixin, BaseAlgorithm, name
         self._lin_x = None
         keep_going = self._record_iteration(loop, entry, t_iter)
         loop.stop = self._stop_test(loop, J, entry, keep_going)
+
+    def _entry(self, loop: LoopState, J: float, n_clamped: int, time_derivatives_s: float,
+               time_backward_s: float) -> dict[str, Any]:
+        """The ``history`` entry of this iteration, before its line search (no step yet)."""
+        return dict(iteration=loop.iteration, cost=J, lambda_=self.lam, alpha=0.0,
+                    grad_norm=float("nan"), expected_improvement=0.0, actual_improvement=0.0,
+                    ratio=float("nan"), accepted=False, n_clamped=int(n_clamped),
+                    time_derivatives_s=time_derivatives_s, time_backward_s=time_backward_s)
 
     def _approximation(self, loop: LoopState):
         """The LQ approximation along ``loop.x_lin`` (kept after a rejected step)."""

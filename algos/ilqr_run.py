@@ -8,14 +8,14 @@ the figures of ``summary.json``.
 
 A planner's plan fixes the horizon (``init.horizon: null`` lets the planner choose N): the
 settings and the env follow it, and the plan is saved in the run folder before training
-(``plan.safetensors``), so that a resumed run starts from the same plan without planning again.
+(``plan.safetensors``), so that a resumed run starts from the same plan without planning again
+(:func:`gpslab.algos.config.trajectory_init`).
 """
 
 from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -24,10 +24,7 @@ from gpslab.algos.ilqr_checkpoint import INTERRUPTIONS, LoopState
 from gpslab.trajectory import Trajectory
 from gpslab.validation import check_horizon
 
-__all__ = ["ILQRRun", "PLAN_FILE"]
-
-#: the planner's plan in a gps-train run folder, saved before training
-PLAN_FILE = "plan.safetensors"
+__all__ = ["ILQRRun"]
 
 
 class ILQRRun:
@@ -35,63 +32,34 @@ class ILQRRun:
     and end of a ``learn`` call, each iteration's record (history, logger, callback) and
     checkpoint, ``progress`` and ``summary``."""
 
-    #: (a planner's plan, its file in the run folder) when the model started from one
-    _plan: tuple[Trajectory, Path] | None = None
+    #: the planner's plan the model started from (``info``: planning time, transitions, file)
+    _plan: Trajectory | None = None
 
     @classmethod
     def from_config(cls, cfg: Any, env: Any, *, run_dir: str | os.PathLike | None = None):
         """The ILQR of a composed ``gps-train`` config on ``env``: ``cfg.algo`` as its
-        settings, ``cfg.init`` as the initial controls (``init.value`` becomes ``init_value``).
-        A planner's plan (``init=rrt|sst``) also sets the horizon, and the env is re-made with
-        it (``model.env``; time-varying cost weights follow the episode); it is saved to
-        ``run_dir/plan.safetensors`` before training. With ``cfg.resume`` set and a checkpoint
-        in ``run_dir``, the model is the resumed one (``resume``), on the saved plan's env.
-        :class:`gpslab.algos.config.ConfigError` names a wrong key or value."""
-        from gpslab.algos.config import ConfigError, algo_settings, construct
+        settings, ``cfg.init`` as the initial controls (:func:`gpslab.algos.config.
+        trajectory_init`: ``init.value`` becomes ``init_value``; a planner's plan sets the
+        horizon, re-makes the env with it, ``model.env``, and is saved in ``run_dir``)."""
+        from gpslab.algos.config import algo_settings, construct, trajectory_init
 
-        settings = algo_settings(cfg, cls)  # checked before any env or planner work
-        run_dir = None if run_dir is None else Path(run_dir)
-        checkpoint = None if run_dir is None else run_dir / cls.checkpoint_file
-        resuming = (cfg.get("resume") is not None and checkpoint is not None
-                    and checkpoint.is_file())
-        init, settings, env = cls._initialisation(cfg, env, settings, run_dir, resuming)
-        plan = init.get("init")
-        plan = (plan, run_dir / PLAN_FILE) if isinstance(plan, Trajectory) and run_dir else None
-        if resuming:
-            from gpslab.serialization import PolicyFileError
-
-            try:
-                model = cls.resume(checkpoint, env=env, verbose=int(cfg.verbose),
-                                   log_dir=str(run_dir))
-            except (PolicyFileError, ValueError) as exc:
-                raise ConfigError(f"resume={cfg.resume!s}: {exc}") from None
-        else:
-            if plan is not None:  # before training: a resumed run starts from it again
-                run_dir.mkdir(parents=True, exist_ok=True)
-                plan[0].save(plan[1])
-            model = construct(cls, env, settings, cfg, run_dir, **init)
-        model._plan = plan
+        init, settings, env = trajectory_init(cfg, env, algo_settings(cfg, cls), cls, run_dir)
+        model = construct(cls, env, settings, cfg, run_dir, **init)
+        model._plan = _plan_of(init)
         return model
 
     @classmethod
-    def _initialisation(cls, cfg, env, settings, run_dir: Path | None, resuming: bool):
-        """``(init kwargs, settings, env)`` of ``cfg.init``: a control sequence, a planner's
-        new plan, or on a resumed run the plan saved in ``run_dir``; a plan's horizon replaces
-        ``settings.horizon`` and re-makes the env."""
-        from gpslab.algos.config import PLANNER_KINDS, algo_settings, build_init, make_env
+    def resume_from_config(cls, cfg: Any, env: Any, run_dir: str | os.PathLike):
+        """``gps-train resume=<run_dir>``: the run's checkpoint on the env it trained on (a
+        planner-initialised run's env re-made with the horizon of the plan saved in
+        ``run_dir``, which the summary reports again)."""
+        from gpslab.algos.config import algo_settings, trajectory_init
 
-        if resuming and cfg.init.get("kind") in PLANNER_KINDS:
-            # the plan the run started from (deterministic, but it need not be made twice)
-            init, horizon = _saved_plan(run_dir / PLAN_FILE)
-        else:
-            init, horizon = build_init(cfg, env)
-        if "init_value" in init:
-            settings = algo_settings(cfg, cls, init_value=init.pop("init_value"))
-        if horizon is not None and horizon != settings.horizon:
-            # the planner chose N: the episode (and time-varying cost weights) follow it
-            settings = settings.replace(horizon=horizon)
-            env = make_env(cfg, horizon=horizon)
-        return init, settings, env
+        init, _, env = trajectory_init(cfg, env, algo_settings(cfg, cls), cls, run_dir,
+                                       saved_plan=True)
+        model = super().resume_from_config(cfg, env, run_dir)
+        model._plan = _plan_of(init)
+        return model
 
     # -- a learn call around the iterations ----------------------------------------------------
     def _setup_learn(self, total_timesteps, callback, progress_bar, log_interval,
@@ -121,19 +89,23 @@ class ILQRRun:
                 expected_improvement=float("nan"), actual_improvement=float("nan"),
                 ratio=float("nan"), accepted=True, n_clamped=0, **{"lambda": self.lam},
                 time_s=0.0, num_timesteps=int(self.num_timesteps)))
+        self._loop = loop = self._start_loop(loop, total_timesteps)
+        loop.callback, loop.log_interval, loop.deadline = callback, log_interval, deadline
+        return loop
+
+    def _start_loop(self, loop: LoopState | None, total_timesteps: int | None) -> LoopState:
+        """A fresh loop state, or the resumed one (with this call's budget when given), whose
+        run may already be over: a run resumed after its budget stop or its last iteration."""
         if loop is None:
             loop = LoopState.start(self, total_timesteps)
         elif total_timesteps is not None:
             loop.total_timesteps = total_timesteps
-        loop.callback, loop.log_interval, loop.deadline = callback, log_interval, deadline
-        # a run resumed after its budget stop has nothing left (an uninterrupted one stopped)
         if loop.iteration and self._budget_spent(loop):
             loop.stop = "total_timesteps"
-        elif loop.iteration >= s.max_iter:
+        elif loop.iteration >= self.settings.max_iter:
             loop.stop = "max_iter"
         self.converged, self.stop_reason = False, None
         loop.t_start = time.perf_counter() - loop.elapsed_s
-        self._loop = loop
         return loop
 
     def _record_iteration(self, loop: LoopState, entry: dict, t_iter: float) -> bool:
@@ -197,25 +169,18 @@ class ILQRRun:
         planner's plan also its cost on this env, its planning time (s) and transitions, the
         total with iLQR's, and the plan file."""
         out = super().summary()
-        if self._plan is not None:
-            plan, path = self._plan
+        plan = self._plan
+        if plan is not None:
             transitions = plan.info.get("transitions")
             out.update(plan_cost=float(self.env.unwrapped.cost.total(plan.x, plan.u)),
                        planning_time_s=plan.info.get("planning_time_s"),
                        plan_transitions=transitions,
                        total_transitions=out["env_steps"] + int(transitions or 0),
-                       plan_path=str(path))
+                       plan_path=plan.info.get("plan_path"))
         return out
 
 
-def _saved_plan(path: Path) -> tuple[dict[str, Any], int]:
-    """The ``init`` kwargs of a resumed planner-initialised run: the plan it saved before
-    training, and its horizon."""
-    from gpslab.algos.config import ConfigError
-    from gpslab.serialization import PolicyFileError
-
-    try:
-        traj = Trajectory.load(path)
-    except PolicyFileError as exc:
-        raise ConfigError(f"resume: the run's plan does not load: {exc}") from None
-    return {"init": traj}, traj.horizon
+def _plan_of(init: dict[str, Any]) -> Trajectory | None:
+    """The planner's plan among the ``init`` kwargs (None for a control sequence)."""
+    plan = init.get("init")
+    return plan if isinstance(plan, Trajectory) else None
