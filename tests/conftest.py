@@ -50,6 +50,33 @@ def stray_paths(root: Path = ROOT) -> set[str] | None:
     return paths
 
 
+class CheckoutWriteWarning(UserWarning):
+    """A file or folder appeared at the top of the checkout while a test ran."""
+
+
+@pytest.fixture(autouse=True)
+def _name_the_test_that_writes_into_the_checkout():
+    """Warn, attributed to the test, when a new entry appears at the top of the checkout while
+    it runs (outputs/, multirun/, MUJOCO_LOG.TXT, a figure): the session-end check below fails
+    the run, this says which test to fix. A directory listing: cheap enough for every test."""
+    before = set(os.listdir(ROOT))
+    yield
+    new = sorted(n for n in set(os.listdir(ROOT)) - before if not _is_cache(n))
+    if new:
+        import warnings
+
+        warnings.warn(CheckoutWriteWarning(f"{new} appeared in {ROOT} while this test ran: "
+                                           "tests write to tmp_path"), stacklevel=1)
+
+
+@pytest.fixture
+def in_tmp_dir(tmp_path, monkeypatch):
+    """Run the test with ``tmp_path`` as its working directory, for code that writes there by
+    itself (MuJoCo logs an unstable simulation to MUJOCO_LOG.TXT in the working directory)."""
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
 def pytest_sessionstart(session):
     if not hasattr(session.config, "workerinput"):  # the xdist controller (or a plain run) only
         session.config.stash[_BEFORE] = stray_paths()

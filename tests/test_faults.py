@@ -191,6 +191,7 @@ def test_mdgps_simulator_raising_names_the_iteration_and_step(tmp_path):
     assert MDGPS.resume(tmp_path / "ck.safetensors", pendulum()).iteration_count == 2
 
 
+@pytest.mark.usefixtures("in_tmp_dir")  # MuJoCo logs the blow-up to ./MUJOCO_LOG.TXT
 def test_superball_physics_blowup_inside_sampling_truncates_the_sample():
     """A real MuJoCo failure: a 1e4 m/s kick makes the SUPERball integration unstable (MuJoCo
     resets it, the env's simulator returns the row as NaN). MDGPS truncates that sample,

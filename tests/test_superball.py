@@ -553,6 +553,7 @@ def test_dynamics_jacobians_consistent_with_step_state(env):
     assert np.linalg.norm(pred - actual) < 0.02 * np.linalg.norm(actual)
 
 
+@pytest.mark.usefixtures("in_tmp_dir")  # MuJoCo logs the blow-up to ./MUJOCO_LOG.TXT
 def test_blowup_is_truncation_not_nan(env):
     env.reset(options={"face": 3})
     good = env.get_state()
@@ -565,6 +566,7 @@ def test_blowup_is_truncation_not_nan(env):
     np.testing.assert_allclose(env.get_state(), x, atol=1e-12)  # rolled back, not reset
 
 
+@pytest.mark.usefixtures("in_tmp_dir")  # MuJoCo logs the blow-up to ./MUJOCO_LOG.TXT
 @pytest.mark.parametrize("speed", [5e3, 1e11])
 def test_blowup_is_flagged_for_every_reset_cause(env, speed):
     # 5e3 rad/s makes the accelerations fail, 1e11 trips MuJoCo's bad-velocity check: both make
@@ -577,6 +579,7 @@ def test_blowup_is_flagged_for_every_reset_cause(env, speed):
     assert trunc and info["sim_unstable"]
 
 
+@pytest.mark.usefixtures("in_tmp_dir")  # MuJoCo logs the blow-up to ./MUJOCO_LOG.TXT
 def test_blowup_inside_step_state_returns_nan_rows(env):
     env.reset(options={"face": 3})
     good = env.get_state()
