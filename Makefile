@@ -7,7 +7,7 @@ STAMP := $(VENV)/.gpslab-installed
 export MUJOCO_GL ?= egl
 export PYTHONHASHSEED ?= 0
 
-.PHONY: setup train test test-all bench lint clean
+.PHONY: setup train test test-fast bench lint clean
 
 setup: $(STAMP)
 
