@@ -6,7 +6,7 @@ Example (Gymnasium's ``Pendulum-v1`` through its registered adapter)::
     from gpslab.adapters import make_adapter
 
     sim = make_adapter("Pendulum-v1")          # the env, its own step, its reward as the cost
-    model = MPC(sim, horizon=30, iterations_per_step=3, terminal="lqr", lqr_start=True)
+    model = MPC(sim, window=30, iterations_per_step=3, terminal="lqr", lqr_start=True)
     env = sim.env
     obs, _ = env.reset(seed=0)
     state, start = None, True
@@ -23,9 +23,10 @@ makes the rollout of those controls from the current state the nominal trajector
 after ``time_budget_ms``) and applies the plan's first control. Nothing of the iteration is
 re-implemented here: MPC is a loop of ILQR restarts.
 
-The plan is charged the task cost over a window of ``horizon`` steps, its time index offset by
+The plan is charged the task cost over a window of ``window`` steps, its time index offset by
 the episode's step (so time-varying costs see the episode's time), and at the window's end the
 task cost's terminal term, the LQR cost-to-go at a goal (``terminal="lqr"``) or nothing.
+``horizon`` is, as for every algorithm, the episode length (the env's).
 Every transition (rollouts, line searches, finite differences) is counted where it is
 simulated, by the counted simulator the inner ILQR and MPC share (``num_timesteps``).
 """
@@ -47,7 +48,7 @@ from gpslab.policies import StateFeedbackPredict
 from gpslab.policies import time_indices as _time_indices
 from gpslab.serialization import PolicyFileError, load_arrays
 from gpslab.simulator import counted
-from gpslab.validation import as_array
+from gpslab.validation import as_array, resolve_horizon
 
 __all__ = ["MPC", "MPCSettings", "WindowCost"]
 
@@ -136,19 +137,23 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
     env : gymnasium.Env | str | Simulator
         A gpslab env (or id) or a simulator such as an adapter
         (:func:`gpslab.adapters.make_adapter`). Its ``cost`` is planned on.
-    horizon : int, optional
+    window : int, optional
         Planning window H in control steps (default: :class:`MPCSettings`).
     init : "zeros" | "constant" | array (H, m)
         Controls an episode's first plan starts from (``"constant"``: ``init_value``).
     settings : MPCSettings, optional
         All options at once; keyword ``options`` override its fields.
     **options
-        Any field of :class:`gpslab.algos.mpc_settings.MPCSettings` (iterations_per_step,
-        first_iterations, warm_start, terminal, goal, time_budget_ms, ilqr, ...).
+        Any field of :class:`gpslab.algos.mpc_settings.MPCSettings` (horizon: the episode
+        length, which must be the env's; iterations_per_step, first_iterations, warm_start,
+        terminal, goal, time_budget_ms, ilqr, ...).
     seed, verbose, tensorboard_log, log_dir, env_kwargs : see :class:`BaseAlgorithm`.
 
     Attributes
     ----------
+    window : int, the planning window H (control steps).
+    horizon : int or None, the episode length T (the settings' or the env's; None when the env
+        has none).
     ilqr : the inner :class:`gpslab.algos.ILQR` (its ``x_bar``, ``u_bar`` are the last plan).
     P : (n, n) or None, the LQR cost-to-go of ``terminal="lqr"``.
     step_ms, step_transitions, step_iterations : lists, per control step planned: wall time
@@ -160,7 +165,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
     #: ``gps-train algo=mpc`` run resumes its reports from it
     checkpoint_file = "checkpoint.safetensors"
 
-    def __init__(self, env: Any, horizon: int | None = None, init: Any = "zeros", *,
+    def __init__(self, env: Any, window: int | None = None, init: Any = "zeros", *,
                  settings: MPCSettings | None = None, env_kwargs: dict | None = None,
                  seed: int | None = None, verbose: int = 0,
                  tensorboard_log: str | os.PathLike | None = None,
@@ -168,8 +173,8 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
                  checkpoint: str | os.PathLike | None = None, _init_setup_model: bool = True,
                  **options: Any):
         self.checkpoint = None if checkpoint is None else Path(checkpoint)
-        if horizon is not None:
-            options["horizon"] = horizon
+        if window is not None:
+            options["window"] = window
         base = settings.to_dict() if settings is not None else {}
         self.settings = s = MPCSettings.from_dict(base, **options)  # checked before any env
         if isinstance(init, str) and init not in _INITS:
@@ -180,7 +185,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
         except TypeError as exc:
             raise TypeError(f"{exc}; for Gymnasium, MuJoCo and dm_control envs, "
                             "gpslab.adapters.make_adapter(env) builds one") from None
-        self.horizon = s.horizon
+        self.window, self.horizon = s.window, s.horizon
         self.ilqr: ILQR | None = None
         self.P: np.ndarray | None = None
         self._plans: dict[int, tuple[int, np.ndarray]] = {}
@@ -189,13 +194,14 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
             self._init = init
             return
         self._raw = raw = self.sim.sim
+        self._check_episode_length(raw, loading=not _init_setup_model)
         self.state_dim, self.action_dim = int(raw.state_dim), int(raw.action_dim)
         self.action_low = np.asarray(raw.action_low, dtype=float).reshape(self.action_dim)
         self.action_high = np.asarray(raw.action_high, dtype=float).reshape(self.action_dim)
         self._init = self._init_controls(init)
-        self._window = WindowCost(raw.cost, "none" if s.terminal == "lqr" else s.terminal,
-                                  difference=raw.state_difference)
-        self.sim = counted(_PlanningModel(raw, self._window))  # the one counter, shared
+        self._window_cost = WindowCost(raw.cost, "none" if s.terminal == "lqr" else s.terminal,
+                                       difference=raw.state_difference)
+        self.sim = counted(_PlanningModel(raw, self._window_cost))  # the one counter, shared
         self._first_settings = s.ilqr_settings(s.first_iterations)
         self._step_settings = s.ilqr_settings(s.iterations_per_step)
         self.ilqr = ILQR(self.sim, settings=self._step_settings, seed=seed,
@@ -205,8 +211,24 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
             self._setup_goal_lqr(raw)
 
     # -- setup ------------------------------------------------------------------------------------
+    def _check_episode_length(self, raw: Any, *, loading: bool) -> None:
+        """``horizon`` is the episode length: the env's when the settings give none. One given
+        that differs from the env's is refused (the planning window is ``window``); a loaded
+        model runs the episode of the env it is given."""
+        try:
+            env_T = resolve_horizon(None, raw, self.env)
+        except ValueError:
+            env_T = None  # an env without an episode length: MPC plans step by step regardless
+        given = self.settings.horizon
+        if given is not None and env_T is not None and given != env_T:
+            if not loading:
+                raise ValueError(f"horizon is the episode length and must equal the env's "
+                                 f"({env_T}), got {given!r}; MPC's planning window is 'window'")
+            self.settings = self.settings.replace(horizon=env_T)
+        self.horizon = self.settings.horizon if self.settings.horizon is not None else env_T
+
     def _init_controls(self, init: Any) -> np.ndarray:
-        H, m = self.horizon, self.action_dim
+        H, m = self.window, self.action_dim
         if isinstance(init, str):
             if init == "zeros":
                 u = np.zeros((H, m))
@@ -254,13 +276,13 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
             raise ValueError(f"no LQR about goal {goal.tolist()} (terminal='lqr', lqr_start): "
                              f"{exc}") from None
         self.P, self.K_goal = res.P, res.K
-        self._window.goal, self._window.P = goal, res.P
+        self._window_cost.goal, self._window_cost.P = goal, res.P
         if s.terminal == "lqr":
-            self._window.mode = "lqr"
+            self._window_cost.mode = "lqr"
         if s.lqr_start:
             from gpslab.lq import LinearGaussianController
 
-            H = self.horizon
+            H = self.window
             self._lqr_ctrl = LinearGaussianController(
                 np.broadcast_to(res.K, (H, m, n)), np.zeros((H, m)),
                 np.broadcast_to(goal, (H + 1, n)), np.broadcast_to(ug, (H, m)))
@@ -305,7 +327,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
     def _start_controls(self, t: int, row: int) -> tuple[np.ndarray, bool]:
         """The controls a step's plan starts from, and whether it is a cold start."""
         prev = self._plans.get(row)
-        if t == 0 or prev is None or t < prev[0] or t - prev[0] >= self.horizon:
+        if t == 0 or prev is None or t < prev[0] or t - prev[0] >= self.window:
             return self._init, True
         if not self.settings.warm_start:
             return self._init, False
@@ -319,7 +341,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
         u0, cold = self._start_controls(t, row)
         t_start = time.perf_counter()
         n0 = self.num_timesteps
-        self._window.t0 = t
+        self._window_cost.t0 = t
         if self._lqr_ctrl is not None:
             u0 = self._cheaper_start(x, u0)
         il.settings = self._first_settings if cold else self._step_settings
@@ -360,7 +382,8 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
         ms = np.asarray(self.step_ms, dtype=float)
         dt = float(getattr(self.sim, "dt", np.nan)) if self.sim is not None else np.nan
         out: dict[str, Any] = {
-            "horizon": int(self.horizon),
+            "horizon": None if self.horizon is None else int(self.horizon),
+            "window": int(self.window),
             "final_cost": float(self.ilqr.cost) if self.ilqr is not None and self.step_ms
             else float("nan"),
             "control_steps": int(ms.size), "env_steps": int(self.num_timesteps),
@@ -404,14 +427,20 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
     def load(cls, path: str | os.PathLike, env: Any = None, **kwargs: Any) -> MPC:
         """:meth:`BaseAlgorithm.load`; without ``env``, a model planned through a registered
         adapter (:data:`gpslab.adapters.ADAPTERS`) re-makes its env and adapter (only
-        plain env kwargs are re-applied). Nothing from the file is executed."""
+        plain env kwargs are re-applied). A file written before the planning window had its own
+        name keeps the window in ``horizon``: it is read as ``window``. Nothing from the file is
+        executed."""
+        _, meta = load_arrays(path, kind=cls.__name__)
+        hyper = meta.get("hyperparameters") if isinstance(meta, dict) else None
+        if isinstance(hyper, dict) and "horizon" in hyper and "window" not in hyper:
+            kwargs.setdefault("window", hyper["horizon"])
+            kwargs.setdefault("horizon", None)
         if env is None:
-            _, meta = load_arrays(path, kind=cls.__name__)
             adapter_id = ((meta.get("results") or {}).get("adapter_id")
                           if isinstance(meta, dict) else None)
             if adapter_id is not None:
                 from gpslab.adapters import ADAPTERS, make_adapter
-                from gpslab.algos.base import _plain
+                from gpslab.algos.files import plain_value as _plain
 
                 if adapter_id not in ADAPTERS or meta.get("env_id") != adapter_id:
                     raise PolicyFileError(f"{str(path)!r} names adapter {adapter_id!r}, which is "

@@ -9,17 +9,19 @@ their defaults defined there; ``ilqr`` holds them, filled in from that class.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, Literal
 
 from gpslab.algos.ilqr_settings import ILQRSettings
-from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
+from gpslab.settings import (Settings, check_bool, check_choice, check_float, check_int, register,
+                             schema)
 
 __all__ = ["MPCSettings", "TERMINAL_MODES", "register_configs"]
 
 #: what the plan's last state is charged: the task cost's terminal term, the infinite-horizon
 #: LQR cost-to-go of the running cost about ``goal``, or nothing
 TERMINAL_MODES = ("cost", "lqr", "none")
-#: ILQRSettings fields MPC sets itself (the window, the iterations and the cold-start controls)
+#: ILQRSettings fields MPC sets itself (the inner iLQR's horizon is MPC's window; the iterations
+#: and the cold-start controls are MPC options)
 _OWN = ("horizon", "max_iter", "init_value")
 
 
@@ -33,7 +35,7 @@ def _ilqr_options(value: Any) -> dict[str, Any]:
         raise ValueError(f"ilqr must be a mapping of ILQRSettings options, got {value!r}")
     own = sorted(k for k in value if k in _OWN)
     if own:
-        raise ValueError(f"ilqr.{own[0]} is set by MPC itself (horizon, iterations_per_step / "
+        raise ValueError(f"ilqr.{own[0]} is set by MPC itself (window, iterations_per_step / "
                          "first_iterations, init_value are MPC options)")
     full = ILQRSettings.from_dict(value, where="ilqr.").to_dict()
     return {k: v for k, v in full.items() if k not in _OWN}
@@ -45,8 +47,13 @@ class MPCSettings(Settings):
 
     Attributes
     ----------
-    horizon : int >= 1
-        Planning window H in control steps (the plan covers ``H * dt`` seconds ahead).
+    horizon : int >= 1 or None
+        Episode length T in control steps, as for every algorithm (the env's ``horizon``
+        follows it in the configs); it must equal the env's when the env has one. None: the
+        env's. MPC plans ``window`` steps ahead at each of the T steps.
+    window : int >= 1
+        Planning window H in control steps (the plan covers ``H * dt`` seconds ahead; the inner
+        iLQR's horizon).
     iterations_per_step : int >= 1
         iLQR iterations per control step after the first (on the shifted plan).
     first_iterations : int >= 1
@@ -63,9 +70,9 @@ class MPCSettings(Settings):
     lqr_start : bool
         Also roll out the goal's LQR feedback law ``u = u_goal + K (x (-) goal)`` (clipped)
         from the current state at every step, and start the plan from its controls when its
-        window cost is lower than that of the shifted plan (or the ``init`` controls). iLQR
-        started from controls that let the system fall stays in that basin (Pendulum-v1 from
-        8 degrees off upright: return -125 from zeros, -0.2 with the LQR start).
+        window cost is lower than that of the shifted plan (or the ``init`` controls): iLQR
+        started from controls that let the system fall stays in that basin (measured in
+        docs/own_env.md, "Full horizon or receding horizon?").
     goal : list of n floats or None
         Goal state of ``terminal="lqr"`` and ``lqr_start``; None: the simulator's ``goal``.
     goal_control : list of m floats or None
@@ -75,25 +82,28 @@ class MPCSettings(Settings):
         step's first iteration always runs). None: no budget.
     ilqr : dict
         Options of the inner iLQR (any :class:`ILQRSettings` field except horizon, max_iter
-        and init_value); filled in from ILQRSettings' defaults, so the saved settings hold them.
+        and init_value, which MPC sets from ``window``, its iteration counts and its
+        ``init_value``); filled in from ILQRSettings' defaults, so the saved settings hold them.
     """
 
-    horizon: Any = 50
-    iterations_per_step: Any = 2
-    first_iterations: Any = 20
-    warm_start: Any = True
-    init_value: Any = ILQRSettings.init_value
-    terminal: Any = "cost"
-    lqr_start: Any = False
-    goal: Any = None
-    goal_control: Any = None
-    time_budget_ms: Any = None
-    ilqr: Any = None
+    horizon: int | None = None
+    window: int = 50
+    iterations_per_step: int = 2
+    first_iterations: int = 20
+    warm_start: bool = True
+    init_value: float | tuple[float, ...] = ILQRSettings.init_value
+    terminal: Literal["cost", "lqr", "none"] = "cost"
+    lqr_start: bool = False
+    goal: tuple[float, ...] | None = None
+    goal_control: tuple[float, ...] | None = None
+    time_budget_ms: float | None = None
+    ilqr: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
         put = object.__setattr__
-        put(self, "horizon", check_int("horizon", self.horizon, 1))
+        put(self, "horizon", check_int("horizon", self.horizon, 1, optional=True))
+        put(self, "window", check_int("window", self.window, 1))
         put(self, "iterations_per_step", check_int("iterations_per_step",
                                                    self.iterations_per_step, 1))
         put(self, "first_iterations", check_int("first_iterations", self.first_iterations, 1))
@@ -116,10 +126,12 @@ class MPCSettings(Settings):
 
     def ilqr_settings(self, max_iter: int) -> ILQRSettings:
         """The inner iLQR's settings for a step of ``max_iter`` iterations."""
-        return ILQRSettings.from_dict(self.ilqr, horizon=self.horizon, max_iter=max_iter,
+        return ILQRSettings.from_dict(self.ilqr, horizon=self.window, max_iter=max_iter,
                                       init_value=self.init_value)
 
 
 def register_configs() -> None:
-    """Register ``algo/mpc_settings`` (the defaults above plus ``name: mpc``) with Hydra."""
-    register("algo", "mpc_settings", MPCSettings, name="mpc")
+    """Register ``algo/mpc_settings`` (the defaults above plus ``name: mpc``) with Hydra; its
+    ``ilqr`` sub-node is typed by ILQRSettings' fields (less those MPC sets)."""
+    inner = schema(ILQRSettings, class_name="MPCInnerILQRNode", exclude=_OWN)
+    register("algo", "mpc_settings", MPCSettings, name="mpc", nested={"ilqr": inner})

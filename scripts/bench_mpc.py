@@ -58,13 +58,13 @@ def _states(name: str, rng, B: int) -> np.ndarray:
     return np.column_stack([rng.uniform(-np.pi, np.pi, B), rng.uniform(-4.0, 4.0, B)])
 
 
-def _bench_env(name: str, rng, repeats: int, python_rows: int, horizon: int) -> dict:
+def _bench_env(name: str, rng, repeats: int, python_rows: int, window: int) -> dict:
     from gpslab.adapters import make_adapter
 
     sim = make_adapter(name)
     sim.env.reset(seed=0)
     n, m = sim.state_dim, sim.action_dim
-    fd_rows = horizon * 2 * (n + m)  # one iLQR iteration's finite differences
+    fd_rows = window * 2 * (n + m)  # one iLQR iteration's finite differences over the window
     x = _states(name, rng, fd_rows)
     u = rng.uniform(sim.action_low, sim.action_high, (fd_rows, m))
     xs, us = x[:python_rows], u[:python_rows]
@@ -95,11 +95,12 @@ def _bench_env(name: str, rng, repeats: int, python_rows: int, horizon: int) -> 
     return row
 
 
-def bench_transitions(repeats: int = 5, python_rows: int = 200, horizon: int = 50) -> list[dict]:
+def bench_transitions(repeats: int = 5, python_rows: int = 200, window: int = 50) -> list[dict]:
     """Microseconds per transition, adapter vs the env's Python step (see the module doc);
-    the two are checked equal (1e-10) on the timed states before the numbers count."""
+    the two are checked equal (1e-10) on the timed states before the numbers count. The
+    finite-difference batch is that of one iLQR iteration over a ``window``-step plan."""
     rng = np.random.default_rng(0)
-    return [_bench_env(name, rng, repeats, python_rows, horizon)
+    return [_bench_env(name, rng, repeats, python_rows, window)
             for name in ("dm_control/pendulum-swingup-v0", "InvertedPendulum-v5", "Pendulum-v1")]
 
 
@@ -120,7 +121,7 @@ def bench_mpc_steps(steps: int = 200, seed: int = 900) -> list[dict]:
     own = gymnasium.make("gpslab/Pendulum-track-state-v0", cost="intermediate", horizon=240,
                          max_torque=5.0)
     runs.append(("gpslab/Pendulum-track-state-v0", own, own,
-                 dict(horizon=60, iterations_per_step=2)))
+                 dict(window=60, iterations_per_step=2)))
     rows = []
     for name, target, env, cfg in runs:
         model = MPC(target, **cfg)

@@ -21,11 +21,12 @@ import numpy as np
 
 __all__ = ["CONFIGS", "evaluate", "full_horizon_return", "main", "run_episode"]
 
-#: MPC settings per registered adapter (docs/own_env.md quotes them)
+#: MPC settings per registered adapter (docs/own_env.md quotes them); ``window``: the planning
+#: window in control steps (the episode is the env's own)
 CONFIGS: dict[str, dict] = {
-    "Pendulum-v1": dict(horizon=30, iterations_per_step=3, terminal="lqr", lqr_start=True),
-    "dm_control/pendulum-swingup-v0": dict(horizon=60, iterations_per_step=2),
-    "InvertedPendulum-v5": dict(horizon=25, iterations_per_step=2),
+    "Pendulum-v1": dict(window=30, iterations_per_step=3, terminal="lqr", lqr_start=True),
+    "dm_control/pendulum-swingup-v0": dict(window=60, iterations_per_step=2),
+    "InvertedPendulum-v5": dict(window=25, iterations_per_step=2),
 }
 
 
