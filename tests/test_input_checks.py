@@ -65,7 +65,7 @@ def test_ilqr_predict_accepts_one_or_a_batch_of_observations(ilqr):
 
 
 def test_mpc_shares_the_observation_check():
-    mpc = MPC(PENDULUM, horizon=10, first_iterations=1, iterations_per_step=1, seed=0)
+    mpc = MPC(PENDULUM, window=10, first_iterations=1, iterations_per_step=1, seed=0)
     with pytest.raises(ValueError, match=r"^observation must have shape \(3,\) or \(B, 3\)"):
         mpc.predict(np.zeros(7))
     a, _ = mpc.predict(observation_of(np.pi / 2, 0.0))
