@@ -1,8 +1,9 @@
 """Hydra configuration files of gpslab (``pkg://gpslab.configs``).
 
-Importing this package registers each settings dataclass's defaults as a Hydra config node
-(``algo/ilqr_settings``, ...), so the YAML files of a group start from those defaults
-(``defaults: [ilqr_settings, _self_]``) and only choose and override: a default lives in
+Importing this package registers each settings dataclass as a typed Hydra config node
+(``algo/ilqr_settings``, ...; :func:`gpslab.settings.register`), so the YAML files of a group
+start from those defaults (``defaults: [ilqr_settings, _self_]``) and only choose and override,
+and a value of the wrong type is refused while Hydra composes: a default and its type live in
 one place, the dataclass.
 """
 
