@@ -4,6 +4,7 @@ save/load) and robustness (limits, divergence, bad arguments)."""
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -399,11 +400,30 @@ def test_total_timesteps_budget_and_counting():
 
 
 def test_logger_writes_csv(tmp_path):
-    ILQR(exp2_env(), max_iter=3, log_dir=tmp_path).learn()
-    text = (tmp_path / "progress.csv").read_text()
-    for key in ("train/cost", "train/lambda", "train/alpha", "train/grad_norm",
-                "train/expected_improvement", "train/actual_improvement", "time/iteration_ms"):
-        assert key in text
+    """progress.csv holds the history: one row per iteration with its values, then the end."""
+    # tol 0: the run goes on past convergence, where steps are rejected and lambda rises
+    model = ILQR(exp2_env(), seed=0, tol=0.0, tol_grad=0.0, max_iter=20,
+                 log_dir=tmp_path).learn()
+    model.logger.close()
+    with (tmp_path / "progress.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    steps = model.history[1:]
+    assert model.n_iter == len(steps) == 20 and model.stop_reason == "max_iter"
+    assert len(rows) == len(steps) + 1  # one row per iteration, then the end-of-learn row
+    accepted = [r["train/accepted"] for r in rows[:-1]]
+    assert accepted == [str(int(h["accepted"])) for h in steps]
+    assert "0" in accepted and "1" in accepted
+    for row, h in zip(rows, steps):
+        assert int(row["time/iterations"]) == h["iteration"]
+        assert int(row["time/total_timesteps"]) == h["num_timesteps"]
+        assert float(row["time/iteration_ms"]) == 1e3 * h["time_s"]
+        for key in ("cost", "lambda", "alpha", "grad_norm", "expected_improvement",
+                    "actual_improvement", "ratio"):  # floats written exactly (repr)
+            np.testing.assert_equal(float(row[f"train/{key}"]), float(h[key]), err_msg=key)
+    costs = [float(r["train/cost"]) for r in rows[:-1]]
+    assert costs[-1] == model.cost < costs[0] < model.cost_init
+    assert all(b <= a for a, b in zip(costs, costs[1:]))  # a rejected step keeps the cost
+    assert rows[-1]["train/converged"] == "0" and rows[-1]["time/iterations"] == ""
 
 
 # ---------------------------------------------------------------------- initialisation ----
