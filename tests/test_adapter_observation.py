@@ -171,7 +171,7 @@ def test_tiny_mdgps_predicts_on_env_observations(tiny_mdgps):
     np.testing.assert_allclose(a, want, rtol=0, atol=1e-6)
     one, _ = model.predict(obs[2])
     np.testing.assert_allclose(one, a[2], atol=1e-12)
-    from gpslab.scripts.evaluation import run_episode
+    from gpslab.reports.episodes import run_episode
 
     ep = run_episode(gymnasium.make("Pendulum-v1"), model, seed=11)
     assert ep.steps == 200 and np.isfinite(ep.ret) and ep.ret < 0  # its own TimeLimit
