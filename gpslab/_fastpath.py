@@ -17,8 +17,6 @@ shortcut. Each entry says what it skips and why that is safe:
   alter the shared copy.
 - :func:`no_second_order`, :func:`no_defect` reuse the zero-size placeholders the compiled
   backward pass takes for absent DDP terms and defect. Safe: there is nothing in them.
-- :func:`as_float_c` skips ``np.ascontiguousarray`` on an array that already is float64 and
-  C-contiguous. Safe: numpy would return that same array.
 - :func:`is_line_search` and :func:`line_search_args` let :func:`gpslab.sampling.sample` skip
   its argument checks and bookkeeping for one controller's means, A step sizes and one start
   (iLQR's line search, an open-loop replay) on prepared compiled rollouts. Safe: the test
@@ -36,24 +34,23 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["as_float_c", "is_line_search", "line_search_args", "no_defect", "no_second_order",
+__all__ = ["is_line_search", "line_search_args", "no_defect", "no_second_order",
            "time_indices", "unchecked"]
 
 _DEFAULTS: dict[type, tuple[dict[str, Any], int]] = {}
 
 
-def unchecked(cls: type, **fields: Any) -> Any:
-    """An instance of the dataclass ``cls`` with ``fields`` set, without running its
-    ``__init__`` / ``__post_init__`` (so without their checks); fields not given take their
-    defaults. Frozen dataclasses work too: the fields go into the instance dict, as
+def unchecked(cls: type, fields: dict[str, Any]) -> Any:
+    """An instance of the dataclass ``cls`` with ``fields`` (name -> value) set, without
+    running its ``__init__`` / ``__post_init__`` (so without their checks); fields not given
+    take their defaults. Frozen dataclasses work too: the fields go into the instance dict, as
     ``dataclasses`` itself sets them. ``TypeError`` when a field without a default is missing
     or a name is not a field (the one check kept: it costs a length comparison)."""
     entry = _DEFAULTS.get(cls)
     if entry is None:
         fs = dataclasses.fields(cls)
-        entry = ({f.name: f.default for f in fs if f.default is not dataclasses.MISSING},
-                 len(fs))
-        _DEFAULTS[cls] = entry
+        entry = _DEFAULTS[cls] = (
+            {f.name: f.default for f in fs if f.default is not dataclasses.MISSING}, len(fs))
     self = object.__new__(cls)
     d = self.__dict__
     d.update(entry[0])
@@ -95,13 +92,6 @@ def no_defect(n: int) -> np.ndarray:
     if key not in _EMPTY:
         _EMPTY[key] = np.zeros((0, n))
     return _EMPTY[key]
-
-
-def as_float_c(a: Any) -> np.ndarray:
-    """``np.ascontiguousarray(a, dtype=float)``, without the call when ``a`` already is one."""
-    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
-        return a
-    return np.ascontiguousarray(a, dtype=float)
 
 
 def is_line_search(rollouts_cls: type, controller_cls: type, native: Any, policy: Any, x0: Any,

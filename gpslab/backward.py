@@ -97,8 +97,10 @@ def backward_pass(lq: LQApproximation, lam: float, low: np.ndarray, high: np.nda
     fxx, fuu, fux = (lq.fxx, lq.fuu, lq.fux) if second else _fastpath.no_second_order(n, m)
     has_fc = lq.fc is not None
     fc = lq.fc if has_fc else _fastpath.no_defect(n)
-    k_warm = np.zeros(lq.u_ref.shape) if k_warm is None else _fastpath.as_float_c(k_warm)
-    low, high = _fastpath.as_float_c(low), _fastpath.as_float_c(high)
+    k_warm = np.zeros(lq.u_ref.shape) if k_warm is None else np.ascontiguousarray(k_warm,
+                                                                                   dtype=float)
+    low = np.ascontiguousarray(low, dtype=float)
+    high = np.ascontiguousarray(high, dtype=float)
     K, k, dV, fail_t, n_clamped, Quu = kernels.backward_pass(
         lq.fx, lq.fu, lq.lx, lq.lu, lq.lxx, lq.luu, lq.lux, lq.vx, lq.vxx, lam, lq.u_ref,
         low, high, MODES[mode], k_warm, fxx, fuu, fux, second, fc, has_fc)

@@ -182,7 +182,7 @@ class LinearGaussianController(_Sizes):
     def _trusted(cls, K, k, x_ref, u_ref) -> LinearGaussianController:
         """A deterministic controller from arrays an optimiser just computed (float64,
         C-contiguous, consistent shapes), without the checks (:func:`gpslab._fastpath.unchecked`)."""
-        return _fastpath.unchecked(cls, K=K, k=k, x_ref=x_ref, u_ref=u_ref)
+        return _fastpath.unchecked(cls, {"K": K, "k": k, "x_ref": x_ref, "u_ref": u_ref})
 
     @property
     def stochastic(self) -> bool:
@@ -253,8 +253,8 @@ class LinearGaussianController(_Sizes):
 
 def _trajectory(x, u) -> tuple[np.ndarray, np.ndarray]:
     """x (T+1, n), u (T, m) as float64 C-contiguous arrays; ``ValueError`` naming a bad shape."""
-    x = _c(x)
-    u = _c(u)
+    x = np.ascontiguousarray(x, dtype=float)
+    u = np.ascontiguousarray(u, dtype=float)
     if x.ndim != 2 or u.ndim != 2 or x.shape[0] != u.shape[0] + 1:
         raise ValueError(f"x must have shape (T+1, n) and u (T, m), got x {x.shape} and "
                          f"u {u.shape}")
@@ -270,16 +270,18 @@ def _cost_expansion(cost: Any, x: np.ndarray, u: np.ndarray, t: np.ndarray | Non
     T, n, m = u.shape[0], x.shape[1], u.shape[1]
     rd = cost.running_derivatives(x[:-1], u, _fastpath.time_indices(T) if t is None else t)
     td = cost.terminal_derivatives(x[-1:])
-    c = _fastpath.as_float_c
-    fields = dict(l=c(rd.l), lx=c(rd.lx), lu=c(rd.lu), lxx=c(rd.lxx), luu=c(rd.luu),
-                  lux=c(rd.lux), vx=c(td.lx[0]), vxx=c(td.lxx[0]),
-                  l_final=float(np.asarray(td.l).reshape(-1)[0]))
-    want = dict(l=(T,), lx=(T, n), lu=(T, m), lxx=(T, n, n), luu=(T, m, m), lux=(T, m, n),
-                vx=(n,), vxx=(n, n))
-    bad = [f"{k} {fields[k].shape} (expected {w})" for k, w in want.items()
-           if fields[k].shape != w]
-    if bad:
+    c = np.ascontiguousarray
+    fields = {"l": c(rd.l, dtype=float), "lx": c(rd.lx, dtype=float),
+              "lu": c(rd.lu, dtype=float), "lxx": c(rd.lxx, dtype=float),
+              "luu": c(rd.luu, dtype=float), "lux": c(rd.lux, dtype=float),
+              "vx": c(td.lx[0], dtype=float), "vxx": c(td.lxx[0], dtype=float)}
+    got = (fields["l"].shape, fields["lx"].shape, fields["lu"].shape, fields["lxx"].shape,
+           fields["luu"].shape, fields["lux"].shape, fields["vx"].shape, fields["vxx"].shape)
+    want = ((T,), (T, n), (T, m), (T, n, n), (T, m, m), (T, m, n), (n,), (n, n))
+    if got != want:
+        bad = [f"{k} {g} (expected {w})" for k, g, w in zip(fields, got, want) if g != w]
         raise ValueError(f"the cost's derivatives have wrong shapes: {bad}")
+    fields["l_final"] = float(td.l[0])
     return fields
 
 
@@ -298,9 +300,9 @@ def quadratize_cost(cost: Any, x: np.ndarray, u: np.ndarray, t: np.ndarray | Non
     x, u = _trajectory(x, u)
     T, n, m = u.shape[0], x.shape[1], u.shape[1]
     fields = _cost_expansion(cost, x, u, t)
+    fields.update(x_ref=x, u_ref=u, fx=np.zeros((T, n, n)), fu=np.zeros((T, n, m)))
     # what the cost returned is checked in _cost_expansion; the rest is built here
-    return _fastpath.unchecked(LQApproximation, x_ref=x, u_ref=u, fx=np.zeros((T, n, n)),
-                               fu=np.zeros((T, n, m)), **fields)
+    return _fastpath.unchecked(LQApproximation, fields)
 
 
 def quadratize(sim: Any, x: np.ndarray, u: np.ndarray, *, derivatives: str = "auto",
@@ -316,15 +318,15 @@ def quadratize(sim: Any, x: np.ndarray, u: np.ndarray, *, derivatives: str = "au
     x, u = _trajectory(x, u)
     T, n, m = u.shape[0], x.shape[1], u.shape[1]
     fx, fu = linearize(sim, x[:-1], u, derivatives=derivatives, eps=fd_eps)
-    fx, fu = _c(fx), _c(fu)
+    fx, fu = np.ascontiguousarray(fx, dtype=float), np.ascontiguousarray(fu, dtype=float)
     if fx.shape != (T, n, n) or fu.shape != (T, n, m):
         raise ValueError(f"the simulator's Jacobians have wrong shapes: fx {fx.shape} "
                          f"(expected {(T, n, n)}), fu {fu.shape} (expected {(T, n, m)})")
     fields = _cost_expansion(sim.cost, x, u, None)
+    fields.update(x_ref=x, u_ref=u, fx=fx, fu=fu)
     if second_order:
         fxx, fuu, fux = second_derivatives(sim, x[:-1], u, derivatives=derivatives, eps=fd_eps)
-        return LQApproximation(x_ref=x, u_ref=u, fx=fx, fu=fu, fxx=fxx, fuu=fuu, fux=fux,
-                               **fields)
+        return LQApproximation(fxx=fxx, fuu=fuu, fux=fux, **fields)
     # the shapes of what the simulator and the cost returned are checked above; the record's
     # general checks would cost a tenth of an iLQR iteration on a small system
-    return _fastpath.unchecked(LQApproximation, x_ref=x, u_ref=u, fx=fx, fu=fu, **fields)
+    return _fastpath.unchecked(LQApproximation, fields)

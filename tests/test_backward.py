@@ -231,7 +231,7 @@ def test_kernel_equals_reference_many_seeds():
 
 def test_limits_and_warm_start_of_any_array_kind_give_the_same_pass():
     """Lists, integer arrays and strided views of the limits and warm start are converted at
-    the boundary (gpslab._fastpath.as_float_c): the same gains, bit for bit."""
+    the boundary: the same gains, bit for bit."""
     rng = np.random.default_rng(11)
     T, n, m = 5, 3, 2
     lq, _, _ = random_lq(rng, T, n, m, limits="none")

@@ -467,4 +467,4 @@ def test_unchecked_records_equal_the_checked_constructors():
         a, b = getattr(lq, f.name), getattr(checked, f.name)
         assert (a is None and b is None) or np.array_equal(a, b), f.name
     with pytest.raises(TypeError, match=r"missing fields \['u_ref'\]"):
-        _fastpath.unchecked(LinearGaussianController, K=ctrl.K, k=ctrl.k, x_ref=ctrl.x_ref)
+        _fastpath.unchecked(LinearGaussianController, {"K": ctrl.K, "k": ctrl.k, "x_ref": ctrl.x_ref})
