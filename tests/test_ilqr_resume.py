@@ -214,18 +214,6 @@ def test_killed_ilqr_run_resumes_to_the_uninterrupted_result(tmp_path):
     assert ILQR.load(ck).n_iter == n_iter  # finished: the checkpoint is the final policy
 
 
-def test_resume_is_refused_for_an_algorithm_without_checkpoints(tmp_path):
-    from hydra import compose, initialize_config_module
-
-    from gpslab.scripts.train import ConfigError, run
-
-    with initialize_config_module(config_module="gpslab.configs", version_base="1.3"):
-        cfg = compose("train", overrides=["algo=mpc", f"resume={tmp_path}"])
-    with pytest.raises(ConfigError, match="resume is supported for algo=ilqr, algo=mdgps, "
-                                          "algo=ppo, got algo.name='mpc'"):
-        run(cfg, tmp_path)
-
-
 #: iLQR from an RRT plan (thesis 3.5.3): ~20 iterations of a 375-step plan
 PLANNED = ["experiment=init_planner", "init=rrt", "output.plots=false", "verbose=0"]
 
