@@ -12,8 +12,7 @@ import dataclasses
 from typing import Any, Literal
 
 from gpslab.algos.ilqr_settings import ILQRSettings
-from gpslab.settings import (Settings, check_bool, check_choice, check_float, check_int, register,
-                             schema)
+from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register, schema
 
 __all__ = ["MPCSettings", "TERMINAL_MODES", "register_configs"]
 

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import math
+import operator
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -174,11 +176,11 @@ _PRIMITIVES = (int, float, bool, str)
 def schema_type(tp: Any) -> Any:
     """The OmegaConf 2.3 structured-config type of a settings field annotated ``tp``.
 
-    OmegaConf knows primitives, ``Optional``, unions of primitives, ``List`` and ``Dict`` but not
-    ``Literal`` or tuples, so: a ``Literal`` becomes the type of its choices (``str``; a union
-    such as ``str | bool`` when they mix), ``tuple[T, ...]`` and ``list[T]`` a ``List[T]``, a
-    tuple of mixed element types a ``List[Any]``, a container inside a container ``Any`` (nested
-    typed lists refuse ``1`` for a float), and a union holding a container ``Any``. The choices,
+    OmegaConf knows primitives, ``T | None``, unions of primitives, ``list[T]`` and ``dict`` but
+    not ``Literal`` or tuples, so: a ``Literal`` becomes the type of its choices (``str``; a
+    union such as ``str | bool`` when they mix), ``tuple[T, ...]`` a ``list[T]``, a tuple of
+    mixed element types a ``list[Any]``, a container inside a container ``Any`` (nested typed
+    lists refuse ``1`` for a float), and a union holding a container ``Any``. The choices,
     ranges and lengths are then checked by the settings class's ``__post_init__``.
     """
     return _schema_type(tp, top=True)
@@ -192,30 +194,30 @@ def _schema_type(tp: Any, *, top: bool) -> Any:
         kinds = list(dict.fromkeys(type(a) for a in args))
         if not all(k in _PRIMITIVES for k in kinds):
             return Any
-        return kinds[0] if len(kinds) == 1 else typing.Union[tuple(kinds)]
+        return functools.reduce(operator.or_, kinds)
     if origin in (typing.Union, types.UnionType):
         optional = type(None) in args
         parts = [_schema_type(a, top=top) for a in args if a is not type(None)]
         flat = list(dict.fromkeys(
             p for part in parts
-            for p in (typing.get_args(part) if typing.get_origin(part) is typing.Union
-                      else (part,))))
+            for p in (typing.get_args(part)
+                      if typing.get_origin(part) in (typing.Union, types.UnionType) else (part,))))
         if len(flat) == 1:
             inner = flat[0]
         elif all(p in _PRIMITIVES for p in flat):
-            inner = typing.Union[tuple(flat)]
+            inner = functools.reduce(operator.or_, flat)
         else:
             inner = Any
-        return typing.Optional[inner] if optional and inner is not Any else inner
+        return inner | None if optional and inner is not Any else inner
     if not top:
         return Any
     if origin in (tuple, list):
         elems = [a for a in args if a is not Ellipsis]
         kinds = list(dict.fromkeys(elems))
         elem = _schema_type(kinds[0], top=False) if len(kinds) == 1 else Any
-        return typing.List[elem]
+        return list[elem]
     if origin is dict:
-        return typing.Dict[str, _schema_type(args[1], top=False) if args else Any]
+        return dict[str, _schema_type(args[1], top=False) if args else Any]
     if dataclasses.is_dataclass(tp):
         return tp
     return Any

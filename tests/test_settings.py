@@ -276,13 +276,13 @@ def test_mpc_inner_ilqr_node_is_typed_by_ilqr_settings():
 
 
 @pytest.mark.parametrize("tp,expected", [
-    (int, int), (int | None, typing.Optional[int]), (typing.Literal["a", "b"], str),
-    (typing.Literal["auto"] | bool, typing.Union[str, bool]),
-    (tuple[float, ...], typing.List[float]), (tuple[float, float], typing.List[float]),
-    (tuple[int, ...] | None, typing.Optional[typing.List[int]]),
+    (int, int), (int | None, int | None), (typing.Literal["a", "b"], str),
+    (typing.Literal["auto"] | bool, str | bool),
+    (tuple[float, ...], list[float]), (tuple[float, float], list[float]),
+    (tuple[int, ...] | None, list[int] | None),
     (float | tuple[float, ...], typing.Any),  # a number or a list: OmegaConf has no such union
-    (tuple[tuple[float, ...], tuple[float, ...]] | None, typing.Optional[typing.List[typing.Any]]),
-    (dict[str, typing.Any] | None, typing.Optional[typing.Dict[str, typing.Any]]),
+    (tuple[tuple[float, ...], tuple[float, ...]] | None, list[typing.Any] | None),
+    (dict[str, typing.Any] | None, dict[str, typing.Any] | None),
 ])
 def test_schema_type_maps_annotations_to_what_omegaconf_checks(tp, expected):
     assert schema_type(tp) == expected
