@@ -69,6 +69,8 @@ class Report:
     always: ClassVar[bool] = False
     #: hooks run in this order (the experiment's measure 0, the trajectory 10, analyses 20)
     order: ClassVar[int] = 0
+    #: the settings record of the report's config node (None: the node has no settings)
+    node_settings: ClassVar[type | None] = None
 
     def __init_subclass__(cls, **kwargs: Any):
         super().__init_subclass__(**kwargs)
@@ -78,8 +80,15 @@ class Report:
     def __init__(self, run: RunContext):
         self.run = run
 
+    @property
+    def ev(self):
+        """The report's config node as its :attr:`node_settings` record."""
+        return self.node_settings.from_dict(self.run.node(self.key))
+
     def check(self) -> None:
         """Check the report's config node before any work starts (``ValueError`` naming it)."""
+        if self.node_settings is not None:
+            self.ev  # noqa: B018  (builds and so validates it)
 
     def callback(self) -> Any:
         """A learning-curve callback for ``learn`` (SB3's kinds), or None."""

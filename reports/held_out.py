@@ -42,12 +42,7 @@ class HeldOut(Report):
 
     key = "evaluation"
 
-    @property
-    def ev(self) -> Evaluation:
-        return Evaluation.from_dict(self.run.node("evaluation"))
-
-    def check(self) -> None:
-        self.ev  # noqa: B018  (validates the node)
+    node_settings = Evaluation
 
     def callback(self):
         run, ev = self.run, self.ev

@@ -141,12 +141,7 @@ class Returns(Report):
 
     key = "returns"
 
-    @property
-    def ev(self) -> ReturnEvaluation:
-        return ReturnEvaluation.from_dict(self.run.node("returns"))
-
-    def check(self) -> None:
-        self.ev  # noqa: B018  (validates the node)
+    node_settings = ReturnEvaluation
 
     def callback(self):
         run, ev = self.run, self.ev

@@ -240,12 +240,7 @@ class Rolling(Report):
 
     key = "rolling"
 
-    @property
-    def ev(self) -> RollingEvaluation:
-        return RollingEvaluation.from_dict(self.run.node("rolling"))
-
-    def check(self) -> None:
-        self.ev  # noqa: B018  (validates the node)
+    node_settings = RollingEvaluation
 
     def callback(self):
         run, ev = self.run, self.ev
