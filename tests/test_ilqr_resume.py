@@ -214,8 +214,10 @@ def test_killed_ilqr_run_resumes_to_the_uninterrupted_result(tmp_path):
     assert ILQR.load(ck).n_iter == n_iter  # finished: the checkpoint is the final policy
 
 
-#: iLQR from an RRT plan (thesis 3.5.3): ~20 iterations of a 375-step plan
-PLANNED = ["experiment=init_planner", "init=rrt", "output.plots=false", "verbose=0"]
+#: iLQR from an RRT plan (thesis 3.5.3): ~20 iterations of a 375-step plan (max_iterations
+#: bounds the planner; the wall-clock cap only stops it on a loaded machine)
+PLANNED = ["experiment=init_planner", "init=rrt", "init.time_budget=600", "output.plots=false",
+           "verbose=0"]
 
 
 @pytest.fixture(scope="module")
