@@ -33,28 +33,57 @@ SMALL = dict(iterations=2, samples_per_condition=3, policy_iterations=100, hidde
 
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
+    """A small run; ``runs`` holds the Samples each iteration drew (the sampler watched)."""
+    from gpslab.algos.mdgps import algorithm
+
     env = make_env()
     seen = count_rows(env.unwrapped)
     ckpt = tmp_path_factory.mktemp("mdgps") / "ckpt.safetensors"
-    model = MDGPS(env, CONDS, seed=0, checkpoint=ckpt, **SMALL).learn()
-    return env, model, seen, ckpt
+    runs, sample = [], algorithm.sample
+
+    def watched(*args, **kwargs):
+        runs.append(sample(*args, **kwargs))
+        return runs[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(algorithm, "sample", watched)
+        model = MDGPS(env, CONDS, seed=0, checkpoint=ckpt, **SMALL).learn()
+    return env, model, seen, ckpt, runs
 
 
-def test_history_logs_what_the_issue_asks(trained):
-    _, model, _, _ = trained
-    assert len(model.history) == 2
-    for h in model.history:
-        assert len(h["cost"]) == len(h["kl"]) == len(h["eta"]) == len(h["step_mult"]) == 2
-        for key in ("policy_loss", "num_timesteps", "sampling_s", "dynamics_s", "c_step_s",
-                    "s_step_s"):
-            assert key in h
-        # the C-step met its KL target (mean per step within 10 %) or sat below it
-        for kl, mult in zip(h["kl"], h["step_mult"]):
-            assert kl <= 1.1 * model.settings.kl_step * max(mult, 1e-12) * 1.0001
+def test_history_records_sampled_costs_kl_within_the_step_duals_and_time_split(trained):
+    """Each log entry's figures are what the iteration did: the costs of the trajectories it
+    sampled (recomputed from their states and controls), a C-step KL within its bound
+    kl_step * step_mult (10 % tolerance), positive duals, the transitions it sampled, and a
+    time split that adds up to iteration_s and fits in the wall time between entries."""
+    env, model, _, _, runs = trained
+    s, cost = model.settings, env.unwrapped.cost
+    C, S = CONDS.shape[0], s.samples_per_condition
+    assert len(model.history) == len(runs) == 2
+    prev_wall, prev_steps = 0.0, 0
+    for i, (h, run) in enumerate(zip(model.history, runs)):
+        assert h["iteration"] == i and h["dropped_samples"] == 0
+        assert run.x.shape == (C, S, T + 1, 2)
+        totals = cost.total(run.x, run.u)  # (C, S), independent of the sampler's accounting
+        np.testing.assert_allclose(h["cost"], totals.mean(axis=1), rtol=1e-9)
+        assert h["cost_mean"] == pytest.approx(totals.mean(), rel=1e-9)
+        kl, mult = np.asarray(h["kl"]), np.asarray(h["step_mult"])
+        assert np.all(kl > 0) and np.all(kl <= 1.1 * s.kl_step * mult * (1 + 1e-9))
+        assert np.all(np.asarray(h["eta"]) > 0) and np.all(np.isfinite(h["eta"]))
+        assert np.all((s.min_step_mult <= mult) & (mult <= s.max_step_mult))
+        assert h["num_timesteps"] - prev_steps == C * S * T  # model-free: only the samples
+        assert np.isfinite(h["policy_loss"]) and h["policy_loss"] >= 0
+        parts = [h[k] for k in ("sampling_s", "dynamics_s", "policy_linearization_s",
+                                "c_step_s", "s_step_s")]
+        assert all(p > 0 for p in parts)
+        assert h["iteration_s"] == pytest.approx(sum(parts), rel=1e-12)
+        assert h["iteration_s"] <= h["wall_s"] - prev_wall
+        prev_wall, prev_steps = h["wall_s"], h["num_timesteps"]
+    assert model.history[0]["step_mult"] == [1.0, 1.0]  # no previous model to compare with yet
 
 
 def test_num_timesteps_is_the_sampled_transitions(trained):
-    env, model, seen, _ = trained
+    env, model, seen, _, _ = trained
     # model-free: every transition is a sampled rollout (2 iterations x 2 conditions x 3 x T);
     # the pendulum's compiled rollouts bypass step_state, so the independent count is the
     # samples' shape, and no step_state row was spent elsewhere
@@ -63,7 +92,7 @@ def test_num_timesteps_is_the_sampled_transitions(trained):
 
 
 def test_predict_runs_the_network_alone_batched(trained):
-    env, model, _, _ = trained
+    env, model, _, _, _ = trained
     obs = np.stack([env.unwrapped.observation(np.array([a, 0.3])) for a in (0.5, 1.5, 2.5)])
     a, state = model.predict(obs)
     assert a.shape == (3, 1) and state is None and np.all(np.abs(a) <= 5.0)
@@ -97,7 +126,7 @@ def test_seed_reproduces_the_run():
 
 
 def test_checkpoint_and_save_load_in_a_fresh_process(trained, tmp_path):
-    env, model, _, ckpt = trained
+    env, model, _, ckpt, _ = trained
     assert ckpt.exists()  # written after every iteration
     path = model.save(tmp_path / "policy")
     obs = np.array([[np.cos(a), np.sin(a), 0.2] for a in np.linspace(0, 6, 7)])
@@ -123,7 +152,7 @@ def test_checkpoint_and_save_load_in_a_fresh_process(trained, tmp_path):
 def test_truncated_or_edited_files_are_refused(trained, tmp_path):
     from safetensors.numpy import load_file, save_file
 
-    _, model, _, _ = trained
+    _, model, _, _, _ = trained
     path = model.save(tmp_path / "policy")
     data = path.read_bytes()
     (tmp_path / "cut.safetensors").write_bytes(data[: len(data) // 2])
@@ -145,7 +174,7 @@ def test_truncated_or_edited_files_are_refused(trained, tmp_path):
 def test_a_policy_is_checked_against_the_env_it_is_loaded_with(trained, tmp_path):
     """Another env: its sizes are checked (an error naming them), another id of the same sizes
     is said (a warning: a transfer may be meant)."""
-    _, model, _, _ = trained
+    _, model, _, _, _ = trained
     path = model.save(tmp_path / "policy")
     with pytest.raises(PolicyFileError, match="observations have 4 entries, the saved policy "
                                               "takes 3"):

@@ -35,9 +35,9 @@ def linear_problem(seed: int, T: int = 12, n: int = 3, m: int = 2, noise: float 
         lx=np.zeros((T, n)), lu=np.zeros((T, m)), lxx=np.broadcast_to(Q, (T, n, n)).copy(),
         luu=np.broadcast_to(R, (T, m, m)).copy(), lux=np.zeros((T, m, n)), vx=np.zeros(n),
         vxx=10 * np.eye(n), l=np.zeros(T))
-    info = TrajInfo(A.copy(), B.copy(), np.zeros((T, n)), noise * np.broadcast_to(np.eye(n), (T, n, n)).copy(),
-                    np.zeros((T + 1, n)), np.zeros((T, m)), cost, rng.standard_normal(n),
-                    0.01 * np.eye(n))
+    W = noise * np.broadcast_to(np.eye(n), (T, n, n)).copy()
+    info = TrajInfo(A.copy(), B.copy(), np.zeros((T, n)), W, np.zeros((T + 1, n)),
+                    np.zeros((T, m)), cost, rng.standard_normal(n), 0.01 * np.eye(n))
     return info, A, B, Q, R
 
 

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from gpslab.envs.superball import ScriptedGait, SuperballEnv
+from gpslab.reports.rolling import count_flops
 from gpslab.sampling import sample
-from gpslab.scripts.superball_report import count_flops
 
 
 @pytest.fixture(scope="module")
@@ -217,7 +217,7 @@ def test_rolling_evaluation_of_the_gait_rolls():
     import gymnasium
 
     import gpslab  # noqa: F401
-    from gpslab.scripts.superball_report import RollingEvaluation, rolling_evaluation, summarize
+    from gpslab.reports.rolling import RollingEvaluation, rolling_evaluation, summarize
 
     def make_env(**kw):
         return gymnasium.make("gpslab/SUPERball-MJCF-v0", **{"horizon": 50, **kw})
@@ -241,7 +241,7 @@ def test_shipped_policy_rolls_faster_than_the_gait():
 
     import gpslab  # noqa: F401
     from gpslab.algos import MDGPS
-    from gpslab.scripts.superball_report import roll
+    from gpslab.reports.rolling import roll
 
     model = MDGPS.load(SHIPPED)
     env = gymnasium.make("gpslab/SUPERball-MJCF-v0", horizon=200)
@@ -260,7 +260,7 @@ def test_state_observation_is_the_same_for_every_heading():
 
     import gpslab  # noqa: F401
     from gpslab.algos import MDGPS
-    from gpslab.scripts.superball_report import roll
+    from gpslab.reports.rolling import roll
 
     e0 = SuperballEnv(horizon=20)
     e1 = SuperballEnv(horizon=20, heading=2.2)

@@ -16,15 +16,13 @@ One iteration (:meth:`MDGPS.iteration`) reads like the paper, one named step eac
                          by their precisions                            # line 5
     _update_duals        Algorithm 3's lambda += alpha KL (with ``dual_variables``)  # line 6
 
-The steps share one :class:`IterationData`. The network acts on the env's observations, the
-local controllers on the full simulator state. ``predict`` runs the network alone (no
-controller, no planner, no model).
+The steps share one :class:`~gpslab.algos.mdgps.iteration.IterationData`. The network acts on
+the env's observations, the local controllers on the full simulator state. ``predict`` runs
+the network alone (no controller, no planner, no model).
 """
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
 import os
 import time
 import warnings
@@ -38,60 +36,16 @@ from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.mdgps import dynamics as dyn
 from gpslab.algos.mdgps.checkpoint import MDGPSPersistence
 from gpslab.algos.mdgps.init import initial_controllers
-from gpslab.algos.mdgps.settings import MDGPSSettings
+from gpslab.algos.mdgps.iteration import TIME_SPLIT, IterationData, record
 from gpslab.algos.mdgps.linearization import linearize_network
+from gpslab.algos.mdgps.settings import MDGPSSettings
 from gpslab.algos.mdgps.traj_opt import CStepError, TrajInfo, c_step, in_frame, kl_per_step, step_change
 from gpslab.lq import LinearGaussianController, quadratize_cost
 from gpslab.policies import as_rows, env_actions, time_indices
 from gpslab.sampling import Samples, sample, simulation_context, usable_rows
 from gpslab.validation import as_array, resolve_horizon
 
-__all__ = ["MDGPS", "IterationData"]
-
-#: the parts of an iteration's wall time, as logged
-_TIME_SPLIT = ("sampling_s", "dynamics_s", "policy_linearization_s", "c_step_s", "s_step_s")
-
-
-@dataclasses.dataclass(eq=False)
-class IterationData:
-    """What the steps of one iteration hand each other (C conditions, S samples, T steps).
-
-    ``number`` the iteration (0-based), ``rng`` its random stream; filled by the steps in turn:
-    ``X`` (C, S, T+1, n) the sampled states in the continuous chart (NaN where a sample
-    diverged), ``U`` (C, S, T, m) the controls, ``keep`` (C, S) the usable samples, ``cost``
-    (C, S) their costs; ``infos`` the C-step's :class:`TrajInfo` of each condition, ``refs``
-    its references (the network's linearisations, or the previous controllers); ``kl``,
-    ``eta`` (C,) and ``kept`` (the conditions whose C-step kept its reference) of the C-step;
-    ``policy_loss`` of the S-step; ``seconds`` the wall time of each part (``_TIME_SPLIT``).
-    """
-
-    number: int
-    rng: np.random.Generator
-    X: np.ndarray | None = None
-    U: np.ndarray | None = None
-    keep: np.ndarray | None = None
-    cost: np.ndarray | None = None
-    infos: list[TrajInfo] = dataclasses.field(default_factory=list)
-    refs: list[LinearGaussianController] = dataclasses.field(default_factory=list)
-    kl: list[float] = dataclasses.field(default_factory=list)
-    eta: list[float] = dataclasses.field(default_factory=list)
-    kept: list[int] = dataclasses.field(default_factory=list)
-    policy_loss: float | None = None
-    seconds: dict[str, float] = dataclasses.field(default_factory=dict)
-
-    def samples(self, c: int) -> tuple[np.ndarray, np.ndarray]:
-        """Condition c's usable samples: states (S_c, T+1, n) and controls (S_c, T, m)."""
-        return self.X[c, self.keep[c]], self.U[c, self.keep[c]]
-
-    @contextlib.contextmanager
-    def timed(self, part: str):
-        """Add the wall time of the block to ``seconds[part]``."""
-        t0 = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.seconds[part] = self.seconds.get(part, 0.0) + time.perf_counter() - t0
-
+__all__ = ["MDGPS"]
 
 class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
     """MDGPS: a neural-network policy trained from local linear-Gaussian controllers.
@@ -251,7 +205,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
             self._s_step(it)                    # line 5
             self._update_duals(it)              # line 6
         self.iteration_count += 1
-        return self._entry(it)
+        return it.entry(self.step_mult, self.num_timesteps)
 
     def _sample_conditions(self, it: IterationData) -> None:
         """Sample every condition (one batch); unwrap the usable samples into the continuous
@@ -298,9 +252,9 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
     def _update_step_sizes(self, it: IterationData) -> None:
         """Each condition's step multiplier by Montgomery & Levine's rule, against the
         previous iteration's model and linearisation (kept for the next one)."""
-        if self.settings.variant != "mdgps":
-            return
         s = self.settings
+        if s.variant != "mdgps":
+            return
         for c, (info, pol) in enumerate(zip(it.infos, it.refs)):
             if self._prev[c] is not None:
                 mult = step_change(*self._prev[c], info, pol) * self.step_mult[c]
@@ -351,21 +305,6 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
             pol = self._linearize_policy(it.samples(c)[0], info)
             kl_t = kl_per_step(info, in_frame(ctrl, info), in_frame(pol, info))
             self.dual[c] += s.dual_alpha * kl_t
-
-    def _entry(self, it: IterationData) -> dict[str, Any]:
-        """The iteration's log entry: sampled costs (per condition, over its usable samples),
-        the C-step's KL and duals, the step multipliers, transitions and the time split."""
-        keep, cost = it.keep, it.cost
-        entry: dict[str, Any] = {
-            "iteration": it.number,
-            "cost": (np.where(keep, cost, 0.0).sum(axis=1) / keep.sum(axis=1)).tolist(),
-            "cost_mean": float(cost[keep].mean()), "dropped_samples": int((~keep).sum()),
-            "c_step_kept_reference": it.kept}
-        if it.policy_loss is not None:
-            entry["policy_loss"] = it.policy_loss
-        entry.update(kl=it.kl, eta=it.eta, step_mult=self.step_mult.tolist(),
-                     num_timesteps=int(self.num_timesteps), **it.seconds)
-        return entry
 
     # -- pieces of the steps ----------------------------------------------------------------------
     def _inputs(self, X: np.ndarray, t: np.ndarray | int) -> np.ndarray:
@@ -481,7 +420,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
             with threadpool_limits(limits=1):
                 entry = self.iteration(rng)
             entry["wall_s"] = time.perf_counter() - start
-            entry["iteration_s"] = sum(entry[k] for k in _TIME_SPLIT)
+            entry["iteration_s"] = sum(entry[k] for k in TIME_SPLIT)
             self.history.append(entry)
             callback.update_locals({"iteration": entry["iteration"], "entry": entry})
             keep_going = callback.on_step()  # may add evaluation figures to the entry
@@ -497,30 +436,11 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         return self
 
     def _log(self, entry: dict, log_interval: int) -> None:
-        if not self._logging:
-            return
-        lg = self.logger
-        lg.record("train/cost", entry["cost_mean"])
-        for c, (cost, kl) in enumerate(zip(entry["cost"], entry["kl"])):  # per condition
-            lg.record(f"condition/cost_{c}", float(cost))
-            lg.record(f"condition/kl_{c}", float(kl))
-        lg.record("train/kl", float(np.mean(entry["kl"])))
-        lg.record("train/eta", float(np.mean(entry["eta"])))
-        lg.record("train/step_mult", float(np.mean(entry["step_mult"])))
-        lg.record("train/dropped_samples", entry.get("dropped_samples", 0))
-        if "policy_loss" in entry:
-            lg.record("train/policy_loss", entry["policy_loss"])
-        for key, value in entry.items():  # what evaluation callbacks added (held_out_success,
-            # eval_speed, train_success, best_iteration, ...)
-            if key.startswith(("held_out_", "eval_", "train_", "best_")) and value is not None:
-                lg.record(f"eval/{key.removeprefix('eval_')}", value)
-        lg.record("time/iteration_s", entry.get("iteration_s", 0.0))
-        for key in _TIME_SPLIT:
-            lg.record(f"time/{key}", entry[key])
-        lg.record("time/total_timesteps", int(self.num_timesteps))
-        if (entry["iteration"] + 1) % log_interval == 0:
-            lg.dump(step=self.num_timesteps)
-            self._log_rows += 1
+        if self._logging:
+            record(self.logger, entry, self.num_timesteps)
+            if (entry["iteration"] + 1) % log_interval == 0:
+                self.logger.dump(step=self.num_timesteps)
+                self._log_rows += 1
 
     # -- policy -----------------------------------------------------------------------------------
     def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
