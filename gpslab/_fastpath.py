@@ -1,12 +1,11 @@
 """The fast-path boundary: every shortcut the shared LQ pieces take for speed, in one place.
 
 :mod:`gpslab.lq`, :mod:`gpslab.backward` and :mod:`gpslab.sampling` read as the reference: their
-public constructors and functions check what they are given. An iLQR iteration on a small
-system (the pendulum: two states, one control) takes a few hundred microseconds, so checks and
-allocations of a few microseconds each add up to a measurable part of it
-(``scripts/bench_ilqr.py``). Where one of those modules skips a check or reuses an array, it
-calls a function of this module, and only here; nothing else in the project takes such a
-shortcut. Each entry says what it skips and why that is safe:
+public constructors and functions check what they are given. On a small system (the
+pendulum: two states, one control) an iLQR iteration is short enough that checks and
+allocations of microseconds each show in ``scripts/bench_ilqr.py``. Where one of those modules
+skips a check or reuses an array, it calls a function of this module; nothing else in the
+project takes such a shortcut. Each entry says what it skips and why that is safe:
 
 - :func:`unchecked` skips a dataclass's ``__init__`` / ``__post_init__``: the shape, dtype and
   covariance checks of :class:`gpslab.lq.LQApproximation` and

@@ -328,5 +328,5 @@ def quadratize(sim: Any, x: np.ndarray, u: np.ndarray, *, derivatives: str = "au
         fxx, fuu, fux = second_derivatives(sim, x[:-1], u, derivatives=derivatives, eps=fd_eps)
         return LQApproximation(fxx=fxx, fuu=fuu, fux=fux, **fields)
     # the shapes of what the simulator and the cost returned are checked above; the record's
-    # general checks would cost a tenth of an iLQR iteration on a small system
+    # general checks would run again on every iLQR iteration
     return _fastpath.unchecked(LQApproximation, fields)
