@@ -198,9 +198,9 @@ def test_energy_gauss_newton_hessian_is_psd_and_gradient_exact():
     x = np.column_stack([rng.uniform(-3, 3, 40), rng.uniform(-6, 6, 40)])
     u, t = np.zeros((40, 1)), np.arange(40)
     a, b = gn.running_derivatives(x, u, t), ex.running_derivatives(x, u, t)
-    assert np.allclose(a.l_x, b.l_x) and not np.allclose(a.l_xx, b.l_xx)
-    assert np.all(np.linalg.eigvalsh(a.l_xx) >= -1e-12)
-    assert np.any(np.linalg.eigvalsh(b.l_xx) < -1e-6)  # the exact one is indefinite somewhere
+    assert np.allclose(a.lx, b.lx) and not np.allclose(a.lxx, b.lxx)
+    assert np.all(np.linalg.eigvalsh(a.lxx) >= -1e-12)
+    assert np.any(np.linalg.eigvalsh(b.lxx) < -1e-6)  # the exact one is indefinite somewhere
     with pytest.raises(ValueError, match="energy_hessian"):
         gymnasium.make(IDS[1], energy_hessian="newton")
 

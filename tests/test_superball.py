@@ -334,9 +334,9 @@ def test_info_reward_and_cost(env):
         return env.cost.running(z[:, :n], z[:, n:], np.zeros(len(z)))
 
     _, g, H = fd_gradient_hessian(f, np.concatenate([x, u], 1), eps=1e-4)
-    np.testing.assert_allclose(der.l_x, g[:, :n], atol=1e-7)
-    np.testing.assert_allclose(der.l_u, g[:, n:], atol=1e-7)
-    np.testing.assert_allclose(der.l_uu, H[:, n:, n:], atol=1e-4)
+    np.testing.assert_allclose(der.lx, g[:, :n], atol=1e-7)
+    np.testing.assert_allclose(der.lu, g[:, n:], atol=1e-7)
+    np.testing.assert_allclose(der.luu, H[:, n:, n:], atol=1e-4)
 
 
 def test_full_state_observation_is_the_simulator_state():
