@@ -1,17 +1,20 @@
-"""Small stable-baselines3-like base class shared by gpslab's model-based algorithms.
+"""The base class of every gpslab algorithm (ILQR, MPC, MDGPS, PPO): the algorithm contract.
 
 It holds the plumbing every algorithm needs and nothing algorithmic: env handling (a Gymnasium
 env, an env id or a bare :class:`gpslab.simulator.Simulator`), seeding, the SB3 logger,
-callback conversion (``None`` / list / callable / ``BaseCallback`` exactly as SB3 converts
-them, plus a progress bar over iterations), ``get_env`` and the pickle-free ``save`` /
-``load`` skeleton on :mod:`gpslab.serialization`. :class:`gpslab.algos.ILQR` uses it and MDGPS
-is meant to.
+callbacks (:mod:`gpslab.algos.callbacks`), ``get_env``, the pickle-free ``save`` / ``load``
+on :mod:`gpslab.serialization`, and training checkpoints written and resumed once, here
+(:meth:`BaseAlgorithm.save_checkpoint`, :meth:`BaseAlgorithm.resume`).
 
-A subclass implements ``learn``, ``predict``, :meth:`BaseAlgorithm._get_arrays` and
-:meth:`BaseAlgorithm._set_arrays`, names its settings dataclass in ``settings_class`` (a
+A subclass names itself in its class statement (``class ILQR(BaseAlgorithm, name="ilqr")``:
+:mod:`gpslab.algos.registry`), names its settings dataclass in ``settings_class`` (a
 :class:`gpslab.settings.Settings`; the instance is ``self.settings``, saved as JSON and given
-back to the constructor on load), and implements the small contract ``gps-train`` uses:
-:meth:`BaseAlgorithm.summary` and :meth:`BaseAlgorithm.plot_data`.
+back to the constructor on load), implements ``learn``, ``predict``,
+:meth:`BaseAlgorithm._get_arrays` and :meth:`BaseAlgorithm._set_arrays`, and may refine what
+``gps-train`` uses: :meth:`BaseAlgorithm.from_config`, :meth:`BaseAlgorithm.progress`,
+:meth:`BaseAlgorithm.summary`, :meth:`BaseAlgorithm.plot_data`, and, to resume,
+``checkpoint_file`` with :meth:`BaseAlgorithm._training_state` /
+:meth:`BaseAlgorithm._restore_training_state` (docs/architecture.md).
 
 The simulator is wrapped once in a :class:`gpslab.simulator.CountedSimulator` (``self.sim``):
 every transition anything evaluates through it is counted there, and ``num_timesteps`` reads
