@@ -137,11 +137,15 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     summary: dict[str, Any] = {"experiment": cfg.get("name"), "env_id": cfg.env.id,
                                "algo": algo_cls.name, "seed": int(cfg.seed)}
     if cfg.get("mode") == "eval":
-        summary.update(mode="eval", policy=cfg.get("eval", {}).get("policy"), **algo.summary())
+        summary.update(mode="eval", policy=cfg.get("eval", {}).get("policy"))
         t0 = time.perf_counter()
-        for r in reports:  # the experiment's measure, then the episodes' returns
-            summary.update(r.evaluate())
-        summary["wall_time_s"] = round(time.perf_counter() - t0, 4)
+        # the episodes first: the algorithm's own figures (MPC's ms per step) are theirs
+        episodes = {k: v for r in reports if r.always for k, v in r.evaluate().items()}
+        summary.update(algo.summary())
+        for r in reports:  # the experiment's measure
+            if not r.always:
+                summary.update(r.evaluate())
+        summary.update(episodes, wall_time_s=round(time.perf_counter() - t0, 4))
     else:
         curves = {r.key: c for r in reports if (c := _checked(r.callback)) is not None}
         ctx.curves = curves
