@@ -213,7 +213,7 @@ def trajectory_init(cfg: DictConfig, env, settings, algo_cls, run_dir: str | Pat
     """
     plan_file = None if run_dir is None else Path(run_dir) / PLAN_FILE
     kind = (cfg.get("init") or {}).get("kind")
-    if saved_plan and kind in PLANNER_KINDS and plan_file is not None and plan_file.is_file():
+    if saved_plan and kind in PLANNER_KINDS and plan_file is not None:
         init_kwargs, plan_horizon = _saved_plan(plan_file)
     else:
         init_kwargs, plan_horizon = build_init(cfg, env)
@@ -237,9 +237,12 @@ def _saved_plan(path: Path) -> tuple[dict[str, Any], int]:
     from gpslab.serialization import PolicyFileError
     from gpslab.trajectory import Trajectory
 
+    if not path.is_file():
+        raise ConfigError(f"the run's plan {str(path)!r} is missing (it is written before "
+                          "training; without it the resumed run would not be the same)")
     try:
         traj = Trajectory.load(path)
     except PolicyFileError as exc:
-        raise ConfigError(f"resume: the run's plan does not load: {exc}") from None
+        raise ConfigError(f"the run's plan does not load: {exc}") from None
     traj.info["plan_path"] = str(path)
     return {"init": traj}, traj.horizon
