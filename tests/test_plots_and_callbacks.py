@@ -8,7 +8,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from gpslab.plots import break_at_wrap, control_plot, cost_plot, phase_plot
-from gpslab.scripts.callbacks import SweepSummary
+from gpslab.reports.sweep import SweepSummary
 
 
 def test_break_at_wrap_inserts_gap_only_at_jumps():

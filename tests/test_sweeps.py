@@ -1,4 +1,4 @@
-"""Multirun sweeps: threads per job (gpslab.scripts.threads) and the launchers that run them
+"""Multirun sweeps: threads per job (gpslab.threads) and the launchers that run them
 (joblib on this machine's cores, submitit's local executor, a local Ray instance)."""
 
 import csv
@@ -9,7 +9,7 @@ import textwrap
 
 import pytest
 
-from gpslab.scripts.threads import ENV_VARS, resolve_threads
+from gpslab.threads import ENV_VARS, resolve_threads
 
 JOBLIB = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
 RAY = "hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher"
@@ -77,7 +77,7 @@ _APPLY = textwrap.dedent("""
     import numpy, scipy.linalg  # BLAS pools loaded before the limit
     if torch_first:
         import torch
-    from gpslab.scripts.threads import ENV_VARS, apply_thread_limits
+    from gpslab.threads import ENV_VARS, apply_thread_limits
     n = apply_thread_limits({"threads": int(sys.argv[2])})
     import torch  # after the limit, when not before: reads OMP_NUM_THREADS as it loads
     import sklearn.mixture  # scikit-learn's OpenMP runtime, loaded after the limit
