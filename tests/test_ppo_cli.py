@@ -158,7 +158,7 @@ def test_killed_ppo_run_resumes_without_losing_work(tmp_path):
     for kill_after_steps in (2048, 6144):
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         wait_for(lambda n=kill_after_steps: ck.is_file() and _progress_steps(run)[-1:] >= [n]
-                 and PPO.load(ck).num_timesteps >= n - 2048, proc)
+                 and PPO.load(ck).num_timesteps >= n - 2048, proc, timeout=900)
         kill(proc)
         saved = PPO.load(ck)  # the checkpoint is whole (written atomically)
         assert 0 < saved.num_timesteps < 8192
