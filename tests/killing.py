@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 #: SUMMARY keys that differ between two runs of the same configuration (timings, file paths)
-UNSTABLE_KEYS = ("wall_time_s",)
+UNSTABLE_KEYS = ("wall_time_s", "train_wall_s")
 
 
 def gps_train_cmd(*args: str) -> list[str]:
