@@ -7,6 +7,7 @@ One iteration (:meth:`MDGPS.iteration`) reads like the paper, one named step eac
                                                                         # Alg. 3 line 2
     _fit_dynamics        per-step linear-Gaussian dynamics with the GMM prior, the cost
                          expanded about each condition's mean sample    # line 3
+    _first_s_step        iteration 0 only: the network first fits the initial controllers
     _linearize_policies  p_bar, the network's linear-Gaussian approximation, MDGPS's
                          reference for the C-step
     _update_step_sizes   Montgomery & Levine's rule: predicted vs actual improvement
@@ -46,6 +47,7 @@ from gpslab.sampling import Samples, sample, simulation_context, usable_rows
 from gpslab.validation import as_array, resolve_horizon
 
 __all__ = ["MDGPS"]
+
 
 class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
     """MDGPS: a neural-network policy trained from local linear-Gaussian controllers.
