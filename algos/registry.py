@@ -2,8 +2,9 @@
 
 An algorithm registers itself by naming itself in its class statement,
 ``class ILQR(BaseAlgorithm, name="ilqr")`` (:meth:`BaseAlgorithm.__init_subclass__`); the
-built-in ones are imported on first lookup from ``gpslab.algos.<name>``, so that looking up one
-algorithm never imports the others (torch, numba).
+built-in ones are imported on first lookup from ``gpslab.algos.<name>`` (a module, or a package
+holding the class in its ``algorithm`` module), so that looking up one algorithm never imports
+the others (torch, numba).
 """
 
 from __future__ import annotations
@@ -24,13 +25,16 @@ def _builtin_names() -> list[str]:
 def get_algorithm(name: str) -> type:
     """The algorithm class registered as ``name``, importing ``gpslab.algos.<name>`` when it
     is not registered yet; ``ValueError`` naming the known ones otherwise."""
-    if name not in REGISTRY and isinstance(name, str) and name.isidentifier():
+    # a module gpslab.algos.<name>, or a package whose algorithm is in its ``algorithm`` module
+    for module in (f"gpslab.algos.{name}", f"gpslab.algos.{name}.algorithm"):
+        if name in REGISTRY or not (isinstance(name, str) and name.isidentifier()):
+            break
         import importlib
 
         try:
-            importlib.import_module(f"gpslab.algos.{name}")
+            importlib.import_module(module)
         except ModuleNotFoundError as exc:
-            if exc.name != f"gpslab.algos.{name}":  # a missing dependency of a real module
+            if exc.name not in (module, module.rpartition(".")[0]):  # a missing dependency
                 raise
     if name not in REGISTRY:
         raise ValueError(f"algo.name must be one of {available_algorithms()}, got {name!r}")

@@ -20,8 +20,18 @@ module              piece                                                       
 
 from __future__ import annotations
 
-# importing the package registers MDGPS as algo.name "mdgps" (gpslab.algos.base.get_algorithm)
-from gpslab.algos.mdgps.algorithm import MDGPS
-from gpslab.algos.mdgps.settings import MDGPSSettings
-
 __all__ = ["MDGPS", "MDGPSSettings"]
+
+
+def __getattr__(name: str):
+    # lazy, so that importing the settings (gps-train's configs) loads neither torch nor numba;
+    # gpslab.algos.registry finds the algorithm in this package's ``algorithm`` module
+    if name == "MDGPS":
+        from gpslab.algos.mdgps.algorithm import MDGPS
+
+        return MDGPS
+    if name == "MDGPSSettings":
+        from gpslab.algos.mdgps.settings import MDGPSSettings
+
+        return MDGPSSettings
+    raise AttributeError(f"module 'gpslab.algos.mdgps' has no attribute {name!r}")
