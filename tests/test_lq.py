@@ -259,6 +259,32 @@ def _rollout(sim, x0, u):
     return np.array(xs)
 
 
+def _assert_cost_fields_match_fd(lq, cost, x, u) -> None:
+    """The cost fields of an LQ record (lx ... lux, l; vx, vxx, l_final) against central
+    differences of ``cost`` computed here."""
+    T = u.shape[0]
+    for t in range(T):
+        z = np.concatenate([x[t], u[t]])
+
+        def run(zz, t=t):
+            return np.atleast_1d(cost.running(zz[None, :2], zz[None, 2:], np.array([t]))[0])
+
+        g, H = _fd_jac(run, z, 1e-5)[0], _fd_hess(run, z, 1e-3)[0]
+        np.testing.assert_allclose(lq.lx[t], g[:2], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(lq.lu[t], g[2:], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(lq.lxx[t], H[:2, :2], rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(lq.luu[t], H[2:, 2:], rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(lq.lux[t], H[2:, :2], rtol=1e-5, atol=1e-7)
+        assert lq.l[t] == pytest.approx(run(z)[0], rel=1e-14)
+
+    def term(xx):
+        return np.atleast_1d(cost.terminal(xx[None])[0])
+
+    np.testing.assert_allclose(lq.vx, _fd_jac(term, x[T], 1e-5)[0], rtol=1e-6, atol=1e-8)
+    np.testing.assert_allclose(lq.vxx, _fd_hess(term, x[T], 1e-3)[0], rtol=1e-5, atol=1e-6)
+    assert lq.l_final == pytest.approx(term(x[T])[0], rel=1e-14)
+
+
 @pytest.mark.parametrize("integrator", ["semi_implicit", "rk4"])
 def test_quadratize_equals_finite_differences(integrator):
     sim = _pendulum(integrator)
@@ -287,24 +313,8 @@ def test_quadratize_equals_finite_differences(integrator):
         np.testing.assert_allclose(lq.fuu[t], H[:, 2:, 2:], **tol)
         np.testing.assert_allclose(lq.fux[t], H[:, 2:, :2], **tol)
 
-        def run(zz, t=t):
-            return np.atleast_1d(cost.running(zz[None, :2], zz[None, 2:], np.array([t]))[0])
 
-        g = _fd_jac(run, z, 1e-5)[0]
-        Hc = _fd_hess(run, z, 1e-3)[0]
-        np.testing.assert_allclose(lq.lx[t], g[:2], rtol=1e-6, atol=1e-9)
-        np.testing.assert_allclose(lq.lu[t], g[2:], rtol=1e-6, atol=1e-9)
-        np.testing.assert_allclose(lq.lxx[t], Hc[:2, :2], rtol=1e-5, atol=1e-7)
-        np.testing.assert_allclose(lq.luu[t], Hc[2:, 2:], rtol=1e-5, atol=1e-7)
-        np.testing.assert_allclose(lq.lux[t], Hc[2:, :2], rtol=1e-5, atol=1e-7)
-        assert lq.l[t] == pytest.approx(run(z)[0], rel=1e-14)
-
-    def term(xx):
-        return np.atleast_1d(cost.terminal(xx[None])[0])
-
-    np.testing.assert_allclose(lq.vx, _fd_jac(term, x[T], 1e-5)[0], rtol=1e-6, atol=1e-8)
-    np.testing.assert_allclose(lq.vxx, _fd_hess(term, x[T], 1e-3)[0], rtol=1e-5, atol=1e-6)
-    assert lq.l_final == pytest.approx(term(x[T])[0], rel=1e-14)
+    _assert_cost_fields_match_fd(lq, cost, x, u)
     np.testing.assert_array_equal(lq.x_ref, x)
     np.testing.assert_array_equal(lq.u_ref, u)
     # first order only: the same Jacobians, no DDP terms
@@ -371,27 +381,7 @@ def test_quadratize_cost_equals_finite_differences_and_quadratize():
     u = rng.uniform(-3, 3, (T, 1))
     x = _rollout(sim, np.array([0.7, -0.3]), u)
     cq = quadratize_cost(sim.cost, x, u)
-    cost = sim.cost
-    for t in range(T):
-        z = np.concatenate([x[t], u[t]])
-
-        def run(zz, t=t):
-            return np.atleast_1d(cost.running(zz[None, :2], zz[None, 2:], np.array([t]))[0])
-
-        g, H = _fd_jac(run, z, 1e-5)[0], _fd_hess(run, z, 1e-3)[0]
-        np.testing.assert_allclose(cq.lx[t], g[:2], rtol=1e-6, atol=1e-9)
-        np.testing.assert_allclose(cq.lu[t], g[2:], rtol=1e-6, atol=1e-9)
-        np.testing.assert_allclose(cq.lxx[t], H[:2, :2], rtol=1e-5, atol=1e-7)
-        np.testing.assert_allclose(cq.luu[t], H[2:, 2:], rtol=1e-5, atol=1e-7)
-        np.testing.assert_allclose(cq.lux[t], H[2:, :2], rtol=1e-5, atol=1e-7)
-        assert cq.l[t] == pytest.approx(run(z)[0], rel=1e-14)
-
-    def term(xx):
-        return np.atleast_1d(cost.terminal(xx[None])[0])
-
-    np.testing.assert_allclose(cq.vx, _fd_jac(term, x[T], 1e-5)[0], rtol=1e-6, atol=1e-8)
-    np.testing.assert_allclose(cq.vxx, _fd_hess(term, x[T], 1e-3)[0], rtol=1e-5, atol=1e-6)
-    assert cq.l_final == pytest.approx(term(x[T])[0], rel=1e-14)
+    _assert_cost_fields_match_fd(cq, sim.cost, x, u)
     assert not np.any(cq.fx) and not np.any(cq.fu) and cq.fx.shape == (T, 2, 2)
     assert cq.fc is None and not cq.second_order
     full = quadratize(sim, x, u)
