@@ -344,10 +344,8 @@ def linearize(sim: Simulator, x: np.ndarray, u: np.ndarray, *, derivatives: str 
     has them and they do not raise ``NotImplementedError``, else FD. Pass a counted simulator
     (:class:`CountedSimulator`) and every transition this costs is counted.
     """
-    if type(x) is not np.ndarray or x.ndim != 2:
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-    if type(u) is not np.ndarray or u.ndim != 2:
-        u = np.atleast_2d(np.asarray(u, dtype=float))
+    x = np.atleast_2d(np.asarray(x, dtype=float))
+    u = np.atleast_2d(np.asarray(u, dtype=float))
     if derivatives != "fd" and (derivatives == "auto" and hasattr(sim, "dynamics_jacobians")
                                 or _use_env(sim, "dynamics_jacobians", derivatives)):
         try:
