@@ -230,7 +230,7 @@ def markdown(name: str, task: Task, results: dict[str, Any], figure: str | None)
              "| method | seeds | transitions to the bar | final | kept best network | "
              "transitions (total) | wall (s) | command |", "|---|---|---|---|---|---|---|---|"]
     for method, res in results.items():
-        if method == "ilqr":
+        if "starts" in res:  # a deterministic solver: one solve per start, no seeds
             lines.append(f"| {res.get('label', 'iLQR per condition')} | deterministic, one solve "
                          f"per start ({res['starts']}) | - | {res['final']:.3g} | - | "
                          f"{res['transitions_total']:,} ({res['transitions']:,} per start) | "
@@ -241,13 +241,13 @@ def markdown(name: str, task: Task, results: dict[str, Any], figure: str | None)
             continue
         # MDGPS: every transition of the counted simulator, its rollout-only count beside it
         smp = [r.get("sampled") for r in runs]
-        sampled = ("" if method == "ppo" or all(a == b for a, b in
-                                               zip(smp, [r["transitions"] for r in runs]))
+        sampled = ("" if all(a is None or a == b for a, b in
+                                 zip(smp, [r["transitions"] for r in runs]))
                    else f"; rollouts only {_stat(smp, ',.0f')}")
         to_bar = "-" if task.bar is None else _stat([r["to_bar"] for r in runs], ",.0f")
         bests = [r.get("best") for r in runs]
         best = _stat(bests, ".3g") if any(b is not None for b in bests) else "-"
-        lines.append(f"| {method.upper() if method == 'ppo' else 'MDGPS'} | "
+        lines.append(f"| {method.upper()} | "
                      f"{len(runs)} | {to_bar} | "
                      f"{_stat([r['final'] for r in runs], '.3g')} | "
                      f"{best} | "
@@ -268,7 +268,7 @@ def plot(name: str, task: Task, results: dict[str, Any], path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(7, 4.2))
     colors = {"mdgps": "C0", "ppo": "C1", "ilqr": "C2"}
     for method, res in results.items():
-        if method == "ilqr":
+        if "starts" in res:  # a deterministic solver: one point
             ax.plot([res["transitions"]], [res["final"]], "*", ms=14, color=colors[method],
                     label="iLQR per condition (per start)")
             continue
@@ -278,7 +278,7 @@ def plot(name: str, task: Task, results: dict[str, Any], path: Path) -> Path:
             if c:
                 ax.plot([row["transitions"] for row in c], [row[task.metric] for row in c],
                         "o-", ms=3, lw=1.2, color=colors[method], alpha=0.8,
-                        label=("PPO" if method == "ppo" else "MDGPS") if i == 0 else None)
+                        label=method.upper() if i == 0 else None)
     if task.bar is not None:
         ax.axhline(task.bar, color="k", ls=":", lw=1, label=task.bar_label)
     ax.set_xscale("log")
@@ -308,6 +308,9 @@ def write_section(table: Path, body: str) -> Path:
     return table
 
 
+#: methods computed here per start (deterministic solvers), by task, rather than swept
+DIRECT = {"ilqr": ILQR}
+
 def main(argv: list[str] | None = None) -> int:
     root = Path(__file__).resolve().parents[1]
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -330,9 +333,10 @@ def main(argv: list[str] | None = None) -> int:
         task = TASKS[name]
         results: dict[str, Any] = {}
         for method in args.methods:
-            if method == "ilqr":
-                if name in ILQR:
-                    results["ilqr"] = ILQR[name](task, args.quick)
+            direct = DIRECT.get(method)  # computed here per start, not a gps-train sweep
+            if direct is not None:
+                if name in direct:
+                    results[method] = direct[name](task, args.quick)
                 continue
             sweep, cmd = run_sweep(task, method, args.seeds, args.work, args.jobs, args.quick,
                                    run=not args.collect)

@@ -27,32 +27,8 @@ iteration needs ``T * 2 (n + m)`` transitions for the finite-difference Jacobian
 :class:`gpslab.adapters.MujocoAdapter` instead (batched through ``mujoco.rollout``:
 2-3 us per transition on pendulum/swingup).
 
-Example (Gymnasium's own ``Pendulum-v1``: its physics run by its own ``step``)::
-
-    import gymnasium, numpy as np
-    from gpslab.algos import ILQR
-    from gpslab.adapters import SimulatorAdapter
-    from gpslab.validation import wrap_angle
-
-    env = gymnasium.make("Pendulum-v1")
-    env.reset(seed=0)
-    pend = env.unwrapped
-
-    def reward(x, u):  # Pendulum-v1's reward, batched; theta = 0 is upright there
-        return -(wrap_angle(x[:, 0]) ** 2 + 0.1 * x[:, 1] ** 2 + 0.001 * u[:, 0] ** 2)
-
-    sim = SimulatorAdapter(
-        env,
-        get_state=lambda: np.array(pend.state, dtype=float),
-        set_state=lambda x: setattr(pend, "state", np.array(x, dtype=float)),
-        reward=reward, horizon=200, angle_dims=[0],
-        state_from_observation=lambda o: np.stack(
-            [np.arctan2(o[..., 1], o[..., 0]), o[..., 2]], -1),
-        # the observation step returns in state x (what MDGPS trains its network on)
-        observation=lambda x: np.stack(
-            [np.cos(x[..., 0]), np.sin(x[..., 0]), x[..., 1]], -1).astype(np.float32))
-    # from rest at the bottom; a small torque breaks the symmetry (zero gradient at rest)
-    model = ILQR(sim, x0=np.array([np.pi, 0.0]), init="constant", init_value=1.0).learn()
+Example: Gymnasium's own ``Pendulum-v1`` adapted and planned on with iLQR, in
+docs/own_env.md ("any Gymnasium env").
 """
 
 from __future__ import annotations
