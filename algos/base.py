@@ -76,6 +76,11 @@ class BaseAlgorithm:
     #: True for an algorithm that only steps the env (PPO): an env without the simulator
     #: interface is then accepted, with ``self.sim`` None
     simulator_optional: bool = False
+    #: whether the algorithm differences states in R^n (finite differences, fitted dynamics):
+    #: a simulator whose ``difference_error`` is set (a MuJoCo model with free or ball joints)
+    #: is then refused with that message. A property where it depends on the settings (MPC's
+    #: planner)
+    needs_state_differences: bool = True
 
     def __init_subclass__(cls, name: str | None = None, **kwargs: Any):
         super().__init_subclass__(**kwargs)
@@ -99,6 +104,9 @@ class BaseAlgorithm:
         self.log_dir = None if log_dir is None else str(log_dir)
         self.env_kwargs = dict(env_kwargs or {})
         self.env, self.sim, self.env_id = self._resolve_env(env, self.env_kwargs)
+        why = getattr(self.sim, "difference_error", None) if self.sim is not None else None
+        if why and self.needs_state_differences:
+            raise ValueError(f"{type(self).__name__}: {why}")
         self._num_timesteps = 0
         self._logger = None
         self._vec_env = None

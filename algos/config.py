@@ -109,24 +109,62 @@ def build_reset_options(cfg: DictConfig, env) -> list[dict[str, Any]] | None:
 
 
 def make_env(cfg: DictConfig, **overrides):
-    """``gymnasium.make(cfg.env.id, **cfg.env.kwargs, **overrides)``; bad values raise ValueError."""
+    """The env of ``cfg.env``: ``gymnasium.make(cfg.env.id, **cfg.env.kwargs, **overrides)``,
+    or, with ``env.kind`` (``gymnasium``, ``dm_control``, ``mjcf``: configs/env/<kind>.yaml), an
+    env gpslab did not write together with the simulator its algorithms plan on and the
+    ``env.cost`` terms (:func:`gpslab.adapters.configured.make_planning_env`). Bad values raise
+    :class:`ConfigError` naming the key."""
     import gymnasium
 
     import gpslab  # noqa: F401  (registers the env ids)
 
     kwargs = OmegaConf.to_container(cfg.env.get("kwargs", {}), resolve=True) or {}
     kwargs.update(overrides)
+    kind = cfg.env.get("kind")
+    if kind is not None:
+        return _planning_env(cfg, kind, kwargs)
     if cfg.env.id not in gymnasium.registry:
         raise ConfigError(f"env.id {cfg.env.id!r} is not a registered Gymnasium id")
     try:
         return gymnasium.make(cfg.env.id, **kwargs)
     except (TypeError, ValueError) as exc:  # an unknown kwarg or a bad value
-        # Gymnasium appends "was raised from the environment creator ... with kwargs (...)"
-        msg = str(exc).split(" was raised from the environment creator")[0]
-        key = next((k for k in sorted(kwargs, key=len, reverse=True) if msg.startswith(f"{k} ")),
-                   None)
-        where = f"env.kwargs.{key}" if key else "env.kwargs"
-        raise ConfigError(f"{where} rejected by {cfg.env.id}: {msg}") from None
+        raise ConfigError(_kwarg_error(cfg.env.id, kwargs, exc)) from None
+
+
+def _kwarg_error(env_id, kwargs: dict, exc: Exception) -> str:
+    # Gymnasium appends "was raised from the environment creator ... with kwargs (...)"
+    msg = str(exc).split(" was raised from the environment creator")[0]
+    key = next((k for k in sorted(kwargs, key=len, reverse=True) if msg.startswith(f"{k} ")),
+               None)
+    return f"{f'env.kwargs.{key}' if key else 'env.kwargs'} rejected by {env_id}: {msg}"
+
+
+def _planning_env(cfg: DictConfig, kind: str, kwargs: dict):
+    """``env.kind`` set: :func:`gpslab.adapters.configured.make_planning_env` of the node."""
+    from gpslab.adapters.configured import KINDS, make_planning_env
+
+    node = OmegaConf.to_container(cfg.env, resolve=True)
+    known = {"kind", "id", "kwargs", "cost", "xml", "nthread", "max_episode_steps"}
+    extra = sorted(set(node) - known)
+    if extra:
+        raise ConfigError(f"env.{extra[0]} is not an option of env={kind} (options: "
+                          f"{sorted(known)})")
+    if kind not in KINDS:
+        raise ConfigError(f"env.kind must be one of {list(KINDS)}, got {kind!r}")
+    nthread = node.get("nthread", 0)
+    if isinstance(nthread, bool) or not isinstance(nthread, int) or nthread < 0:
+        raise ConfigError(f"env.nthread must be an integer >= 0, got {nthread!r}")
+    steps = node.get("max_episode_steps")
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
+        raise ConfigError(f"env.max_episode_steps must be an integer >= 1 or null, got {steps!r}")
+    try:
+        return make_planning_env(kind, node.get("id"), kwargs=kwargs, cost=node.get("cost"),
+                                 xml=node.get("xml"), nthread=nthread, max_episode_steps=steps)
+    except (TypeError, ValueError) as exc:
+        msg = str(exc)
+        if " was raised from the environment creator" in msg:
+            msg = _kwarg_error(node.get("id") or kind, kwargs, exc)
+        raise ConfigError(msg if msg.startswith(("env.", "cost ")) else f"env: {msg}") from None
 
 
 def build_init(cfg: DictConfig, env) -> tuple[dict[str, Any], int | None]:

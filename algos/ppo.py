@@ -127,6 +127,7 @@ class PPO(BaseAlgorithm, name="ppo"):
     checkpoint_file = "checkpoint.zip"
     progress_unit = "env_steps"
     simulator_optional = True  # PPO only steps the env: any Gymnasium env with Box spaces
+    needs_state_differences = False
 
     def __init__(self, env: Any, settings: PPOSettings | None = None, *,
                  reset_options: list[dict[str, Any]] | None = None, seed: int | None = None,

@@ -39,6 +39,7 @@ ENV_IDS = {
     "gpslab/Pendulum-energy-v0": "gpslab.envs.pendulum:PendulumEnergyEnv",
     "gpslab/Pendulum-custom-behavior-v0": "gpslab.envs.pendulum:PendulumCustomBehaviorEnv",
     "gpslab/SUPERball-MJCF-v0": "gpslab.envs.superball:SuperballEnv",
+    "gpslab/MJCF-v0": "gpslab.envs.mjcf:MjcfEnv",  # any MuJoCo model file (env=mjcf)
 }
 
 

@@ -407,9 +407,23 @@ def _step_costs(cost, X, U) -> np.ndarray:
 
 def open_loop(sim: Any, x0: np.ndarray, u: np.ndarray, *, cost: bool = False,
               native: bool | NativeRollouts = True) -> Samples:
-    """Open-loop replay of controls ``u`` (T, m) from ``x0`` (n,) (a zero-gain controller);
-    ``native`` as in :func:`sample`."""
-    u = np.atleast_2d(np.asarray(u, dtype=float))
+    """Open-loop replay of controls from ``x0``.
+
+    One sequence: ``u`` (T, m) from ``x0`` (n,), a zero-gain controller through
+    :func:`sample` (``native`` as there); Samples of shape (1, 1, T).
+
+    A batch: ``u`` (R, T, m) from ``x0`` (n,) or (R, n) (a sampling planner's candidates),
+    Samples of shape (R, 1, T): R conditions of one sample each. Controls are clipped to the
+    limits. The whole batch goes through the simulator's optional one-call
+    ``rollout(x0 (R, n), u (R, T, m))`` where it has one (MuJoCo adapters: one
+    ``mujoco.rollout`` call), else one batched ``step_state`` per time step; a counted
+    simulator counts R * T transitions either way. Rows that diverge are truncated as in
+    :func:`sample`.
+    """
+    u = np.asarray(u, dtype=float)
+    if u.ndim == 3:
+        return _open_loop_batch(sim, x0, u, cost)
+    u = np.atleast_2d(u)
     x0 = np.asarray(x0, dtype=float).reshape(-1)
     T, m = u.shape
     n = x0.shape[0]
@@ -423,3 +437,43 @@ def open_loop(sim: Any, x0: np.ndarray, u: np.ndarray, *, cost: bool = False,
             and sim.native_step() is not None:
         native = NativeRollouts(sim)
     return sample(sim, ctrl, x0, alphas=np.ones(1), native=native, cost=cost)
+
+
+def _open_loop_batch(sim: Any, x0, u: np.ndarray, cost: bool) -> Samples:
+    """:func:`open_loop` of R control sequences (R, T, m)."""
+    R, T, m = u.shape
+    n = int(sim.state_dim)
+    low = np.ascontiguousarray(sim.action_low, dtype=float).reshape(-1)
+    high = np.ascontiguousarray(sim.action_high, dtype=float).reshape(-1)
+    if m != low.shape[0] or T < 1 or R < 1:
+        raise ValueError(f"u must have shape (R, T, m) with R, T >= 1 and m = {low.shape[0]}, "
+                         f"got {u.shape}")
+    X0 = np.asarray(x0, dtype=float)
+    if X0.shape not in ((n,), (R, n)):
+        raise ValueError(f"x0 must have shape ({n},) or ({R}, {n}), got {X0.shape}")
+    X0 = np.ascontiguousarray(np.broadcast_to(X0, (R, n)))
+    Uc = np.clip(u, low, high)
+    if callable(getattr(sim, "rollout", None)):
+        with np.errstate(all="ignore"):
+            try:
+                X = np.array(sim.rollout(X0, Uc), dtype=float).reshape(R, T + 1, n)
+            except Exception as exc:  # name what failed; the cause stays chained
+                raise SimulationError(f"the simulator's rollout raised ({type(exc).__name__}: "
+                                      f"{exc})", -1) from exc
+            ok = np.all(np.abs(X) <= DIVERGED, axis=-1)  # (R, T+1); NaN compares False
+        fin = ok.all(axis=1)
+        if not fin.all():  # truncate each bad row at its first diverged state
+            first = np.argmin(ok, axis=1)
+            for r in np.flatnonzero(~fin):
+                X[r, first[r]:] = np.nan
+                Uc[r, max(first[r] - 1, 0):] = np.nan
+        U = Uc
+    else:
+        lin = (np.zeros((1, T, m, n)), np.zeros((1, T + 1, n)), np.zeros(R, dtype=np.int64), Uc)
+        X, U, fin = _rollout_numpy(sim, None, lin, X0, T, low, high)
+    J = None
+    if cost:
+        with np.errstate(all="ignore"):
+            J = np.asarray(sim.cost.total(X, U), dtype=float).reshape(R, 1)
+        J[~np.isfinite(J) | ~fin[:, None]] = np.inf
+    return Samples(X[:, None], U[:, None], J, None, fin[:, None], None, R * T)

@@ -23,6 +23,7 @@ __all__ = [
     "NativeStep",
     "Simulator",
     "as_simulator",
+    "carried_simulator",
     "counted",
     "DERIVATIVE_MODES",
     "fd_jacobians",
@@ -116,7 +117,9 @@ def as_simulator(env: Any) -> Simulator:
     """Return the object implementing :class:`Simulator` behind ``env``.
 
     Accepts a simulator, a Gymnasium env (wrappers are looked through via ``unwrapped``) or an
-    env id string (made with ``gymnasium.make``). An env that lacks the interface but has a
+    env id string (made with ``gymnasium.make``). An env that carries its simulator (made by
+    :func:`gpslab.adapters.configured.make_planning_env`, e.g. ``gps-train env=gymnasium``)
+    gives that one. An env that lacks the interface but has a
     registered adapter (its ``spec.id``, or the id given, in
     :data:`gpslab.adapters.ADAPTERS`, e.g. Gymnasium's ``Pendulum-v1``) is driven
     through that adapter (:func:`gpslab.adapters.make_adapter`, a new one each call; its
@@ -124,6 +127,9 @@ def as_simulator(env: Any) -> Simulator:
     else raises ``TypeError`` naming what is missing; an environment gpslab did not define can
     be driven through :class:`gpslab.adapters.SimulatorAdapter`.
     """
+    carried = None if _is_simulator(env) else carried_simulator(env)
+    if carried is not None:
+        return carried
     if isinstance(env, str):
         if _registered_adapter_id(env) is not None:
             from gpslab.adapters import make_adapter
@@ -135,9 +141,7 @@ def as_simulator(env: Any) -> Simulator:
 
         env = gymnasium.make(env)
     sim = env.unwrapped if hasattr(env, "unwrapped") else env
-    missing = [a for a in ("state_dim", "action_dim", "dt", "action_low", "action_high", "cost",
-                           "get_state", "set_state", "step_state", "state_difference")
-               if not hasattr(sim, a)]
+    missing = [a for a in _PROTOCOL if not hasattr(sim, a)]
     if missing:
         env_id = getattr(getattr(env, "spec", None), "id", None)
         if _registered_adapter_id(env_id) is not None:
@@ -149,6 +153,32 @@ def as_simulator(env: Any) -> Simulator:
             f"{', '.join(missing)}); wrap it in gpslab.adapters.SimulatorAdapter"
         )
     return sim
+
+
+#: the attributes every simulator has (:class:`Simulator`)
+_PROTOCOL = ("state_dim", "action_dim", "dt", "action_low", "action_high", "cost", "get_state",
+             "set_state", "step_state", "state_difference")
+
+
+def _is_simulator(obj: Any) -> bool:
+    """A simulator itself (an adapter, a counted wrapper): not an env, the whole protocol."""
+    return not isinstance(obj, str) and not hasattr(obj, "unwrapped") \
+        and all(hasattr(obj, a) for a in _PROTOCOL)
+
+
+def carried_simulator(env: Any) -> Any:
+    """The simulator an env carries (:class:`gpslab.adapters.configured.PlanningEnv`'s
+    ``planning_simulator``), looked for through Gymnasium wrappers (which forward no
+    attributes), or None."""
+    e = env
+    for _ in range(64):  # a wrapper chain is short; never loop on a cyclic one
+        sim = getattr(e, "planning_simulator", None)
+        if sim is not None:
+            return sim
+        e = getattr(e, "env", None)
+        if e is None:
+            return None
+    return None
 
 
 def _registered_adapter_id(env_id: Any) -> str | None:

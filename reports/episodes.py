@@ -92,8 +92,11 @@ def run_episode(env, policy, *, seed: int | None = None, options: dict | None = 
     ``step``, from ``env.reset(seed=seed, options=options)``, until the env ends it (or
     ``max_steps``). A state-feedback policy whose env's observations are not its states (e.g.
     SUPERball's default ``obs``) gets the state from the env through ``predict_state``, as the
-    docs describe."""
-    sim = env.unwrapped
+    docs describe. An env that carries its planning simulator (``env.kind`` configs) is read
+    through it: its state is the env's own physics."""
+    from gpslab.simulator import carried_simulator
+
+    sim = carried_simulator(env) or env.unwrapped
     has_state = callable(getattr(sim, "get_state", None))
     to_control = getattr(sim, "action_to_control", None)
     obs, _ = env.reset(seed=seed, options=options)

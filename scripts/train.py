@@ -155,6 +155,9 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
                        threads=threads_in_use())  # torch/BLAS threads
         for r in reports:
             summary.update(r.after_training())
+        # figures an algorithm has only once it has acted (MPC's planning time and
+        # transitions per control step, over the reports' episodes)
+        summary.update({k: v for k, v in algo.summary().items() if k not in summary})
         if cfg.output.save_policy:
             summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -169,8 +169,14 @@ def test_wrapped_angle_difference():
 def test_refusals_name_the_problem():
     with pytest.raises(TypeError, match="MujocoEnv"):
         MujocoAdapter(gymnasium.make("Pendulum-v1"))
+    ant = MujocoAdapter(gymnasium.make("Ant-v5"))  # free joint: steps, but has no difference
+    assert "free or ball" in ant.difference_error
     with pytest.raises(ValueError, match="free or ball"):
-        MujocoAdapter(gymnasium.make("Ant-v5"))
+        ant.state_difference(ant.get_state(), ant.get_state())
+    from gpslab.algos import ILQR
+
+    with pytest.raises(ValueError, match="ILQR: joints .* free or ball"):
+        ILQR(ant, horizon=5)
     env = gymnasium.make("InvertedPendulum-v5")
     with pytest.raises(ValueError, match="nthread"):
         MujocoAdapter(env, nthread=-1)
@@ -203,3 +209,45 @@ def test_model_state_is_mujocos_physics_state():
     u = env.unwrapped
     np.testing.assert_array_equal(sim.get_state(), np.r_[u.data.qpos, u.data.qvel])
     assert sim.state_dim == mujoco.mj_stateSize(u.model, mujoco.mjtState.mjSTATE_PHYSICS)
+
+
+@pytest.mark.parametrize("env_id", ["HalfCheetah-v5", "Ant-v5"])
+def test_one_call_rollout_equals_stepping_and_is_counted(env_id):
+    """``rollout`` (one mujoco.rollout call for a batch of control sequences) gives the states
+    of stepping the same controls one period at a time (to the constraint solver's warm start,
+    which a multi-step rollout carries and a physics state does not), free joints included, and
+    the sampler's batched open loop goes through it, counted once per transition."""
+    from gpslab.sampling import open_loop
+    from gpslab.simulator import counted
+
+    env = gymnasium.make(env_id)
+    env.reset(seed=3)
+    sim = MujocoAdapter(env, reward=lambda x, u: -np.sum(u ** 2, axis=1))
+    rng = np.random.default_rng(0)
+    R, T = 6, 15
+    x0 = sim.get_state()
+    U = rng.uniform(-1.5, 1.5, (R, T, sim.action_dim))  # beyond the limits: clipped
+    X = sim.rollout(np.repeat(x0[None], R, 0), U)
+    xs, rows = np.repeat(x0[None], R, 0), [np.repeat(x0[None], R, 0)]
+    for t in range(T):
+        xs = sim.step_state(xs, U[:, t])
+        rows.append(xs)
+    np.testing.assert_allclose(X, np.stack(rows, 1), atol=1e-8)
+    assert np.abs(X[:, -1] - X[:, 0]).max() > 1e-2  # the controls moved the model
+    c = counted(sim)
+    run = open_loop(c, x0, U, cost=True)
+    assert c.num_transitions == R * T == run.transitions
+    np.testing.assert_array_equal(run.x[:, 0], X)
+    np.testing.assert_allclose(run.cost[:, 0], np.sum(np.clip(U, -1, 1) ** 2, axis=(1, 2)))
+
+
+def test_rollout_marks_a_diverged_row():
+    env = gymnasium.make("InvertedPendulum-v5")
+    env.reset(seed=0)
+    sim = MujocoAdapter(env, reward=lambda x, u: -np.sum(x ** 2, axis=1))
+    x0 = np.repeat(sim.get_state()[None], 3, 0)
+    x0[1, 3] = 1e12  # beyond mjMAXVAL: MuJoCo resets this row
+    x0[2, 0] = np.nan
+    X = sim.rollout(x0, np.zeros((3, 4, 1)))
+    assert np.isfinite(X[0]).all()
+    assert np.isnan(X[1, 1:]).all() and np.isnan(X[2]).all()

@@ -52,7 +52,7 @@ from gpslab.adapters.simulator_adapter import RewardCost
 from gpslab.costs import Cost
 from gpslab.validation import as_array, check_horizon, wrap_angle
 
-__all__ = ["MujocoAdapter", "is_mujoco_env"]
+__all__ = ["MujocoAdapter", "is_mujoco_env", "mujoco_model"]
 
 _PHYSICS = mujoco.mjtState.mjSTATE_PHYSICS.value
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
@@ -90,6 +90,18 @@ def is_mujoco_env(env: Any) -> bool:
     """Whether :class:`MujocoAdapter` can drive ``env`` (a Gymnasium ``MujocoEnv``, a
     dm_control env, or one wrapped by shimmy)."""
     return _gym_mujoco_env(env) is not None or _dm_control_env(env) is not None
+
+
+def mujoco_model(env: Any) -> mujoco.MjModel:
+    """The ``MjModel`` of a Gymnasium MuJoCo env or a dm_control env (shimmy's too); TypeError
+    for others."""
+    gym_env, dm_env = _gym_mujoco_env(env), _dm_control_env(env)
+    if gym_env is not None:
+        return gym_env.model
+    if dm_env is not None:
+        return dm_env.physics.model.ptr
+    raise TypeError(f"env must be a Gymnasium MujocoEnv or a dm_control env, got "
+                    f"{type(env).__name__}")
 
 
 class MujocoAdapter:
@@ -164,7 +176,9 @@ class MujocoAdapter:
                                  "integer number of MuJoCo steps")
             self.dt = float(dm_env.control_timestep())
         m = self.model
-        self._check_model(m)
+        #: why this model's states have no difference in R^n (free/ball joints), or None:
+        #: derivative-based algorithms refuse such a simulator with this message
+        self.difference_error = self._check_model(m)
         self.state_dim = int(mujoco.mj_stateSize(m, _PHYSICS))
         self._full_dim = int(mujoco.mj_stateSize(m, _FULL))
         self.action_dim = int(m.nu)
@@ -228,16 +242,21 @@ class MujocoAdapter:
                                  "reproduce its step")
 
     @staticmethod
-    def _check_model(m) -> None:
+    def _check_model(m) -> str | None:
+        """Refuse models the adapter cannot step; return why states of this model have no
+        difference in R^n (free or ball joints), or None."""
+        if m.npluginstate:
+            raise ValueError("models with plugin state are not supported")
         ball, free = mujoco.mjtJoint.mjJNT_BALL.value, mujoco.mjtJoint.mjJNT_FREE.value
         quat = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT.value, j) or f"#{j}"
                 for j in range(m.njnt) if m.jnt_type[j] in (ball, free)]
-        if quat:
-            raise ValueError(f"joints {quat} are free or ball joints (quaternions): their state "
-                             "difference lives in a smaller tangent space, which the LQ pieces do "
-                             "not handle; MujocoAdapter supports hinge and slide joints")
-        if m.npluginstate:
-            raise ValueError("models with plugin state are not supported")
+        if not quat:
+            return None
+        return (f"joints {quat} are free or ball joints (quaternions): their state difference "
+                "lives in a smaller tangent space, which the LQ pieces do not handle; "
+                "derivative-based planning (iLQR, MPC with planner=ilqr, MDGPS) needs hinge and "
+                "slide joints. The sampling planner (MPC planner='sampling') needs no state "
+                "differences and plans on this model")
 
     def _setup_observation_map(self, gym_env, fn) -> None:
         if fn is not None:
@@ -357,8 +376,63 @@ class MujocoAdapter:
             y[~ok] = np.nan
         return y[0] if single else y
 
+    def rollout(self, x0, u) -> np.ndarray:
+        """Batched open-loop rollout (B, n), (B, T, m) -> (B, T+1, n) in ONE ``mujoco.rollout``
+        call (``T * n_substeps`` MuJoCo steps per row, each control held for its period, clipped
+        to the actuator limits): what a sampling planner's candidates need, without a Python
+        round trip per time step. Rows whose integration fails (MuJoCo's divergence reset) are
+        NaN from the failed step on."""
+        x0 = np.asarray(x0, dtype=float)
+        u = np.asarray(u, dtype=float)
+        if x0.ndim != 2 or x0.shape[1] != self.state_dim:
+            raise ValueError(f"x0 must have shape (B, {self.state_dim}), got {x0.shape}")
+        B = x0.shape[0]
+        if u.ndim != 3 or u.shape[0] != B or u.shape[2] != self.action_dim or u.shape[1] < 1:
+            raise ValueError(f"u must have shape ({B}, T, {self.action_dim}) with T >= 1, got "
+                             f"{u.shape}")
+        T, k = u.shape[1], self.n_substeps
+        full = np.zeros((B, self._full_dim))  # column 0, the time, starts at 0
+        full[:, 1:] = x0
+        ctrl = np.repeat(np.clip(u, self.action_low, self.action_high), k, axis=1)
+        out = np.empty((B, T * k, self._full_dim))
+        models = [self.model] * B
+        self._rollout.rollout(models, self._pool, full, ctrl, skip_checks=True, nstep=T * k,
+                              state=out, sensordata=np.empty((B, T * k, 0)))
+        X = np.empty((B, T + 1, self.state_dim))
+        X[:, 0] = x0
+        X[:, 1:] = out[:, k - 1::k, 1:]
+        # a reset (divergence) restarts MuJoCo's clock: compare with an undisturbed clock
+        ok = (out[:, k - 1::k, 0] == self._clock(T)) & (np.abs(X[:, 1:]) <= _MAXVAL).all(axis=-1)
+        ok &= (np.abs(x0) <= _MAXVAL).all(axis=1)[:, None]
+        if not ok.all():
+            bad = np.cumsum(~ok, axis=1) > 0  # from the first failed step on
+            X[:, 1:][bad] = np.nan
+            X[~np.isfinite(x0).all(axis=1)] = np.nan
+        return X
+
+    def _clock(self, T: int) -> np.ndarray:
+        """MuJoCo's clock after each of T control periods from time 0 (as it accumulates it),
+        made once per T by a probe rollout at the zero state."""
+        clocks = self.__dict__.setdefault("_clocks", {})
+        if T not in clocks:
+            k = self.n_substeps
+            full = np.zeros((1, self._full_dim))
+            ctrl = np.zeros((1, T * k, self.action_dim))
+            np.clip(ctrl, self.action_low, self.action_high, out=ctrl)
+            out = np.empty((1, T * k, self._full_dim))
+            probe = np.empty(self.state_dim)
+            mujoco.mj_getState(self.model, self._pool[0], probe, _PHYSICS)
+            full[0, 1:] = probe
+            self._rollout.rollout([self.model], self._pool[:1], full, ctrl, skip_checks=True,
+                                  nstep=T * k, state=out, sensordata=np.empty((1, T * k, 0)))
+            clocks[T] = out[0, k - 1::k, 0].copy()
+        return clocks[T]
+
     def state_difference(self, x1, x0) -> np.ndarray:
-        """``x1 - x0`` with the unlimited hinge angles wrapped to [-pi, pi)."""
+        """``x1 - x0`` with the unlimited hinge angles wrapped to [-pi, pi). Raises
+        ``ValueError`` (:attr:`difference_error`) for models with free or ball joints."""
+        if self.difference_error is not None:
+            raise ValueError(self.difference_error)
         d = np.asarray(x1, dtype=float) - np.asarray(x0, dtype=float)
         if self.angle_dims.size:
             d[..., self.angle_dims] = wrap_angle(d[..., self.angle_dims])
