@@ -1,4 +1,4 @@
-"""Receding-horizon iLQR (model-predictive control) with the stable-baselines3 contract.
+"""Model-predictive control (receding-horizon planning) with the stable-baselines3 contract.
 
 Example (Gymnasium's ``Pendulum-v1`` through its registered adapter)::
 
@@ -17,18 +17,22 @@ Example (Gymnasium's ``Pendulum-v1`` through its registered adapter)::
 
 At every control step :meth:`MPC.predict` maps the observation to the simulator state, shifts
 the previous plan by the steps elapsed (warm start: its last control repeated at the end),
-makes the rollout of those controls from the current state the nominal trajectory of an inner
-:class:`gpslab.algos.ILQR` (:meth:`gpslab.algos.ILQR.restart`), runs that ILQR's own iterations
-(``iterations_per_step``; ``first_iterations`` at an episode's first step; no further iteration
-after ``time_budget_ms``) and applies the plan's first control. Nothing of the iteration is
-re-implemented here: MPC is a loop of ILQR restarts.
+asks its planner for a plan of the window from the current state, starting from those
+controls (``iterations_per_step`` iterations; ``first_iterations`` at an episode's first step;
+no further iteration after ``time_budget_ms``), and applies the plan's first control. The
+planners share one interface (:mod:`gpslab.algos.mpc_planners`, in the style of MJPC):
+``planner="ilqr"`` restarts an inner :class:`gpslab.algos.ILQR` on the rollout of those
+controls (:meth:`gpslab.algos.ILQR.restart`) and runs its own iterations; ``planner="sampling"``
+is the derivative-free :class:`gpslab.algos.sampling_planner.SamplingPlanner` (predictive
+sampling, CEM, MPPI), which needs no state differences (MuJoCo models with free joints).
+Nothing of either is re-implemented here: MPC is the episode loop around the planner.
 
 The plan is charged the task cost over a window of ``window`` steps, its time index offset by
 the episode's step (so time-varying costs see the episode's time), and at the window's end the
 task cost's terminal term, the LQR cost-to-go at a goal (``terminal="lqr"``) or nothing.
 ``horizon`` is, as for every algorithm, the episode length (the env's).
 Every transition (rollouts, line searches, finite differences) is counted where it is
-simulated, by the counted simulator the inner ILQR and MPC share (``num_timesteps``).
+simulated, by the counted simulator the planner and MPC share (``num_timesteps``).
 """
 
 from __future__ import annotations
@@ -41,96 +45,21 @@ from typing import Any
 import numpy as np
 
 from gpslab.algos.base import BaseAlgorithm
-from gpslab.algos.ilqr import ILQR, ILQRDivergenceError
+from gpslab.algos.mpc_planners import ILQRPlanner, Planner, PlanningModel, WindowCost
 from gpslab.algos.mpc_settings import MPCSettings
-from gpslab.costs import Cost, RunningDerivatives, TerminalDerivatives
 from gpslab.policies import StateFeedbackPredict
 from gpslab.policies import time_indices as _time_indices
 from gpslab.serialization import PolicyFileError, load_arrays
 from gpslab.simulator import counted
 from gpslab.validation import as_array, resolve_horizon
 
-__all__ = ["MPC", "MPCSettings", "WindowCost"]
+__all__ = ["MPC", "MPCSettings", "WindowCost"]  # WindowCost: gpslab.algos.mpc_planners
 
 _INITS = ("zeros", "constant")
 
 
-class WindowCost(Cost):
-    """The task cost over a planning window that starts at episode step ``t0``.
-
-    ``running(x, u, t) = base.running(x, u, t0 + t)``; the terminal term is the base cost's
-    (``mode="cost"``), the quadratic cost-to-go ``dx' P dx`` with ``dx = x (-) goal``
-    (``mode="lqr"``), or zero (``mode="none"``). Shapes as :class:`gpslab.costs.Cost`.
-    """
-
-    def __init__(self, base: Cost, mode: str, *, difference=None, goal: np.ndarray | None = None,
-                 P: np.ndarray | None = None):
-        self.base, self.mode = base, mode
-        self.state_dim, self.action_dim = base.state_dim, base.action_dim
-        self.horizon = getattr(base, "horizon", None)
-        self.fd_eps = getattr(base, "fd_eps", Cost.fd_eps)
-        self.difference, self.goal, self.P = difference, goal, P
-        self.t0 = 0
-
-    def _t(self, t):
-        return np.asarray(t) + self.t0 if self.t0 else t
-
-    def running(self, x, u, t):
-        return self.base.running(x, u, self._t(t))
-
-    def running_derivatives(self, x, u, t) -> RunningDerivatives:
-        return self.base.running_derivatives(x, u, self._t(t))
-
-    def _dx(self, x):
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        g = np.broadcast_to(self.goal, x.shape)
-        return self.difference(x, g) if self.difference is not None else x - g
-
-    def terminal(self, x):
-        if self.mode == "cost":
-            return self.base.terminal(x)
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        if self.mode == "none":
-            return np.zeros(x.shape[0])
-        dx = self._dx(x)
-        return np.einsum("bi,ij,bj->b", dx, self.P, dx)
-
-    def terminal_derivatives(self, x) -> TerminalDerivatives:
-        if self.mode == "cost":
-            return self.base.terminal_derivatives(x)
-        x = np.atleast_2d(np.asarray(x, dtype=float))
-        B, n = x.shape
-        if self.mode == "none":
-            return TerminalDerivatives(np.zeros(B), np.zeros((B, n)), np.zeros((B, n, n)))
-        dx = self._dx(x)
-        return TerminalDerivatives(np.einsum("bi,ij,bj->b", dx, self.P, dx), 2.0 * dx @ self.P,
-                                   np.broadcast_to(2.0 * self.P, (B, n, n)).copy())
-
-    def native_cost(self):
-        # the compiled cost counts time from 0 and knows only the base's terminal term
-        if self.t0 == 0 and self.mode == "cost":
-            return self.base.native_cost()
-        return None
-
-
-class _PlanningModel:
-    """The env's simulator with the window cost: what the inner ILQR plans on. Everything but
-    ``cost`` is the simulator's; it is a simulator, not an env (no ``unwrapped``)."""
-
-    def __init__(self, sim: Any, cost: WindowCost):
-        self._sim, self.cost = sim, cost
-
-    def __getattr__(self, name: str) -> Any:
-        if name in ("unwrapped", "env", "_sim"):
-            raise AttributeError(name)
-        return getattr(self._sim, name)
-
-    def __repr__(self) -> str:
-        return f"{type(self._sim).__name__} (planning window)"
-
-
 class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
-    """Receding-horizon iLQR policy (see the module docstring).
+    """Receding-horizon planning policy (see the module docstring).
 
     Parameters
     ----------
@@ -145,8 +74,8 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
         All options at once; keyword ``options`` override its fields.
     **options
         Any field of :class:`gpslab.algos.mpc_settings.MPCSettings` (horizon: the episode
-        length, which must be the env's; iterations_per_step, first_iterations, warm_start,
-        terminal, goal, time_budget_ms, ilqr, ...).
+        length, which must be the env's; planner, iterations_per_step, first_iterations,
+        warm_start, terminal, goal, time_budget_ms, ilqr, sampling, ...).
     seed, verbose, tensorboard_log, log_dir, env_kwargs : see :class:`BaseAlgorithm`.
 
     Attributes
@@ -154,10 +83,13 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
     window : int, the planning window H (control steps).
     horizon : int or None, the episode length T (the settings' or the env's; None when the env
         has none).
-    ilqr : the inner :class:`gpslab.algos.ILQR` (its ``x_bar``, ``u_bar`` are the last plan).
+    planner : the :class:`gpslab.algos.mpc_planners.Planner` of one step (``planner.x_plan``,
+        ``planner.u_plan``: the last plan), or None without a simulator.
+    ilqr : the inner :class:`gpslab.algos.ILQR` of ``planner="ilqr"`` (None otherwise).
     P : (n, n) or None, the LQR cost-to-go of ``terminal="lqr"``.
     step_ms, step_transitions, step_iterations : lists, per control step planned: wall time
-        (ms), transitions simulated and iLQR iterations run (:meth:`reset_stats` clears them).
+        (ms), transitions simulated and planner iterations run (:meth:`reset_stats` clears
+        them).
     """
 
     settings_class = MPCSettings
@@ -186,7 +118,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
             raise TypeError(f"{exc}; for Gymnasium, MuJoCo and dm_control envs, "
                             "gpslab.adapters.make_adapter(env) builds one") from None
         self.window, self.horizon = s.window, s.horizon
-        self.ilqr: ILQR | None = None
+        self.planner: Planner | None = None
         self.P: np.ndarray | None = None
         self._plans: dict[int, tuple[int, np.ndarray]] = {}
         self.reset_stats()
@@ -198,19 +130,44 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
         self.state_dim, self.action_dim = int(raw.state_dim), int(raw.action_dim)
         self.action_low = np.asarray(raw.action_low, dtype=float).reshape(self.action_dim)
         self.action_high = np.asarray(raw.action_high, dtype=float).reshape(self.action_dim)
+        self._check_differences(raw)
         self._init = self._init_controls(init)
         self._window_cost = WindowCost(raw.cost, "none" if s.terminal == "lqr" else s.terminal,
                                        difference=raw.state_difference)
-        self.sim = counted(_PlanningModel(raw, self._window_cost))  # the one counter, shared
-        self._first_settings = s.ilqr_settings(s.first_iterations)
-        self._step_settings = s.ilqr_settings(s.iterations_per_step)
-        self.ilqr = ILQR(self.sim, settings=self._step_settings, seed=seed,
-                         _init_setup_model=False)
+        self.sim = counted(PlanningModel(raw, self._window_cost))  # the one counter, shared
+        if s.planner == "ilqr":
+            self.planner = ILQRPlanner(self.sim, self._window_cost, s, seed=seed)
+        else:
+            from gpslab.algos.sampling_planner import SamplingPlanner
+
+            self.planner = SamplingPlanner(self.sim, self._window_cost, s, self.rng)
         self._lqr_ctrl = None
         if s.terminal == "lqr" or s.lqr_start:
             self._setup_goal_lqr(raw)
 
     # -- setup ------------------------------------------------------------------------------------
+    @property
+    def needs_state_differences(self) -> bool:
+        """Whether the planner differences states (the iLQR planner's finite differences and
+        LQ pieces); checked by :class:`BaseAlgorithm` against the simulator's
+        ``difference_error``. ``terminal="lqr"`` and ``lqr_start`` are checked in
+        :meth:`_check_differences`, naming themselves."""
+        return self.settings.planner == "ilqr"
+
+    def _check_differences(self, raw: Any) -> None:
+        """Refuse what needs state differences on a simulator that has none (its
+        ``difference_error``, e.g. a MuJoCo model with free joints), naming the option."""
+        why = getattr(raw, "difference_error", None)
+        if not why:
+            return
+        s = self.settings
+        for needs, what in ((s.planner == "ilqr", "planner='ilqr'"),
+                            (s.terminal == "lqr", "terminal='lqr'"),
+                            (s.lqr_start, "lqr_start=True")):
+            if needs:
+                raise ValueError(f"MPC with {what} needs state differences, which this "
+                                 f"simulator has none of: {why}")
+
     def _check_episode_length(self, raw: Any, *, loading: bool) -> None:
         """``horizon`` is the episode length: the env's when the settings give none. One given
         that differs from the env's is refused (the planning window is ``window``); a loaded
@@ -313,8 +270,13 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
         """Nothing to restore (see :meth:`_training_state`)."""
 
     # -- acting: predict / predict_state from StateFeedbackPredict, planning in _act ------------
+    @property
+    def ilqr(self) -> Any:
+        """The inner :class:`gpslab.algos.ILQR` of the iLQR planner (None otherwise)."""
+        return getattr(self.planner, "ilqr", None)
+
     def _check_ready(self) -> None:
-        if self.ilqr is None:
+        if self.planner is None:
             raise ValueError("MPC plans through its simulator and this model has none; pass "
                              "env= to MPC.load()")
 
@@ -337,27 +299,21 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
 
     def _plan_step(self, x: np.ndarray, t: int, row: int) -> np.ndarray:
         """Plan from state x at episode step t (row ``row`` of a batch); return the control."""
-        il, s = self.ilqr, self.settings
+        s = self.settings
         u0, cold = self._start_controls(t, row)
         t_start = time.perf_counter()
         n0 = self.num_timesteps
         self._window_cost.t0 = t
         if self._lqr_ctrl is not None:
             u0 = self._cheaper_start(x, u0)
-        il.settings = self._first_settings if cold else self._step_settings
         deadline = None if s.time_budget_ms is None else t_start + 1e-3 * s.time_budget_ms
-        try:
-            il.restart(x, u0)
-        except ILQRDivergenceError:
-            if u0 is self._init:
-                raise
-            il.restart(x, self._init)  # the shifted plan runs into NaN: start afresh
-        il.learn(deadline=deadline)
-        self._plans[row] = (t, il.u_bar.copy())
+        u, _, iterations = self.planner.plan(x, t, u0, cold=cold, deadline=deadline,
+                                             init=self._init)
+        self._plans[row] = (t, u)
         self.step_ms.append(1e3 * (time.perf_counter() - t_start))
         self.step_transitions.append(int(self.num_timesteps - n0))
-        self.step_iterations.append(int(il.n_iter))
-        return np.clip(il.u_bar[0], self.action_low, self.action_high)
+        self.step_iterations.append(int(iterations))
+        return np.clip(u[0], self.action_low, self.action_high)
 
     def _cheaper_start(self, x: np.ndarray, u0: np.ndarray) -> np.ndarray:
         """``u0`` or the controls of the goal's LQR law rolled out from x, whichever rollout
@@ -376,15 +332,15 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
 
     # -- the contract gps-train uses ------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
-        """Figures of the steps planned so far: ms per control step (mean, median, max) against
-        the control period, transitions and iterations per step, and ``final_cost``: the
-        window cost of the last plan (NaN before any step)."""
+        """Figures of the steps planned so far: the ``planner``, ms per control step (mean,
+        median, max) against the control period, transitions and iterations per step, and
+        ``final_cost``: the window cost of the last plan (NaN before any step)."""
         ms = np.asarray(self.step_ms, dtype=float)
         dt = float(getattr(self.sim, "dt", np.nan)) if self.sim is not None else np.nan
         out: dict[str, Any] = {
             "horizon": None if self.horizon is None else int(self.horizon),
-            "window": int(self.window),
-            "final_cost": float(self.ilqr.cost) if self.ilqr is not None and self.step_ms
+            "window": int(self.window), "planner": self.settings.planner,
+            "final_cost": float(self.planner.cost) if self.planner is not None and self.step_ms
             else float("nan"),
             "control_steps": int(ms.size), "env_steps": int(self.num_timesteps),
             "control_period_ms": 1e3 * dt}
@@ -397,9 +353,9 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
 
     def plot_data(self) -> dict[str, Any]:
         """The last plan (x (H+1, n), u (H, m)); empty before any step."""
-        if self.ilqr is None or not self.step_ms:
+        if self.planner is None or not self.step_ms:
             return {}
-        return {"x": self.ilqr.x_bar, "u": self.ilqr.u_bar}
+        return {"x": self.planner.x_plan, "u": self.planner.u_plan}
 
     # -- persistence ----------------------------------------------------------------------------
     def _get_arrays(self) -> dict[str, np.ndarray]:
@@ -413,7 +369,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
     def _set_arrays(self, arrays: dict[str, np.ndarray], metadata: dict[str, Any]) -> None:
         res = metadata.get("results") or {}
         n, m = res.get("state_dim"), res.get("action_dim")
-        if self.ilqr is not None and (n, m) != (self.state_dim, self.action_dim):
+        if self.planner is not None and (n, m) != (self.state_dim, self.action_dim):
             raise ValueError(f"env has state/action dims ({self.state_dim}, {self.action_dim}) "
                              f"but the saved model has ({n}, {m})")
         if "init" in arrays:
@@ -421,7 +377,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
                 raise PolicyFileError(f"MPC file: array 'init' has dtype "
                                       f"{np.asarray(arrays['init']).dtype}, expected float64")
             init = np.asarray(arrays["init"], dtype=float)
-            self._init = self._init_controls(init) if self.ilqr is not None else init
+            self._init = self._init_controls(init) if self.planner is not None else init
 
     @classmethod
     def load(cls, path: str | os.PathLike, env: Any = None, **kwargs: Any) -> MPC:

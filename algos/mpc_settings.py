@@ -3,7 +3,8 @@
 Light on purpose (no numba, no mujoco): the Hydra configs import it to register the defaults
 (``configs/algo/mpc.yaml`` starts from them) and policy files store an :class:`MPCSettings` as
 JSON. The inner iLQR's options are :class:`gpslab.algos.ilqr_settings.ILQRSettings`'s, with
-their defaults defined there; ``ilqr`` holds them, filled in from that class.
+their defaults defined there; ``ilqr`` holds them, filled in from that class. The sampling
+planner's options are :class:`SamplingSettings`'s, held the same way in ``sampling``.
 """
 
 from __future__ import annotations
@@ -14,11 +15,19 @@ from typing import Any, Literal
 from gpslab.algos.ilqr_settings import ILQRSettings
 from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register, schema
 
-__all__ = ["MPCSettings", "TERMINAL_MODES", "register_configs"]
+__all__ = ["INTERPOLATIONS", "MPCSettings", "PLANNERS", "SAMPLING_METHODS", "SamplingSettings",
+           "TERMINAL_MODES", "register_configs"]
 
 #: what the plan's last state is charged: the task cost's terminal term, the infinite-horizon
 #: LQR cost-to-go of the running cost about ``goal``, or nothing
 TERMINAL_MODES = ("cost", "lqr", "none")
+#: the planners of one control step: the inner iLQR restarted on the shifted plan, or the
+#: derivative-free sampling planner (:mod:`gpslab.algos.sampling_planner`)
+PLANNERS = ("ilqr", "sampling")
+#: how the sampling planner updates its nominal plan from the scored candidates
+SAMPLING_METHODS = ("predictive", "cem", "mppi")
+#: how the sampling planner's knots become one control per step
+INTERPOLATIONS = ("zero", "linear", "cubic")
 #: ILQRSettings fields MPC sets itself (the inner iLQR's horizon is MPC's window; the iterations
 #: and the cold-start controls are MPC options)
 _OWN = ("horizon", "max_iter", "init_value")
@@ -41,8 +50,89 @@ def _ilqr_options(value: Any) -> dict[str, Any]:
 
 
 @dataclasses.dataclass(frozen=True)
+class SamplingSettings(Settings):
+    """Options of the sampling planner (``MPC(planner="sampling", sampling={...})``).
+
+    Each round scores ``samples`` candidate plans (the nominal plan and ``samples - 1`` noisy
+    copies of its knots) by one batched rollout of the window, then updates the nominal by
+    ``method``. The defaults follow MJPC's predictive sampling (its 10 spline points, cubic
+    interpolation), with more samples (32: one ``mujoco.rollout`` call of 32 rows costs little
+    more per row than of 10 on 2 cores, and more samples find the narrow swing-up and balance
+    plans more often).
+
+    Attributes
+    ----------
+    method : "predictive" | "cem" | "mppi"
+        ``predictive``: keep the best candidate (MJPC's predictive sampling; the nominal is a
+        candidate, so a round never makes the plan worse); ``cem``: the mean and standard
+        deviation of the ``elites`` best (cross-entropy method); ``mppi``: the average of the
+        candidates weighted by ``exp(-(J - J_min) / (temperature * (J_max - J_min)))``.
+    samples : int >= 1
+        Candidates per round, the nominal included (one sample: the nominal alone).
+    noise : float >= 0
+        Standard deviation of the Gaussian noise on the knots, as a fraction of each control's
+        range ``high - low`` where both limits are finite, in control units otherwise. 0.1:
+        MJPC's 0.1 on a [-1, 1] actuator is 0.05 of its range; twice that explores enough to
+        find a swing-up within a few steps.
+    knots : int >= 1
+        Knots of the control spline over the window (at most one per step: a window shorter
+        than ``knots`` has a knot at every step). Fewer knots: smoother plans, a smaller search
+        space.
+    interpolation : "zero" | "linear" | "cubic"
+        Controls between knots: held, linear, or cubic Hermite with finite-difference slopes
+        (MJPC's three).
+    elites : int >= 1
+        Candidates the ``cem`` mean and deviation are taken over (at most ``samples``).
+    min_noise : float >= 0
+        ``cem``'s floor on the deviation, as a fraction of the range like ``noise``: keeps it
+        exploring after the elites agree.
+    temperature : float > 0
+        ``mppi``'s temperature relative to the round's cost spread: small values approach
+        ``predictive``, large ones the plain average.
+    """
+
+    method: Literal["predictive", "cem", "mppi"] = "predictive"
+    samples: int = 32
+    noise: float = 0.1
+    knots: int = 10
+    interpolation: Literal["zero", "linear", "cubic"] = "cubic"
+    elites: int = 8
+    min_noise: float = 0.01
+    temperature: float = 0.1
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        put = object.__setattr__
+        put(self, "method", check_choice("method", self.method, SAMPLING_METHODS))
+        put(self, "samples", check_int("samples", self.samples, 1))
+        put(self, "noise", check_float("noise", self.noise, low=0.0))
+        put(self, "knots", check_int("knots", self.knots, 1))
+        put(self, "interpolation", check_choice("interpolation", self.interpolation,
+                                                INTERPOLATIONS))
+        put(self, "elites", check_int("elites", self.elites, 1))
+        if self.method == "cem" and self.elites > self.samples:
+            raise ValueError(f"elites must be at most samples ({self.samples}) with method "
+                             f"'cem', got {self.elites!r}")
+        put(self, "min_noise", check_float("min_noise", self.min_noise, low=0.0))
+        put(self, "temperature", check_float("temperature", self.temperature, low=0.0,
+                                             low_open=True))
+
+
+def _sampling_options(value: Any) -> dict[str, Any]:
+    """The sampling planner's options: SamplingSettings' defaults updated by ``value``."""
+    if value is None:
+        value = {}
+    if not isinstance(value, dict) and hasattr(value, "items"):
+        value = dict(value.items())  # an OmegaConf node
+    if not isinstance(value, dict):
+        raise ValueError(f"sampling must be a mapping of SamplingSettings options, got "
+                         f"{value!r}")
+    return SamplingSettings.from_dict(value, where="sampling.").to_dict()
+
+
+@dataclasses.dataclass(frozen=True)
 class MPCSettings(Settings):
-    """Options of receding-horizon iLQR. All are keyword arguments of ``MPC``.
+    """Options of MPC (receding-horizon planning). All are keyword arguments of ``MPC``.
 
     Attributes
     ----------
@@ -53,10 +143,15 @@ class MPCSettings(Settings):
     window : int >= 1
         Planning window H in control steps (the plan covers ``H * dt`` seconds ahead; the inner
         iLQR's horizon).
+    planner : "ilqr" | "sampling"
+        What plans each control step: the inner iLQR restarted on the shifted plan (needs
+        state differences and derivatives), or the derivative-free sampling planner (options
+        in ``sampling``; contact, free joints and non-smooth costs are fine).
     iterations_per_step : int >= 1
-        iLQR iterations per control step after the first (on the shifted plan).
+        Planner iterations per control step after the first (on the shifted plan): iLQR
+        iterations, or the sampling planner's rounds.
     first_iterations : int >= 1
-        iLQR iterations at an episode's first step, from the ``init`` controls.
+        Planner iterations at an episode's first step, from the ``init`` controls.
     warm_start : bool
         Start each step from the previous plan shifted by the steps elapsed (its last control
         repeated); False: from the ``init`` controls every step.
@@ -78,15 +173,19 @@ class MPCSettings(Settings):
         Control that holds the goal (None: zeros).
     time_budget_ms : float > 0 or None
         Planning time per control step: no further iteration starts once it is spent (the
-        step's first iteration always runs). None: no budget.
+        step's first iteration always runs; either planner). None: no budget.
     ilqr : dict
         Options of the inner iLQR (any :class:`ILQRSettings` field except horizon, max_iter
         and init_value, which MPC sets from ``window``, its iteration counts and its
         ``init_value``); filled in from ILQRSettings' defaults, so the saved settings hold them.
+    sampling : dict
+        Options of the sampling planner (:class:`SamplingSettings`' fields), filled in from
+        its defaults likewise.
     """
 
     horizon: int | None = None
     window: int = 50
+    planner: Literal["ilqr", "sampling"] = "ilqr"
     iterations_per_step: int = 2
     first_iterations: int = 20
     warm_start: bool = True
@@ -97,12 +196,14 @@ class MPCSettings(Settings):
     goal_control: tuple[float, ...] | None = None
     time_budget_ms: float | None = None
     ilqr: dict[str, Any] | None = None
+    sampling: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
         put = object.__setattr__
         put(self, "horizon", check_int("horizon", self.horizon, 1, optional=True))
         put(self, "window", check_int("window", self.window, 1))
+        put(self, "planner", check_choice("planner", self.planner, PLANNERS))
         put(self, "iterations_per_step", check_int("iterations_per_step",
                                                    self.iterations_per_step, 1))
         put(self, "first_iterations", check_int("first_iterations", self.first_iterations, 1))
@@ -122,15 +223,23 @@ class MPCSettings(Settings):
         put(self, "time_budget_ms", check_float("time_budget_ms", self.time_budget_ms, low=0.0,
                                                 low_open=True, optional=True))
         put(self, "ilqr", _ilqr_options(self.ilqr))
+        put(self, "sampling", _sampling_options(self.sampling))
 
     def ilqr_settings(self, max_iter: int) -> ILQRSettings:
         """The inner iLQR's settings for a step of ``max_iter`` iterations."""
         return ILQRSettings.from_dict(self.ilqr, horizon=self.window, max_iter=max_iter,
                                       init_value=self.init_value)
 
+    def sampling_settings(self) -> SamplingSettings:
+        """The sampling planner's settings."""
+        return SamplingSettings.from_dict(self.sampling)
+
 
 def register_configs() -> None:
     """Register ``algo/mpc_settings`` (the defaults above plus ``name: mpc``) with Hydra; its
-    ``ilqr`` sub-node is typed by ILQRSettings' fields (less those MPC sets)."""
+    ``ilqr`` sub-node is typed by ILQRSettings' fields (less those MPC sets), its ``sampling``
+    sub-node by SamplingSettings'."""
     inner = schema(ILQRSettings, class_name="MPCInnerILQRNode", exclude=_OWN)
-    register("algo", "mpc_settings", MPCSettings, name="mpc", nested={"ilqr": inner})
+    sampling = schema(SamplingSettings, class_name="MPCSamplingNode")
+    register("algo", "mpc_settings", MPCSettings, name="mpc",
+             nested={"ilqr": inner, "sampling": sampling})
