@@ -441,10 +441,15 @@ class TermCost(Cost):
         K, n = x.shape
         full = np.zeros((K, 1 + n))  # column 0, the time, stays 0
         full[:, 1:] = x
+        # MuJoCo would reset (and warn about) a state that is NaN or beyond mjMAXVAL and report
+        # the reset state's sensors: such rows read NaN instead
+        bad = ~(np.abs(full) <= 1e10).all(axis=1) | ~np.isfinite(u).all(axis=1)
+        full[bad] = 0.0
         sd = np.empty((K, 1, self.model.nsensordata))
-        ro.rollout([self.model] * K, pool, full, np.ascontiguousarray(u[:, None, :]),
+        ro.rollout([self.model] * K, pool, full, np.where(bad[:, None], 0.0, u)[:, None, :],
                    skip_checks=True, nstep=1, initial_warmstart=np.zeros((K, self.nv)),
                    state=np.empty((K, 1, 1 + n)), sensordata=sd)
+        sd[bad] = np.nan
         return sd[:, 0]
 
     def _sensor_jacobian(self, b: _Batch) -> np.ndarray:

@@ -4,6 +4,7 @@ and against finite differences."""
 
 from __future__ import annotations
 
+import functools
 import pickle
 import sys
 import time
@@ -90,6 +91,7 @@ def chain_model(integrator: str = "Euler") -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(CHAIN_XML.format(integrator=integrator))
 
 
+@functools.cache
 def gym_model(env_id: str) -> mujoco.MjModel:
     gymnasium = pytest.importorskip("gymnasium")
     env = gymnasium.make(env_id)
@@ -99,6 +101,7 @@ def gym_model(env_id: str) -> mujoco.MjModel:
         env.close()
 
 
+@functools.cache
 def cartpole_model() -> mujoco.MjModel:
     suite = pytest.importorskip("dm_control.suite")
     return suite.load("cartpole", "swingup").physics.model.ptr
@@ -348,6 +351,10 @@ def test_sensor_terms_equal_sensordata_after_mj_forward(integrator):
         for s in names:
             got = [parts[f"{s}[{k}]"][i] for k in range(m.sensor(s).dim[0])]
             np.testing.assert_allclose(got, d.sensor(s).data, rtol=0, atol=1e-12)
+    # a diverged state (NaN, or beyond MuJoCo's 1e10) reads NaN, not the sensors of a reset
+    x[1, 0], x[2, 5] = np.nan, 1e11
+    bad = cost.running(x, u, None)
+    assert np.isnan(bad[1:3]).all() and np.isfinite(bad[[0, 3, 4]]).all()
 
 
 def test_wrapped_hinge_residual_target_list_and_terminal_value():
