@@ -55,46 +55,48 @@ class SamplingSettings(Settings):
 
     Each round scores ``samples`` candidate plans (the nominal plan and ``samples - 1`` noisy
     copies of its knots) by one batched rollout of the window, then updates the nominal by
-    ``method``. The defaults follow MJPC's predictive sampling (its 10 spline points, cubic
-    interpolation), with more samples (32: one ``mujoco.rollout`` call of 32 rows costs little
-    more per row than of 10 on 2 cores, and more samples find the narrow swing-up and balance
-    plans more often).
+    ``method``. Why the defaults: below, per field (the trials: closed loops on
+    InvertedPendulum-v5 through its registered adapter, one round per step, seeds 2000-2002).
 
     Attributes
     ----------
     method : "predictive" | "cem" | "mppi"
-        ``predictive``: keep the best candidate (MJPC's predictive sampling; the nominal is a
-        candidate, so a round never makes the plan worse); ``cem``: the mean and standard
-        deviation of the ``elites`` best (cross-entropy method); ``mppi``: the average of the
-        candidates weighted by ``exp(-(J - J_min) / (temperature * (J_max - J_min)))``.
+        ``predictive`` (default: MJPC's predictive sampling) keeps the best candidate; the
+        nominal is a candidate, so a round never makes the plan worse. ``cem``: the mean and
+        standard deviation of the ``elites`` best (cross-entropy method); ``mppi``: the average
+        of the candidates weighted by ``exp(-(J - J_min) / (temperature * (J_max - J_min)))``.
     samples : int >= 1
-        Candidates per round, the nominal included (one sample: the nominal alone).
+        Candidates per round, the nominal included (one sample: the nominal alone). 32: with a
+        window of 10 and 3 linear knots, 32 held the pole for 200 steps from 3 of 3 starts, 16
+        from 2 of 3.
     noise : float >= 0
         Standard deviation of the Gaussian noise on the knots, as a fraction of each control's
-        range ``high - low`` where both limits are finite, in control units otherwise. 0.1:
-        MJPC's 0.1 on a [-1, 1] actuator is 0.05 of its range; twice that explores enough to
-        find a swing-up within a few steps.
+        range ``high - low`` where both limits are finite, in control units otherwise. 0.05 is
+        MJPC's default (0.1 on a [-1, 1] actuator); 0.1 dropped the pole after 18 and 50 steps
+        where 0.05 held it for 200 and 52 (16 samples, 5 knots, window 15, two starts).
     knots : int >= 1
-        Knots of the control spline over the window (at most one per step: a window shorter
-        than ``knots`` has a knot at every step). Fewer knots: smoother plans, a smaller search
-        space.
+        Knots of the control spline, evenly spread over the window (at most one per step: a
+        window shorter than ``knots`` has a knot at every step). Fewer knots: smoother plans
+        in a smaller search space (``knots * m`` numbers).
     interpolation : "zero" | "linear" | "cubic"
         Controls between knots: held, linear, or cubic Hermite with finite-difference slopes
-        (MJPC's three).
+        (MJPC's three; cubic is MJPC's default).
     elites : int >= 1
-        Candidates the ``cem`` mean and deviation are taken over (at most ``samples``).
+        Candidates the ``cem`` mean and deviation are taken over (at most ``samples``; checked
+        for ``cem`` only). 8: a quarter of the default samples.
     min_noise : float >= 0
-        ``cem``'s floor on the deviation, as a fraction of the range like ``noise``: keeps it
-        exploring after the elites agree.
+        ``cem``'s floor on the deviation, as a fraction of the range like ``noise`` (a fifth of
+        the default noise): keeps it exploring after the elites agree.
     temperature : float > 0
         ``mppi``'s temperature relative to the round's cost spread: small values approach
-        ``predictive``, large ones the plain average.
+        ``predictive``, large ones the plain average. 0.1: the worst candidate weighs
+        ``exp(-10)`` of the best.
     """
 
     method: Literal["predictive", "cem", "mppi"] = "predictive"
     samples: int = 32
-    noise: float = 0.1
-    knots: int = 10
+    noise: float = 0.05
+    knots: int = 5
     interpolation: Literal["zero", "linear", "cubic"] = "cubic"
     elites: int = 8
     min_noise: float = 0.01

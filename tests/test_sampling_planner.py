@@ -255,7 +255,7 @@ def test_inverted_pendulum_v5_stays_up_and_rollouts_are_counted(in_tmp_dir):
 
         sim.rollout = rollout
     model = MPC(sim, planner="sampling", window=10, iterations_per_step=1, first_iterations=5,
-                seed=0, sampling=dict(samples=16, noise=0.05, knots=3, interpolation="linear"))
+                seed=0, sampling=dict(knots=3, interpolation="linear"))  # 32 samples, noise 0.05
     env = sim.env
     obs, _ = env.reset(seed=0)
     state, ret = None, 0.0
@@ -266,7 +266,7 @@ def test_inverted_pendulum_v5_stays_up_and_rollouts_are_counted(in_tmp_dir):
         if terminated:
             break
     assert ret == 100.0  # reward 1 per step, never terminated: the pole stayed within 0.2 rad
-    assert model.num_timesteps == sum(model.step_transitions) == 16 * 10 * (5 + 99)
+    assert model.num_timesteps == sum(model.step_transitions) == 32 * 10 * (5 + 99)
     if rows:
         assert sum(rows) == model.num_timesteps
     s = model.summary()
@@ -297,3 +297,35 @@ def test_gps_train_composes_and_runs_the_sampling_planner(tmp_path):
     first, later = cfg.algo.first_iterations, cfg.algo.iterations_per_step
     assert summary["transitions_per_step"] == pytest.approx(
         (32 * (first + 29 * later) + 30) * 20 / 30)
+
+
+def test_plans_on_a_mujoco_model_with_a_free_joint(in_tmp_dir):
+    import gymnasium
+
+    from gpslab.adapters import MujocoAdapter
+
+    # Ant-v5's torso is a free joint: no state difference in R^n, so no iLQR; sampling plans
+    ant = MujocoAdapter(gymnasium.make("Ant-v5"),
+                        reward=lambda x, u: x[:, 15] - 0.01 * np.sum(u * u, axis=1))  # x velocity
+    with pytest.raises(ValueError, match="free or ball"):
+        MPC(ant, planner="ilqr", window=5)
+    model = MPC(ant, planner="sampling", window=5, first_iterations=3, iterations_per_step=1,
+                seed=0, sampling=dict(samples=8))
+    ant.env.reset(seed=0)
+    x = ant.get_state()
+    zero = float(ant.cost.total(*_rollout(ant, x, np.zeros((5, 8)))))
+    a, _ = model.predict_state(x, episode_start=np.array([True]))
+    assert a.shape == (8,) and np.all(np.abs(a) <= 1.0)
+    assert model.num_timesteps == 8 * 5 * 3
+    # the plan's reported cost is its own rollout's, and beats the zero start it began from
+    assert model.planner.cost == pytest.approx(
+        float(ant.cost.total(*_rollout(ant, x, model.planner.u_plan))), rel=1e-9)
+    assert model.planner.cost < zero
+
+
+def _rollout(sim, x0, u):
+    """States (H+1, n) and controls (H, m) of u from x0, one step_state call per step."""
+    xs = [np.asarray(x0, dtype=float)]
+    for ut in u:
+        xs.append(np.asarray(sim.step_state(xs[-1][None], ut[None]), dtype=float)[0])
+    return np.array(xs), np.asarray(u, dtype=float)
