@@ -15,6 +15,11 @@ Example (Gymnasium's ``Pendulum-v1`` through its registered adapter)::
         obs, reward, terminated, truncated, _ = env.step(action)
         start = False
 
+The derivative-free planner instead (no derivatives, no state differences)::
+
+    model = MPC(sim, window=30, planner="sampling", sampling={"method": "cem", "samples": 32},
+                seed=0)
+
 At every control step :meth:`MPC.predict` maps the observation to the simulator state, shifts
 the previous plan by the steps elapsed (warm start: its last control repeated at the end),
 asks its planner for a plan of the window from the current state, starting from those

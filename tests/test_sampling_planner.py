@@ -329,3 +329,27 @@ def _rollout(sim, x0, u):
     for ut in u:
         xs.append(np.asarray(sim.step_state(xs[-1][None], ut[None]), dtype=float)[0])
     return np.array(xs), np.asarray(u, dtype=float)
+
+
+@pytest.mark.parametrize("planner", ["ilqr", "sampling"])
+def test_time_budget_summary_and_plot_data_for_either_planner(planner):
+    sim = DoubleIntegrator(limit=2.0)
+    x = np.array([1.0, -0.5])
+    tight = MPC(sim, window=8, planner=planner, first_iterations=4, iterations_per_step=3,
+                time_budget_ms=1e-6, sampling=dict(samples=4))
+    free = MPC(sim, window=8, planner=planner, first_iterations=4, iterations_per_step=3,
+               sampling=dict(samples=4))
+    for model in (tight, free):
+        state = None
+        for k in range(3):
+            _, state = model.predict_state(x, state=state, episode_start=np.array([k == 0]))
+    assert tight.step_iterations == [1, 1, 1]  # the step's first iteration always runs
+    if planner == "sampling":
+        assert free.step_iterations == [4, 3, 3]
+    s = free.summary()
+    assert s["planner"] == planner == free.planner.name
+    assert s["final_cost"] == free.planner.cost and np.isfinite(s["final_cost"])
+    plot = free.plot_data()
+    assert plot["x"].shape == (9, 2) and plot["u"].shape == (8, 1)
+    assert s["final_cost"] == pytest.approx(window_cost(sim, x, plot["u"]), rel=1e-9)
+    np.testing.assert_allclose(plot["x"][0], x)
