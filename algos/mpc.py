@@ -337,9 +337,12 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
 
     # -- the contract gps-train uses ------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
-        """Figures of the steps planned so far: the ``planner``, ms per control step (mean,
-        median, max) against the control period, transitions and iterations per step, and
-        ``final_cost``: the window cost of the last plan (NaN before any step)."""
+        """Figures of the steps planned so far: the ``planner``, ``final_cost`` (the window
+        cost of the last plan; NaN before any step) and, once a step is planned,
+        ``control_steps``, ``planning_transitions`` (all simulator transitions planning took),
+        ms per control step (mean, median, max) against the control period, and transitions
+        and iterations per step. (``gps-train`` adds the figures that appear only once the
+        model acts after its reports' episodes.)"""
         ms = np.asarray(self.step_ms, dtype=float)
         dt = float(getattr(self.sim, "dt", np.nan)) if self.sim is not None else np.nan
         out: dict[str, Any] = {
@@ -347,10 +350,10 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
             "window": int(self.window), "planner": self.settings.planner,
             "final_cost": float(self.planner.cost) if self.planner is not None and self.step_ms
             else float("nan"),
-            "control_steps": int(ms.size), "env_steps": int(self.num_timesteps),
-            "control_period_ms": 1e3 * dt}
+            "env_steps": int(self.num_timesteps), "control_period_ms": 1e3 * dt}
         if ms.size:
-            out.update(ms_per_step_mean=float(ms.mean()), ms_per_step_median=float(np.median(ms)),
+            out.update(control_steps=int(ms.size), planning_transitions=int(self.num_timesteps),
+                       ms_per_step_mean=float(ms.mean()), ms_per_step_median=float(np.median(ms)),
                        ms_per_step_max=float(ms.max()),
                        transitions_per_step=float(np.mean(self.step_transitions)),
                        iterations_per_step=float(np.mean(self.step_iterations)))

@@ -414,10 +414,11 @@ def open_loop(sim: Any, x0: np.ndarray, u: np.ndarray, *, cost: bool = False,
 
     A batch: ``u`` (R, T, m) from ``x0`` (n,) or (R, n) (a sampling planner's candidates),
     Samples of shape (R, 1, T): R conditions of one sample each. Controls are clipped to the
-    limits. The whole batch goes through the simulator's optional one-call
-    ``rollout(x0 (R, n), u (R, T, m))`` where it has one (MuJoCo adapters: one
-    ``mujoco.rollout`` call), else one batched ``step_state`` per time step; a counted
-    simulator counts R * T transitions either way. Rows that diverge are truncated as in
+    limits. The whole batch goes through the simulator's compiled rollout where it has a
+    ``native_step`` (:class:`NativeRollouts`), else its optional one-call
+    ``rollout(x0 (R, n), u (R, T, m))`` (MuJoCo adapters: one ``mujoco.rollout`` call), else
+    one batched ``step_state`` per time step; a counted simulator counts R * T transitions
+    either way. Rows that diverge are truncated as in
     :func:`sample`.
     """
     u = np.asarray(u, dtype=float)
@@ -453,6 +454,14 @@ def _open_loop_batch(sim: Any, x0, u: np.ndarray, cost: bool) -> Samples:
         raise ValueError(f"x0 must have shape ({n},) or ({R}, {n}), got {X0.shape}")
     X0 = np.ascontiguousarray(np.broadcast_to(X0, (R, n)))
     Uc = np.clip(u, low, high)
+    if callable(getattr(sim, "native_step", None)) and sim.native_step() is not None:
+        # the compiled rollout: R zero-gain controllers, one per row
+        X, U, fin, J, transitions = NativeRollouts(sim).run(
+            X0, np.arange(R, dtype=np.int64), np.zeros((R, T + 1, n)), np.ascontiguousarray(Uc),
+            np.zeros((R, T, m)), np.ones(R), np.zeros((R, T, m, n)), np.zeros((0, T, m)),
+            cost=cost)
+        return Samples(X[:, None], U[:, None], None if J is None else J.reshape(R, 1), None,
+                       fin[:, None], None, transitions)
     if callable(getattr(sim, "rollout", None)):
         with np.errstate(all="ignore"):
             try:

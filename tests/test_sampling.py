@@ -496,3 +496,34 @@ def test_open_loop_of_no_controls_is_the_start():
     np.testing.assert_array_equal(res.x[0, 0], x0[None])
     assert res.u.shape == (1, 1, 0, 1) and res.transitions == 0
     assert res.cost[0, 0] == pytest.approx(float(sim.cost.terminal(x0[None])[0]))
+
+
+@pytest.mark.parametrize("path", ["native", "numpy"])
+def test_batched_open_loop_replays_each_sequence_and_counts_it(path):
+    """``open_loop`` of R control sequences (a sampling planner's candidates) gives, row by
+    row, the hand-written replay of that sequence (controls clipped) and its cost, on the
+    compiled path and on the ``step_state`` path; R * T transitions are counted once."""
+    raw = pendulum()
+    if path == "numpy":
+        class NoNative:  # the same simulator without its compiled step
+            def __getattr__(self, name):
+                if name == "native_step":
+                    raise AttributeError(name)
+                return getattr(raw, name)
+        base = NoNative()
+    else:
+        base = raw
+    sim = counted(base)
+    rng = np.random.default_rng(5)
+    R, T = 4, 30
+    U = rng.uniform(-2 * TAU, 2 * TAU, (R, T, 1))
+    x0 = np.array([np.pi / 2, 0.3])
+    run = open_loop(sim, x0, U, cost=True)
+    assert run.x.shape == (R, 1, T + 1, 2) and sim.num_transitions == R * T == run.transitions
+    zero = np.zeros((T, 1, 2))
+    for r in range(R):
+        ctrl = LinearGaussianController(zero, np.zeros((T, 1)), np.zeros((T + 1, 2)), U[r])
+        xs, us = hand_closed_loop(raw, ctrl, x0, T)
+        np.testing.assert_allclose(run.x[r, 0], xs, atol=1e-12)
+        np.testing.assert_array_equal(run.u[r, 0], np.clip(U[r], -TAU, TAU))
+        assert run.cost[r, 0] == pytest.approx(float(raw.cost.total(xs, us)), rel=1e-12)

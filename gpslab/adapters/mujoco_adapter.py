@@ -423,7 +423,7 @@ class MujocoAdapter:
             probe = np.empty(self.state_dim)
             mujoco.mj_getState(self.model, self._pool[0], probe, _PHYSICS)
             full[0, 1:] = probe
-            self._rollout.rollout([self.model], self._pool[:1], full, ctrl, skip_checks=True,
+            self._rollout.rollout([self.model], self._pool, full, ctrl, skip_checks=True,
                                   nstep=T * k, state=out, sensordata=np.empty((1, T * k, 0)))
             clocks[T] = out[0, k - 1::k, 0].copy()
         return clocks[T]
