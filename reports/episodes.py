@@ -17,8 +17,9 @@ import numpy as np
 
 from gpslab.settings import Settings, check_float, check_int
 
-__all__ = ["Episode", "Evaluation", "LearningCurve", "evaluate", "held_out_starts", "policy_rollouts",
-           "run_episode", "write_curve", "write_rows"]
+__all__ = ["Episode", "Evaluation", "LearningCurve", "evaluate", "held_out_starts",
+           "observations_give_states", "policy_rollouts", "run_episode", "write_curve",
+           "write_rows"]
 
 
 @dataclass(frozen=True)
@@ -71,7 +72,7 @@ class Episode:
     steps: int
 
 
-def _observations_give_states(sim, obs) -> bool:
+def observations_give_states(sim, obs) -> bool:
     """Whether the env's observations are its states or map to them (``state_from_observation``
     accepting them)."""
     if getattr(sim, "observation_is_state", False):
@@ -101,7 +102,7 @@ def run_episode(env, policy, *, seed: int | None = None, options: dict | None = 
     to_control = getattr(sim, "action_to_control", None)
     obs, _ = env.reset(seed=seed, options=options)
     by_state = (has_state and hasattr(policy, "predict_state")
-                and not _observations_give_states(sim, obs))
+                and not observations_give_states(sim, obs))
     xs = [sim.get_state()] if has_state else None
     us, ret, state, start = [], 0.0, None, np.ones((1,), dtype=bool)
     while True:

@@ -86,17 +86,27 @@ def count_flops(faces) -> int:
 
 def roll(env, policy, *, seconds: float, options: dict | None = None,
          seed: int | None = None) -> dict[str, Any]:
-    """``policy`` alone (SB3 ``predict``) in ``env`` for ``seconds`` from
+    """``policy`` alone (SB3 ``predict``; ``predict_state`` for a state-feedback policy whose
+    env's observation is not its state, e.g. MPC) in ``env`` for ``seconds`` from
     ``env.reset(seed=seed, options=options)``: distance along the heading (m), mean speed
     (m/s), lateral drift (m), flops, the face it started on and whether the physics stayed
     stable."""
+    from gpslab.reports.episodes import observations_give_states
+
     sim = env.unwrapped
     steps = int(round(seconds / sim.dt))
     obs, info = env.reset(seed=seed, options=options)
+    # a planner (MPC) acts on the simulator state where the observation is not it
+    by_state = hasattr(policy, "predict_state") and not observations_give_states(sim, obs)
     c0, faces = info["centroid"][:2].copy(), [info["ground_triangle"]]
     state, start, unstable = None, np.ones((1,), dtype=bool), False
     for _ in range(steps):
-        action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+        if by_state:
+            action, state = policy.predict_state(sim.get_state(), state=state,
+                                                 episode_start=start)
+        else:
+            action, state = policy.predict(obs, state=state, episode_start=start,
+                                           deterministic=True)
         start = np.zeros((1,), dtype=bool)
         obs, _, _, truncated, info = env.step(action)
         faces.append(info["ground_triangle"])

@@ -202,3 +202,18 @@ def test_gps_train_plans_on_a_model_file_with_a_free_joint(puck_xml, tmp_path):
                           f"hydra.run.dir={tmp_path / 'ilqr'}"], capture_output=True, text=True,
                          timeout=300, cwd=tmp_path)
     assert res.returncode == 2 and "free or ball joints" in res.stderr
+
+
+def test_rolling_evaluation_drives_a_planner_through_the_simulator_state():
+    """SUPERball's observation is not its state: ``roll`` gives a planner (MPC, sampling) the
+    simulator state through ``predict_state`` (``predict`` would refuse the observation)."""
+    from gpslab.algos.mpc import MPC
+    from gpslab.reports.rolling import roll
+
+    env = gymnasium.make("gpslab/SUPERball-MJCF-v0", horizon=5)
+    model = MPC(env, planner="sampling", window=2, seed=0,
+                sampling={"samples": 2, "knots": 2})
+    with pytest.raises(ValueError, match="cannot be inverted"):
+        model.predict(env.reset(seed=0)[0])
+    row = roll(env, model, seconds=0.3, options={"face": 3})
+    assert row["start_face"] == 3 and row["stable"] and model.summary()["control_steps"] == 3
