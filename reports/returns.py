@@ -11,6 +11,7 @@ training steps).
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -27,6 +28,8 @@ from gpslab.settings import Settings, check_int
 
 __all__ = ["MetricCurve", "ReturnEvaluation", "Returns", "StepCurve", "curve_row",
            "evaluate_returns"]
+
+log = logging.getLogger("gps-train")
 
 
 @dataclass(frozen=True)
@@ -47,7 +50,12 @@ def evaluate_returns(env, model, ev: ReturnEvaluation) -> dict[str, Any]:
     """Mean, median, std and the list of episode returns of ``model`` (SB3 ``predict``)."""
     from gpslab.reports.episodes import run_episode
 
-    rets = np.array([run_episode(env, model, seed=ev.seed + i).ret for i in range(ev.episodes)])
+    rets = []
+    for i in range(ev.episodes):  # a planner's episodes take minutes: say how far it got
+        rets.append(run_episode(env, model, seed=ev.seed + i).ret)
+        log.info("returns: episode %d of %d (reset seed %d): %.1f", i + 1, ev.episodes,
+                 ev.seed + i, rets[-1])
+    rets = np.array(rets)
     return {"return_mean": float(rets.mean()), "return_median": float(np.median(rets)),
             "return_std": float(rets.std()), "returns": rets.tolist()}
 

@@ -134,7 +134,8 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
     reports = [r(ctx) for r in report_classes]
     for r in reports:
         _checked(r.check)
-    summary: dict[str, Any] = {"experiment": cfg.get("name"), "env_id": cfg.env.id,
+    env_id = getattr(getattr(env, "spec", None), "id", None) or cfg.env.get("id")  # the env made
+    summary: dict[str, Any] = {"experiment": cfg.get("name"), "env_id": env_id,
                                "algo": algo_cls.name, "seed": int(cfg.seed)}
     if cfg.get("mode") == "eval":
         summary.update(mode="eval", policy=cfg.get("eval", {}).get("policy"))

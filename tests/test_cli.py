@@ -32,8 +32,10 @@ def test_every_experiment_composes(experiment):
 
     settings = algo_settings(cfg, get_algorithm(cfg.algo.name))
     env = make_env(cfg)
-    # the episode follows the horizon (an env gpslab did not write: its own TimeLimit)
-    assert getattr(env.unwrapped, "horizon", env.spec.max_episode_steps) == settings.horizon
+    # the episode follows the horizon (an env gpslab did not write: its own TimeLimit); MPC
+    # without one runs the env's episode
+    episode = getattr(env.unwrapped, "horizon", env.spec.max_episode_steps)
+    assert settings.horizon == episode or (cfg.algo.name == "mpc" and settings.horizon is None)
     init = OmegaConf.to_container(cfg.init, resolve=True)
     if init["kind"] in ("rrt", "sst"):
         from gpslab.algos.planners.settings import make_settings
