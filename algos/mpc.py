@@ -98,6 +98,8 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
     """
 
     settings_class = MPCSettings
+    #: what acts (the reports' row labels): a planner, online, through the simulator
+    policy_kind = "planner"
     #: written by ``learn`` (MPC plans online: the model as configured), so that a killed
     #: ``gps-train algo=mpc`` run resumes its reports from it
     checkpoint_file = "checkpoint.safetensors"

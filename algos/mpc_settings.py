@@ -91,6 +91,13 @@ class SamplingSettings(Settings):
         ``mppi``'s temperature relative to the round's cost spread: small values approach
         ``predictive``, large ones the plain average. 0.1: the worst candidate weighs
         ``exp(-10)`` of the best.
+    check_average : bool
+        ``cem`` / ``mppi``: roll the final average out once more (one row) and plan the round's
+        best candidate instead where that is cheaper (an average of two good plans can be a bad
+        one). False: plan the average unchecked, as published MPPI does, which saves that
+        one-row rollout (it runs on one thread while the candidates share the pool: on dm_control
+        cartpole with 6 samples it was a seventh of the transitions and about a quarter of the
+        planning time); the plan's states and cost are then the best candidate's.
     """
 
     method: Literal["predictive", "cem", "mppi"] = "predictive"
@@ -101,6 +108,7 @@ class SamplingSettings(Settings):
     elites: int = 8
     min_noise: float = 0.01
     temperature: float = 0.1
+    check_average: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -116,6 +124,7 @@ class SamplingSettings(Settings):
             raise ValueError(f"elites must be at most samples ({self.samples}) with method "
                              f"'cem', got {self.elites!r}")
         put(self, "min_noise", check_float("min_noise", self.min_noise, low=0.0))
+        put(self, "check_average", check_bool("check_average", self.check_average))
         put(self, "temperature", check_float("temperature", self.temperature, low=0.0,
                                              low_open=True))
 

@@ -21,7 +21,7 @@ zero-order, linear or cubic Hermite interpolation (:func:`spline_matrix`). One r
 ``iterations_per_step`` rounds per control step (``first_iterations`` at an episode's first
 step; no further round after the time budget). The warm start is MPC's shifted plan re-expressed
 at the knots (:func:`resample_matrix`). ``cem`` and ``mppi`` end on an average no round has
-rolled out: it is rolled out once more (one row), and the best candidate of the last round is
+rolled out: with ``check_average`` (the default) it is rolled out once more (one row), and the best candidate of the last round is
 planned instead where that is cheaper (an average of two good plans can be a bad one: a swing
 to the left and one to the right average to no swing). ``predictive`` needs no such rollout:
 its plan is a candidate.
@@ -178,7 +178,9 @@ class SamplingPlanner(Planner):
             plan = (cand[best], U[best], run.x[best, 0], float(J[best]))
             mean, std = self._update(cand, J, mean, std)
             done += 1
-        if s.method != "predictive":  # the average is no candidate yet: roll it out
+        if s.method != "predictive" and not s.check_average:
+            plan = (mean, self.controls(mean), plan[2], plan[3])  # the average, unchecked
+        elif s.method != "predictive":  # the average is no candidate yet: roll it out
             U = self.controls(mean)
             run = open_loop(self.sim, x, U[None], cost=True)
             if run.cost[0, 0] <= plan[3]:

@@ -283,7 +283,8 @@ class Rolling(Report):
         from gpslab.envs.superball import ScriptedGait
 
         run, model, ev, make_env = self.run, self.run.algo, self.ev, self.run.make_env
-        rows = [{"policy": "network", **r} for r in rolling_evaluation(make_env, model, ev)]
+        label = getattr(model, "policy_kind", "network")  # MPC: "planner"
+        rows = [{"policy": label, **r} for r in rolling_evaluation(make_env, model, ev)]
         out: dict[str, Any] = summarize(rows)
         curve = run.curves.get(self.key)
         best, best_model = getattr(curve, "best_path", None), None

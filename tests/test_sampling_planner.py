@@ -147,14 +147,16 @@ def test_one_noiseless_sample_returns_its_nominal_plan_exactly(interpolation, me
     assert J == pytest.approx(window_cost(sim, x0, u), rel=1e-12)
 
 
-@pytest.mark.parametrize("method,extra", [("predictive", 0), ("cem", 1), ("mppi", 1)])
-def test_transitions_are_counted_where_the_simulator_steps(method, extra):
+@pytest.mark.parametrize("method,check,extra", [("predictive", True, 0), ("cem", True, 1),
+                                                ("mppi", True, 1), ("mppi", False, 0)])
+def test_transitions_are_counted_where_the_simulator_steps(method, check, extra):
     # a cold step runs first_iterations rounds of `samples` rollouts of the window; cem and
-    # mppi roll their final average out once more
+    # mppi roll their final average out once more (check_average)
     sim = DoubleIntegrator()
     N, H, rounds = 8, 12, 3
     model = MPC(sim, window=H, planner="sampling", first_iterations=rounds,
-                iterations_per_step=2, sampling=dict(method=method, samples=N, elites=4))
+                iterations_per_step=2, sampling=dict(method=method, samples=N, elites=4,
+                                                     check_average=check))
     sim.calls = 0
     model.predict_state(np.array([1.0, 0.0]), episode_start=np.array([True]))
     assert model.num_timesteps == sim.calls == (N * rounds + extra) * H
@@ -353,3 +355,29 @@ def test_time_budget_summary_and_plot_data_for_either_planner(planner):
     assert plot["x"].shape == (9, 2) and plot["u"].shape == (8, 1)
     assert s["final_cost"] == pytest.approx(window_cost(sim, x, plot["u"]), rel=1e-9)
     np.testing.assert_allclose(plot["x"][0], x)
+
+
+def test_unchecked_mppi_plans_the_weighted_average():
+    """``check_average=False``: the plan is the weighted average of the candidates' knots (the
+    published MPPI update), recomputed here from the round's candidates and costs."""
+    from gpslab.algos.sampling_planner import SamplingPlanner
+
+    sim = DoubleIntegrator()
+    model = MPC(sim, window=10, planner="sampling", first_iterations=1, seed=3,
+                sampling=dict(method="mppi", samples=6, check_average=False, temperature=0.5))
+    planner = model.planner
+    assert isinstance(planner, SamplingPlanner)
+    seen = {}
+    original = planner._update
+
+    def spy(cand, J, mean, std):
+        seen.update(cand=cand.copy(), J=J.copy())
+        return original(cand, J, mean, std)
+
+    planner._update = spy
+    model.predict_state(np.array([1.0, 0.5]), episode_start=np.array([True]))
+    J = seen["J"]
+    w = np.exp(-(J - J.min()) / (0.5 * (J.max() - J.min())))
+    q = np.einsum("r,rkm->km", w / w.sum(), seen["cand"])
+    np.testing.assert_allclose(planner.knots, q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(planner.u_plan, planner.controls(q), rtol=0, atol=1e-12)
