@@ -19,7 +19,7 @@ env:
       - {term: ctrl, weight: 0.02}
 algo:
   planner: sampling
-  window: 100           # 1 s
+  window: 90            # 0.9 s (100 was 11 ms per 10 ms step here; 90: 8.7 ms, the same returns)
   iterations_per_step: 1
   first_iterations: 3
   sampling:
