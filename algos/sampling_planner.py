@@ -21,16 +21,16 @@ zero-order, linear or cubic Hermite interpolation (:func:`spline_matrix`). One r
 ``iterations_per_step`` rounds per control step (``first_iterations`` at an episode's first
 step; no further round after the time budget). The warm start is MPC's shifted plan re-expressed
 at the knots (:func:`resample_matrix`). ``cem`` and ``mppi`` end on an average no round has
-rolled out: with ``check_average`` (the default) it is rolled out once more (one row), and the best candidate of the last round is
-planned instead where that is cheaper (an average of two good plans can be a bad one: a swing
-to the left and one to the right average to no swing). ``predictive`` needs no such rollout:
-its plan is a candidate.
+rolled out: with ``check_average`` (the default) it is rolled out once more (one row), and
+the best candidate of the last round is planned instead where that is cheaper (an average of
+two good plans can be a bad one: a swing to the left and one to the right average to no
+swing). ``predictive`` needs no such rollout: its plan is a candidate.
 
 Nothing here differences states or takes a derivative, so contact, free joints (no state
 difference) and non-smooth costs are fine. Randomness comes only from the generator given
 (MPC's, seeded by its ``seed``); with one sample and zero noise the plan is the nominal, bit
 for bit. Transitions are counted by the counted simulator: ``samples * H`` per round (plus H for
-the final average of ``cem`` / ``mppi``).
+the checked final average of ``cem`` / ``mppi``).
 """
 
 from __future__ import annotations
