@@ -21,6 +21,8 @@ The core lives at the namespace root and imports neither ``gpslab.algos`` nor ``
 (tests/test_layers.py checks it): :mod:`gpslab.simulator` (the simulator protocol and
 finite-difference derivatives), :mod:`gpslab.adapters` (simulators for envs gpslab did not
 write), :mod:`gpslab.lq`, :mod:`gpslab.backward`, :mod:`gpslab.sampling`, :mod:`gpslab.costs`,
+:mod:`gpslab.cost_terms` (costs written as terms on a MuJoCo model's names, with
+:mod:`gpslab.cost_spec` and :mod:`gpslab.kinematics`),
 :mod:`gpslab.policies` (SB3's ``predict`` for state-feedback policies),
 :mod:`gpslab.serialization` (pickle-free policy/checkpoint files), :mod:`gpslab.logger` and
 :mod:`gpslab.validation` (argument checks shared by every boundary).
