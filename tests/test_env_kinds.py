@@ -129,8 +129,10 @@ def test_mjcf_env_refusals(puck_xml, tmp_path):
 
 def _gps_train(tmp_path, *overrides, timeout=600):
     run_dir = tmp_path / "run"
+    # returns.seed: starts of their own (the documented results use the experiments' seeds)
     res = subprocess.run([sys.executable, "-m", "gpslab.scripts.train", f"hydra.run.dir={run_dir}",
-                          "verbose=0", "output.plots=false", *overrides], capture_output=True,
+                          "verbose=0", "output.plots=false", "returns.seed=7100", *overrides],
+                         capture_output=True,
                          text=True, timeout=timeout, cwd=tmp_path)
     assert res.returncode == 0, res.stderr[-3000:]
     return json.loads((run_dir / "summary.json").read_text())
