@@ -213,14 +213,8 @@ class MujocoAdapter:
         self._rollout = mj_rollout.Rollout(nthread=self.nthread)
         self._bufs: dict[int, tuple] = {}
         # the clock after one transition from time 0, as MuJoCo computes it (checked exactly)
-        full, ctrl, out, sd, models = self._buffers(1)
-        probe = np.empty(self.state_dim)
-        mujoco.mj_getState(self.model, self._pool[0], probe, _PHYSICS)
-        full[0, 1:] = probe
-        ctrl[:] = np.clip(0.0, self.action_low, self.action_high)
-        self._rollout.rollout(models, self._pool, full, ctrl, skip_checks=True,
-                              nstep=self.n_substeps, state=out, sensordata=sd)
-        self._t_end = float(out[0, -1, 0])
+        self._clocks: dict[int, np.ndarray] = {}
+        self._t_end = float(self._clock(1)[0])
 
     # -- construction helpers ---------------------------------------------------------------------
     @staticmethod
@@ -412,8 +406,8 @@ class MujocoAdapter:
 
     def _clock(self, T: int) -> np.ndarray:
         """MuJoCo's clock after each of T control periods from time 0 (as it accumulates it),
-        made once per T by a probe rollout at the zero state."""
-        clocks = self.__dict__.setdefault("_clocks", {})
+        made once per T by a probe rollout of zero (clipped) controls from the pool's state."""
+        clocks = self._clocks
         if T not in clocks:
             k = self.n_substeps
             full = np.zeros((1, self._full_dim))
