@@ -33,14 +33,20 @@ INTERPOLATIONS = ("zero", "linear", "cubic")
 _OWN = ("horizon", "max_iter", "init_value")
 
 
-def _ilqr_options(value: Any) -> dict[str, Any]:
-    """The inner iLQR's options: ILQRSettings' defaults updated by ``value`` (checked there)."""
+def _mapping(name: str, value: Any, cls: type) -> dict[str, Any]:
+    """A sub-node's options as a dict (None: none; an OmegaConf node: its items)."""
     if value is None:
-        value = {}
+        return {}
     if not isinstance(value, dict) and hasattr(value, "items"):
         value = dict(value.items())  # an OmegaConf node
     if not isinstance(value, dict):
-        raise ValueError(f"ilqr must be a mapping of ILQRSettings options, got {value!r}")
+        raise ValueError(f"{name} must be a mapping of {cls.__name__} options, got {value!r}")
+    return value
+
+
+def _ilqr_options(value: Any) -> dict[str, Any]:
+    """The inner iLQR's options: ILQRSettings' defaults updated by ``value`` (checked there)."""
+    value = _mapping("ilqr", value, ILQRSettings)
     own = sorted(k for k in value if k in _OWN)
     if own:
         raise ValueError(f"ilqr.{own[0]} is set by MPC itself (window, iterations_per_step / "
@@ -131,13 +137,7 @@ class SamplingSettings(Settings):
 
 def _sampling_options(value: Any) -> dict[str, Any]:
     """The sampling planner's options: SamplingSettings' defaults updated by ``value``."""
-    if value is None:
-        value = {}
-    if not isinstance(value, dict) and hasattr(value, "items"):
-        value = dict(value.items())  # an OmegaConf node
-    if not isinstance(value, dict):
-        raise ValueError(f"sampling must be a mapping of SamplingSettings options, got "
-                         f"{value!r}")
+    value = _mapping("sampling", value, SamplingSettings)
     return SamplingSettings.from_dict(value, where="sampling.").to_dict()
 
 
