@@ -95,6 +95,9 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
     step_ms, step_transitions, step_iterations : lists, per control step planned: wall time
         (ms), transitions simulated and planner iterations run (:meth:`reset_stats` clears
         them).
+    last_gains : dict, per batch row, the first-step feedback gain (m, n) of the row's last
+        plan (the planner's ``gain``: iLQR's ``K_0``; None for the sampling planner), so that
+        ``u ~ u + K (x' (-) x)`` near the state x it planned from (MDGPS's ``init="mpc"``).
     """
 
     settings_class = MPCSettings
@@ -128,6 +131,7 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
         self.planner: Planner | None = None
         self.P: np.ndarray | None = None
         self._plans: dict[int, tuple[int, np.ndarray]] = {}
+        self.last_gains: dict[int, np.ndarray | None] = {}
         self.reset_stats()
         if self.sim is None:
             self._init = init
@@ -317,6 +321,8 @@ class MPC(StateFeedbackPredict, BaseAlgorithm, name="mpc"):
         u, _, iterations = self.planner.plan(x, t, u0, cold=cold, deadline=deadline,
                                              init=self._init)
         self._plans[row] = (t, u)
+        gain = self.planner.gain
+        self.last_gains[row] = None if gain is None else gain.copy()
         self.step_ms.append(1e3 * (time.perf_counter() - t_start))
         self.step_transitions.append(int(self.num_timesteps - n0))
         self.step_iterations.append(int(iterations))

@@ -14,7 +14,9 @@ the window from the current state::
   planner to start afresh from when ``u_start`` fails.
 - returns the plan ``u`` (H, m) (within the control limits), its window cost and the
   iterations run; ``planner.x_plan`` (H+1, n) and ``planner.u_plan`` (H, m) are the last plan's
-  states and controls, ``planner.cost`` its window cost.
+  states and controls, ``planner.cost`` its window cost, ``planner.gain`` (m, n) the feedback
+  gain of the plan's first step where the planner has one (iLQR's ``K_0`` about ``x``), else
+  None.
 
 Two planners implement it: :class:`ILQRPlanner` (the inner :class:`gpslab.algos.ILQR`
 restarted on ``u_start``) and :class:`gpslab.algos.sampling_planner.SamplingPlanner`
@@ -121,6 +123,8 @@ class Planner:
     name : str, the ``planner`` setting that selects it.
     x_plan (H+1, n), u_plan (H, m) : the last plan's states and controls (None before any).
     cost : float, the last plan's window cost (NaN before any).
+    gain : (m, n) or None, the last plan's first-step feedback gain, ``u ~ u_plan[0] + gain
+        (x' (-) x)`` for a state x' near the planned-from x (None: the planner has none).
     """
 
     name = ""
@@ -130,6 +134,7 @@ class Planner:
         self.x_plan: np.ndarray | None = None
         self.u_plan: np.ndarray | None = None
         self.cost = float("nan")
+        self.gain: np.ndarray | None = None
 
     def plan(self, x: np.ndarray, t: int, u_start: np.ndarray, *, cold: bool,
              deadline: float | None, init: np.ndarray) -> tuple[np.ndarray, float, int]:
@@ -176,4 +181,5 @@ class ILQRPlanner(Planner):
             il.restart(x, init)  # the shifted plan runs into NaN: start afresh
         il.learn(deadline=deadline)
         self.x_plan, self.u_plan, self.cost = il.x_bar, il.u_bar, float(il.cost)
+        self.gain = il.K[0].copy()  # the final plan's gains (ILQR._final_gains)
         return il.u_bar.copy(), self.cost, int(il.n_iter)

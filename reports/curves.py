@@ -47,12 +47,18 @@ def curve_rows(run, report_key: str, key: str,
 
 
 def budget(run) -> dict[str, Any]:
-    """Transitions spent: all of them, those sampled (without the initialisation's), and the
-    training wall time where the algorithm keeps it across resumes."""
+    """Transitions spent: all of them, those sampled (without the initialisation's), where the
+    algorithm tells them apart the rollouts of the system (``rollout_transitions``, the
+    initialisation's closed loops included) and the planners' simulator queries
+    (``planning_transitions``), and the training wall time where the algorithm keeps it
+    across resumes."""
     algo = run.algo
     n = int(algo.num_timesteps)
     out: dict[str, Any] = {"transitions": n,
                            "sampled_transitions": n - int(getattr(algo, "init_transitions", 0))}
+    planning = getattr(algo, "planning_transitions", None)
+    if planning is not None:
+        out.update(rollout_transitions=n - int(planning), planning_transitions=int(planning))
     history = getattr(algo, "history", None) or []
     if getattr(algo, "wall_time_s", None) is not None:
         out["train_wall_s"] = round(float(algo.wall_time_s), 3)

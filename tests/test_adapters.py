@@ -58,6 +58,28 @@ def test_adapter_is_a_simulator_and_uses_the_envs_own_step():
     np.testing.assert_allclose(d.luu[0], [[0.002]], atol=1e-5)
 
 
+def test_registered_pendulum_v1_steps_every_row_at_once_bit_equal_to_the_env():
+    """The registered adapter's batched step (one numpy call for all rows) against Gymnasium's
+    own ``step`` row by row, over the whole state box, speed limit and torque clipping
+    included."""
+    from gpslab.adapters import make_adapter as registered
+
+    sim = registered("Pendulum-v1")
+    env = gymnasium.make("Pendulum-v1").unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(20261220)
+    x = np.column_stack([rng.uniform(-7, 7, 2000), rng.uniform(-9, 9, 2000)])
+    u = rng.uniform(-3, 3, (2000, 1))
+    ref = np.empty_like(x)
+    for i in range(len(x)):
+        env.state = x[i].copy()
+        env.step(u[i].copy())
+        ref[i] = env.state
+    out = sim.step_state(x, u)
+    np.testing.assert_array_equal(out, ref)
+    assert np.any(np.abs(ref[:, 1]) == 8.0)  # the speed limit was exercised
+
+
 def test_ilqr_lowers_pendulum_v1_swing_up_cost():
     env, sim = make_adapter(horizon=60)
     x0 = np.array([np.pi, 0.0])  # at rest at the bottom (theta = 0 is upright in Pendulum-v1)

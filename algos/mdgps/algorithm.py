@@ -17,6 +17,15 @@ One iteration (:meth:`MDGPS.iteration`) reads like the paper, one named step eac
                          by their precisions                            # line 5
     _update_duals        Algorithm 3's lambda += alpha KL (with ``dual_variables``)  # line 6
 
+With ``teacher="mpc"`` (:class:`~gpslab.algos.mdgps.mpc_guide.MPCTeacher`) an iteration is
+instead: sample (the network's own closed loop after iteration 0) -> ``_relabel`` (MPC's
+control at every visited state) -> ``_fit_teacher`` (the network fitted to every relabelled
+state so far, DAgger's aggregate).
+
+Two counts are kept (``summary``, every log entry): ``rollout_transitions``, the samples of
+the system (what a robot would spend), and ``planning_transitions``, the simulator queries of
+planners, MPC and iLQR; ``num_timesteps`` is their sum.
+
 The steps share one :class:`~gpslab.algos.mdgps.iteration.IterationData`. The network acts on
 the env's observations, the local controllers on the full simulator state. ``predict`` runs
 the network alone (no controller, no planner, no model).
@@ -36,7 +45,7 @@ from threadpoolctl import threadpool_limits
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.mdgps import dynamics as dyn
 from gpslab.algos.mdgps.checkpoint import MDGPSPersistence
-from gpslab.algos.mdgps.init import initial_controllers
+from gpslab.algos.mdgps.init import condition_states, initial_controllers
 from gpslab.algos.mdgps.iteration import TIME_SPLIT, IterationData, record
 from gpslab.algos.mdgps.linearization import linearize_network
 from gpslab.algos.mdgps.settings import MDGPSSettings
@@ -44,7 +53,7 @@ from gpslab.algos.mdgps.traj_opt import CStepError, TrajInfo, c_step, in_frame, 
 from gpslab.lq import LinearGaussianController, quadratize_cost
 from gpslab.policies import as_rows, env_actions, time_indices
 from gpslab.sampling import Samples, sample, simulation_context, usable_rows
-from gpslab.validation import as_array, resolve_horizon
+from gpslab.validation import resolve_horizon
 
 __all__ = ["MDGPS"]
 
@@ -87,6 +96,8 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         self.history: list[dict[str, Any]] = []
         self.iteration_count = 0
         self._log_rows = 0  # progress.csv rows written (a resumed run keeps them)
+        self.planning_transitions = 0  # planners' and MPC's queries (the rest are rollouts)
+        self._teacher = None
         sim = self.sim
         if sim is None:
             return
@@ -94,9 +105,13 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         self.action_low = np.asarray(sim.action_low, dtype=float).reshape(self.action_dim)
         self.action_high = np.asarray(sim.action_high, dtype=float).reshape(self.action_dim)
         self.horizon = resolve_horizon(s.horizon, sim, self.env)
-        self.x0s = self._conditions(conditions)
+        self.x0s = condition_states(conditions, self.env, sim, self.seed)
         obs = dyn.observe(sim, self.x0s[:1])
         self.obs_dim = int(obs.shape[-1])  # the env's observation; the network may add time
+        if s.teacher == "mpc":
+            from gpslab.algos.mdgps.mpc_guide import MPCTeacher
+
+            self._teacher = MPCTeacher(sim.sim, s.mpc, seed)
         if _init_setup_model:
             self._setup_model()
 
@@ -120,6 +135,11 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         return np.asarray(fn(x) if callable(fn) else x, dtype=float)
 
     @property
+    def rollout_transitions(self) -> int:
+        """Transitions of rollouts of the system (``num_timesteps`` less the planners')."""
+        return int(self.num_timesteps - self.planning_transitions)
+
+    @property
     def n_given_conditions(self) -> int:
         """Conditions given by the user (the rest, with ``continue_conditions``, continue)."""
         C = self.x0s.shape[0]
@@ -133,19 +153,6 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
             first = np.argmax(keep[:C0], axis=1)
             self.x0s[C0:] = self._canonical(run.x[np.arange(C0), first, -1])
 
-    def _conditions(self, conditions: Any) -> np.ndarray:
-        n = self.state_dim
-        if isinstance(conditions, (int, np.integer)) and not isinstance(conditions, bool):
-            if conditions < 1:
-                raise ValueError(f"conditions must be >= 1, got {conditions!r}")
-            x0s = []
-            for c in range(int(conditions)):
-                if self.env is not None:
-                    self.env.reset(seed=None if self.seed is None else self.seed + c)
-                x0s.append(self.sim.get_state())
-            return np.array(x0s)
-        return np.ascontiguousarray(as_array("conditions", conditions, ndim=2, shape=(None, n)))
-
     def _setup_model(self) -> None:
         from gpslab.algos.mdgps.policy import GaussianMLPPolicy
 
@@ -158,6 +165,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         ctrls, spent, self.init_info = initial_controllers(self.sim.sim, self.x0s, T, s,
                                                            seed=self.seed, counted=self.sim)
         self.sim.record(spent)  # the initial controllers' planners and iLQR runs
+        self.planning_transitions += spent
         if s.continue_conditions:
             # one more condition per given one, starting where its reference ends (then, every
             # iteration, where its sample 0 ended: _continue)
@@ -166,6 +174,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
             more, spent2, info2 = initial_controllers(self.sim.sim, self.x0s[len(ctrls):], T, s,
                                                       seed=self.seed, counted=self.sim)
             self.sim.record(spent2)
+            self.planning_transitions += spent2
             ctrls, self.init_info = ctrls + more, self.init_info + info2
             C = self.x0s.shape[0]
         self.init_transitions = self.num_timesteps - before
@@ -194,6 +203,13 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         it = IterationData(self.iteration_count, rng)
         with it.timed("sampling_s"):
             self._sample_conditions(it)         # Alg. 3 line 2
+        if self._teacher is not None:           # teacher="mpc" (module docstring)
+            with it.timed("teacher_s"):
+                self._relabel(it)
+            with it.timed("s_step_s"):
+                self._fit_teacher(it)
+            self.iteration_count += 1
+            return it.entry(self.step_mult, self.num_timesteps, self.planning_transitions)
         with it.timed("dynamics_s"):
             self._fit_dynamics(it)              # line 3
         with it.timed("s_step_s"):
@@ -207,7 +223,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
             self._s_step(it)                    # line 5
             self._update_duals(it)              # line 6
         self.iteration_count += 1
-        return it.entry(self.step_mult, self.num_timesteps)
+        return it.entry(self.step_mult, self.num_timesteps, self.planning_transitions)
 
     def _sample_conditions(self, it: IterationData) -> None:
         """Sample every condition (one batch); unwrap the usable samples into the continuous
@@ -217,7 +233,20 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         for c in range(len(self.x0s)):
             X[c, keep[c]] = dyn.unwrap(run.x[c, keep[c]], self.sim.state_difference, self.x0s[c])
         self._continue(run, keep)
-        it.X, it.U, it.keep, it.cost = X, run.u, keep, run.cost
+        it.X, it.U, it.keep, it.cost, it.x_raw = X, run.u, keep, run.cost, run.x
+
+    def _relabel(self, it: IterationData) -> None:
+        """``teacher="mpc"``: MPC's control at every state of every usable sample, aggregated
+        with the network's inputs there (planning transitions, recorded as such)."""
+        obs = self._inputs(it.X[it.keep][:, :self.horizon], np.arange(self.horizon))
+        spent = self._teacher.relabel(it.x_raw[it.keep], obs)
+        self.sim.record(spent)
+        self.planning_transitions += spent
+
+    def _fit_teacher(self, it: IterationData) -> None:
+        """``teacher="mpc"``: the S-step on every relabelled state so far."""
+        it.policy_loss = self._teacher.fit(self.policy, self.settings,
+                                           seed=int(it.rng.integers(2**31)))
 
     def _fit_dynamics(self, it: IterationData) -> None:
         """Update the dynamics prior with this iteration's transitions, then fit each
@@ -331,7 +360,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         S = s.samples_per_condition
         with simulation_context(f"iteration {it}, sampling conditions 0-{len(self.x0s) - 1} "
                                 "(one batch)"):
-            if s.on_policy and it > 0:
+            if (s.on_policy or s.teacher == "mpc") and it > 0:
                 pol = self.policy
 
                 def act(x: np.ndarray, t: int) -> np.ndarray:
@@ -473,5 +502,8 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
                 "initial_cost": self.history[0]["cost_mean"] if self.history else None,
                 "env_steps": int(self.num_timesteps),
                 "init_transitions": int(getattr(self, "init_transitions", 0)),
+                "rollout_transitions": self.rollout_transitions,
+                "planning_transitions": int(self.planning_transitions),
+                "init": self.settings.init, "teacher": self.settings.teacher,
                 "dropped_samples": sum(int(h.get("dropped_samples", 0)) for h in self.history),
                 "horizon": int(self.horizon)}

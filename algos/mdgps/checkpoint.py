@@ -87,11 +87,15 @@ class MDGPSPersistence:
         for name in ("dyn_prior", "pol_prior"):
             a, priors[name] = getattr(self, "_" + name).state(f"train.{name}.")
             arrays.update(a)
+        teacher = getattr(self, "_teacher", None)
+        if teacher is not None and teacher.rows:
+            arrays.update({"train.teacher.obs": teacher.obs, "train.teacher.u": teacher.u})
         meta = {"conditions": int(self.x0s.shape[0]),
                 "has_prev": [prev is not None for prev in self._prev], "priors": priors,
                 "rng": self._train_rng.bit_generator.state,
                 "policy_rng": self.policy._rng.bit_generator.state,
                 "log_rows": int(self._log_rows), "init_transitions": int(self.init_transitions),
+                "planning_transitions": int(self.planning_transitions),
                 "init_info": self.init_info}
         return arrays, meta
 
@@ -120,6 +124,15 @@ class MDGPSPersistence:
             self._log_rows = int(training["log_rows"])
             self.init_transitions = int(training["init_transitions"])
             self.init_info = list(training["init_info"])
+            self.planning_transitions = int(training.get("planning_transitions",
+                                                         self.init_transitions))
+            if self._teacher is not None and "train.teacher.u" in arrays:
+                obs, u = (np.array(arrays[f"train.teacher.{k}"], dtype=float)
+                          for k in ("obs", "u"))
+                if obs.shape != (u.shape[0], self.policy.obs_dim) or \
+                        u.shape != (obs.shape[0], self.action_dim):
+                    raise ValueError(f"teacher rows of shapes {obs.shape} and {u.shape}")
+                self._teacher.obs, self._teacher.u = obs, u
         except (KeyError, TypeError, ValueError) as exc:
             raise PolicyFileError(f"{where}: the training state does not load: {exc!r}") from exc
         if self.x0s.shape != (C, self.state_dim) or len(self.controllers) != C:

@@ -9,10 +9,13 @@
 - ``"baseline"``: the env's own controller (``sim.baseline_policy()``, a batched
   ``f(x, t) -> u``; SUPERball: the scripted gait) rolled out once from each condition: its
   states and controls are the reference and the mean (zero gains), with the same exploration
-  noise. The rollout goes through ``counted``, the algorithm's counted simulator.
+  noise. The rollout goes through ``counted``, the algorithm's counted simulator;
+- ``"mpc"``: closed-loop MPC from each condition (:mod:`gpslab.algos.mdgps.mpc_guide`): the
+  rollouts through ``counted``, the planner's gains as the feedback.
 
-Every transition the planners and iLQR spend is counted and returned (MDGPS adds it to its
-``num_timesteps``).
+Every transition the planners, MPC and iLQR spend is counted and returned (MDGPS adds it to its
+``num_timesteps`` and to its ``planning_transitions``); rollouts through ``counted`` are the
+system's samples (``rollout_transitions``).
 """
 
 from __future__ import annotations
@@ -20,8 +23,26 @@ from __future__ import annotations
 import numpy as np
 
 from gpslab.lq import LinearGaussianController
+from gpslab.validation import as_array
 
-__all__ = ["initial_controllers"]
+__all__ = ["condition_states", "initial_controllers"]
+
+
+def condition_states(conditions, env, sim, seed: int | None) -> np.ndarray:
+    """The conditions' initial states (C, n): ``conditions`` as given (C, n), or an int C: the
+    states of C resets of ``env`` (or of the simulator, without an env) with seeds ``seed, seed
+    + 1, ...`` (None: unseeded)."""
+    n = int(sim.state_dim)
+    if isinstance(conditions, (int, np.integer)) and not isinstance(conditions, bool):
+        if conditions < 1:
+            raise ValueError(f"conditions must be >= 1, got {conditions!r}")
+        x0s = []
+        for c in range(int(conditions)):
+            if env is not None:
+                env.reset(seed=None if seed is None else seed + c)
+            x0s.append(sim.get_state())
+        return np.array(x0s)
+    return np.ascontiguousarray(as_array("conditions", conditions, ndim=2, shape=(None, n)))
 
 
 def _noise(T: int, m: int, var: float) -> np.ndarray:
@@ -50,6 +71,11 @@ def initial_controllers(sim, x0s: np.ndarray, T: int, settings, *, seed: int | N
                                           np.repeat(x0[None], T + 1, axis=0), u, cov)
                  for x0 in x0s]
         return ctrls, 0, [{} for _ in range(C)]
+    if s.init == "mpc":
+        from gpslab.algos.mdgps.mpc_guide import mpc_controllers
+
+        return mpc_controllers(sim, counted if counted is not None else sim, x0s, T, s,
+                               seed=seed)
     if s.init == "baseline":
         fn = getattr(sim, "baseline_policy", None)
         if not callable(fn):

@@ -17,7 +17,8 @@ from gpslab.lq import LinearGaussianController
 __all__ = ["TIME_SPLIT", "IterationData", "record"]
 
 #: the parts of an iteration's wall time (seconds), as logged; ``iteration_s`` is their sum
-TIME_SPLIT = ("sampling_s", "dynamics_s", "policy_linearization_s", "c_step_s", "s_step_s")
+TIME_SPLIT = ("sampling_s", "dynamics_s", "policy_linearization_s", "c_step_s", "s_step_s",
+              "teacher_s")
 
 
 @dataclasses.dataclass(eq=False)
@@ -26,11 +27,12 @@ class IterationData:
 
     ``number`` the iteration (0-based), ``rng`` its random stream; filled by the steps in turn:
     ``X`` (C, S, T+1, n) the sampled states in the continuous chart (NaN where a sample
-    diverged), ``U`` (C, S, T, m) the controls, ``keep`` (C, S) the usable samples, ``cost``
-    (C, S) their costs; ``infos`` the C-step's :class:`TrajInfo` of each condition, ``refs``
-    its references (the network's linearisations, or the previous controllers); ``kl``,
-    ``eta`` (C,) and ``kept`` (the conditions whose C-step kept its reference) of the C-step;
-    ``policy_loss`` of the S-step; ``seconds`` the wall time of each part (:data:`TIME_SPLIT`).
+    diverged), ``x_raw`` as the simulator reported them, ``U`` (C, S, T, m) the controls,
+    ``keep`` (C, S) the usable samples, ``cost`` (C, S) their costs; ``infos`` the C-step's
+    :class:`TrajInfo` of each condition, ``refs`` its references (the network's
+    linearisations, or the previous controllers); ``kl``, ``eta`` (C,) and ``kept`` (the
+    conditions whose C-step kept its reference) of the C-step; ``policy_loss`` of the S-step;
+    ``seconds`` the wall time of each part (:data:`TIME_SPLIT`).
     """
 
     number: int
@@ -39,6 +41,7 @@ class IterationData:
     U: np.ndarray | None = None
     keep: np.ndarray | None = None
     cost: np.ndarray | None = None
+    x_raw: np.ndarray | None = None
     infos: list[TrajInfo] = dataclasses.field(default_factory=list)
     refs: list[LinearGaussianController] = dataclasses.field(default_factory=list)
     kl: list[float] = dataclasses.field(default_factory=list)
@@ -60,11 +63,12 @@ class IterationData:
         finally:
             self.seconds[part] = self.seconds.get(part, 0.0) + time.perf_counter() - t0
 
-    def entry(self, step_mult: np.ndarray, num_timesteps: int) -> dict[str, Any]:
+    def entry(self, step_mult: np.ndarray, num_timesteps: int,
+              planning_transitions: int) -> dict[str, Any]:
         """The log entry: sampled costs (per condition, the mean over its usable samples, and
         over all), dropped samples, the C-step's KL, duals and kept references, the S-step's
-        loss, the step multipliers ``step_mult`` (C,), the transitions so far and the time
-        split."""
+        loss, the step multipliers ``step_mult`` (C,), the transitions so far (all, the
+        rollouts', and the planners' ``planning_transitions``) and the time split."""
         keep, cost = self.keep, self.cost
         out: dict[str, Any] = {
             "iteration": self.number,
@@ -74,7 +78,10 @@ class IterationData:
         if self.policy_loss is not None:
             out["policy_loss"] = self.policy_loss
         out.update(kl=self.kl, eta=self.eta, step_mult=step_mult.tolist(),
-                   num_timesteps=int(num_timesteps), **self.seconds)
+                   num_timesteps=int(num_timesteps),
+                   rollout_transitions=int(num_timesteps - planning_transitions),
+                   planning_transitions=int(planning_transitions),
+                   **{k: self.seconds.get(k, 0.0) for k in TIME_SPLIT})
         return out
 
 
@@ -84,11 +91,13 @@ def record(logger, entry: dict[str, Any], num_timesteps: int) -> None:
     loss, what evaluation callbacks added to the entry (``held_out_*``, ``eval_*``,
     ``train_*``, ``best_*``), the time split and ``num_timesteps``."""
     logger.record("train/cost", entry["cost_mean"])
-    for c, (cost, kl) in enumerate(zip(entry["cost"], entry["kl"])):
+    for c, cost in enumerate(entry["cost"]):
         logger.record(f"condition/cost_{c}", float(cost))
+    for c, kl in enumerate(entry["kl"]):  # none with teacher="mpc" (no C-step)
         logger.record(f"condition/kl_{c}", float(kl))
-    logger.record("train/kl", float(np.mean(entry["kl"])))
-    logger.record("train/eta", float(np.mean(entry["eta"])))
+    if entry["kl"]:
+        logger.record("train/kl", float(np.mean(entry["kl"])))
+        logger.record("train/eta", float(np.mean(entry["eta"])))
     logger.record("train/step_mult", float(np.mean(entry["step_mult"])))
     logger.record("train/dropped_samples", entry.get("dropped_samples", 0))
     if "policy_loss" in entry:
@@ -100,3 +109,6 @@ def record(logger, entry: dict[str, Any], num_timesteps: int) -> None:
     for key in TIME_SPLIT:
         logger.record(f"time/{key}", entry[key])
     logger.record("time/total_timesteps", int(num_timesteps))
+    for key in ("rollout_transitions", "planning_transitions"):
+        if key in entry:
+            logger.record(f"time/{key}", int(entry[key]))

@@ -7,17 +7,41 @@ defaults as ``algo/mdgps_settings``.
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import Any, Literal
 
 from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
 
-__all__ = ["INITS", "MDGPSSettings", "VARIANTS", "register_configs"]
+__all__ = ["INITS", "MDGPSSettings", "TEACHERS", "VARIANTS", "register_configs"]
 
 #: initial controllers: iLQR per condition (its transitions counted), the same from a
 #: planner's plan, model-free (a constant control with exploration noise, no model), or the
 #: env's own baseline controller (``sim.baseline_policy()``, e.g. SUPERball's scripted gait)
-#: rolled out once per condition (counted) as the mean, with exploration noise
-INITS = ("ilqr", "rrt", "sst", "modelfree", "baseline")
+#: rolled out once per condition (counted) as the mean, with exploration noise; or closed-loop
+#: MPC from each condition (``mpc`` options; :mod:`gpslab.algos.mdgps.mpc_guide`)
+INITS = ("ilqr", "rrt", "sst", "modelfree", "baseline", "mpc")
+#: what the S-step fits the network to: the local controllers (MDGPS), or MPC's actions at the
+#: states the network itself visits (``"mpc"``: the DAgger / PLATO view)
+TEACHERS = ("none", "mpc")
+#: MPCSettings fields MDGPS sets itself (MPC's episode is MDGPS's horizon)
+_MPC_OWN = ("horizon",)
+
+
+def _mpc_options(value):
+    """MPC's options of ``init="mpc"`` / ``teacher="mpc"``: MPCSettings' defaults updated by
+    ``value`` (checked there), less the episode length, which is MDGPS's ``horizon``."""
+    from gpslab.algos.mpc_settings import MPCSettings
+
+    if value is None:
+        value = {}
+    if not isinstance(value, dict) and hasattr(value, "items"):
+        value = dict(value.items())  # an OmegaConf node
+    if not isinstance(value, dict):
+        raise ValueError(f"mpc must be a mapping of MPCSettings options, got {value!r}")
+    if "horizon" in value:
+        raise ValueError("mpc.horizon is set by MDGPS itself (its horizon); the planning "
+                         "window is mpc.window")
+    full = MPCSettings.from_dict(value, where="mpc.").to_dict()
+    return {k: v for k, v in full.items() if k not in _MPC_OWN}
 #: "mdgps": C-step against the global policy's linearisation, then the S-step (the default);
 #: "trajopt": trajectory optimisation only, C-step against the previous controller, no network
 VARIANTS = ("mdgps", "trajopt")
@@ -44,8 +68,27 @@ class MDGPSSettings(Settings):
         (0.2 suits the pendulum at 100 Hz; cbfinn/gps used 1.0 on SUPERball at 10 Hz).
     min_step_mult, max_step_mult : float > 0
         Bounds of the per-condition step multiplier adapted by Montgomery & Levine's rule.
-    init : "ilqr" | "rrt" | "sst" | "modelfree" | "baseline"
-        Initial controllers (see :data:`INITS`).
+    init : "ilqr" | "rrt" | "sst" | "modelfree" | "baseline" | "mpc"
+        Initial controllers (see :data:`INITS`). ``"mpc"``: ``mpc_rollouts`` closed-loop MPC
+        rollouts from each condition (:func:`gpslab.algos.mdgps.mpc_guide.mpc_controllers`):
+        their mean states and controls are the reference, the planner's first-step gains
+        (iLQR) or a regression of the controls on the states (sampling planner, with at least 2
+        rollouts) the feedback, ``init_var`` the exploration noise.
+    mpc : dict
+        Options of that MPC and of the teacher (any :class:`gpslab.algos.mpc_settings.
+        MPCSettings` field but ``horizon``, which is MDGPS's): ``window``, ``planner``,
+        ``iterations_per_step``, ``terminal``, ``lqr_start``, ``ilqr``, ``sampling``, ...;
+        filled in from MPCSettings' defaults.
+    mpc_rollouts : int >= 1
+        Closed-loop MPC rollouts per condition of ``init="mpc"`` (the planner's own noise and
+        ``init_var`` action noise on all but the first make them differ). 1 suits the iLQR
+        planner (its gains come with the plan).
+    teacher : "none" | "mpc"
+        ``"mpc"``: after the first iteration every sample is drawn from the network's own
+        closed loop (with its variance), MPC relabels each visited state with the control it
+        would apply, and the S-step fits the network to every relabelled state so far (DAgger's
+        aggregate; PLATO's view of MPC-guided policy search). The dynamics fit and C-step are
+        then skipped (nothing uses their controllers). ``"none"``: MDGPS as in the thesis.
     continue_conditions : bool
         Add, for every given condition, one that starts where a sample of it ended in the
         previous iteration (sample 0; at first where its initial controller's reference ends),
@@ -102,7 +145,7 @@ class MDGPSSettings(Settings):
     kl_step: float = 0.2
     min_step_mult: float = 0.01
     max_step_mult: float = 10.0
-    init: Literal["ilqr", "rrt", "sst", "modelfree", "baseline"] = "ilqr"
+    init: Literal["ilqr", "rrt", "sst", "modelfree", "baseline", "mpc"] = "ilqr"
     init_var: float = 1.0
     init_value: float = 0.0
     continue_conditions: bool = False
@@ -123,6 +166,9 @@ class MDGPSSettings(Settings):
     s_step_targets: Literal["controller", "residual"] = "controller"
     dual_variables: bool = False
     dual_alpha: float = 0.1
+    mpc: dict[str, Any] | None = None
+    mpc_rollouts: int = 1
+    teacher: Literal["none", "mpc"] = "none"
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -130,7 +176,7 @@ class MDGPSSettings(Settings):
         put(self, "horizon", check_int("horizon", self.horizon, 1, optional=True))
         for name in ("iterations", "samples_per_condition", "init_ilqr_iterations",
                      "planner_iterations", "max_clusters", "min_samples_per_cluster",
-                     "max_samples", "policy_iterations", "batch_size"):
+                     "max_samples", "policy_iterations", "batch_size", "mpc_rollouts"):
             put(self, name, check_int(name, getattr(self, name), 1))
         put(self, "variant", check_choice("variant", self.variant, VARIANTS))
         put(self, "init", check_choice("init", self.init, INITS))
@@ -155,8 +201,18 @@ class MDGPSSettings(Settings):
             "policy_linearization", self.policy_linearization, ("jacobian", "regression")))
         if self.variant == "trajopt" and self.on_policy:
             raise ValueError("on_policy=True needs the network: variant='trajopt' has none")
+        put(self, "teacher", check_choice("teacher", self.teacher, TEACHERS))
+        if self.variant == "trajopt" and self.teacher != "none":
+            raise ValueError("teacher='mpc' trains the network: variant='trajopt' has none")
+        put(self, "mpc", _mpc_options(self.mpc))
 
 
 def register_configs() -> None:
-    """Register ``algo/mdgps_settings`` (the defaults above plus ``name: mdgps``) with Hydra."""
-    register("algo", "mdgps_settings", MDGPSSettings, name="mdgps")
+    """Register ``algo/mdgps_settings`` (the defaults above plus ``name: mdgps``) with Hydra;
+    its ``mpc`` sub-node is typed by MPCSettings' fields (less ``horizon``)."""
+    from gpslab.algos.mpc_settings import MPCSettings
+    from gpslab.settings import schema
+
+    # MPC's own ilqr / sampling sub-nodes stay untyped here (checked by MPCSettings)
+    mpc = schema(MPCSettings, class_name="MDGPSMPCNode", exclude=_MPC_OWN)
+    register("algo", "mdgps_settings", MDGPSSettings, name="mdgps", nested={"mpc": mpc})

@@ -32,3 +32,10 @@ algo:
   kl_step: 0.05
   on_policy: true
   init_var: 1.0
+  # algo.init=mpc (and algo.teacher=mpc): MPC as in scripts/mpc_returns.py's recipe for this
+  # env (docs/mdgps.md, "MPC-guided")
+  mpc:
+    window: 30
+    iterations_per_step: 3
+    terminal: lqr
+    lqr_start: true

@@ -31,7 +31,7 @@ from gpslab.validation import wrap_angle
 
 __all__ = ["ADAPTERS", "Recipe", "dm_pendulum_observation", "dm_pendulum_reward",
            "inverted_pendulum_reward", "make_adapter", "make_env", "pendulum_v1_observation",
-           "pendulum_v1_reward"]
+           "pendulum_v1_reward", "pendulum_v1_step"]
 
 
 # -- planning rewards (batched: x (B, n), u (B, m) -> (B,)) ---------------------------------------
@@ -81,6 +81,24 @@ def _dm_pendulum_obs_to_state(o):
 
 
 # -- the recipes --------------------------------------------------------------------------------------
+def pendulum_v1_step(pend: Any) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """The batched transition ``(x (B, 2), u (B, 1)) -> x' (B, 2)`` of the ``Pendulum-v1`` env
+    ``pend`` (its ``unwrapped``): Gymnasium's own semi-implicit Euler step with its constants,
+    the same operations in the same order (tested bit-equal to ``pend.step``), on every row at
+    once instead of one env step per row."""
+    g, m, ln, dt = float(pend.g), float(pend.m), float(pend.l), float(pend.dt)
+    max_torque, max_speed = float(pend.max_torque), float(pend.max_speed)
+
+    def step(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        th, thdot = x[:, 0], x[:, 1]
+        u = np.clip(u[:, 0], -max_torque, max_torque)
+        newthdot = thdot + (3 * g / (2 * ln) * np.sin(th) + 3.0 / (m * ln**2) * u) * dt
+        newthdot = np.clip(newthdot, -max_speed, max_speed)
+        return np.stack([th + newthdot * dt, newthdot], axis=1)
+
+    return step
+
+
 def _pendulum_v1(env: Any):
     pend = env.unwrapped
     if getattr(pend, "state", None) is None:
@@ -88,6 +106,7 @@ def _pendulum_v1(env: Any):
     sim = SimulatorAdapter(
         env, get_state=lambda: np.array(pend.state, dtype=float),
         set_state=lambda x: setattr(pend, "state", np.array(x, dtype=float)),
+        step_batch=pendulum_v1_step(pend),
         reward=pendulum_v1_reward, angle_dims=[0], state_from_observation=_pendulum_obs_to_state,
         observation=pendulum_v1_observation)
     sim.goal = np.zeros(2)

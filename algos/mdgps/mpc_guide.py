@@ -1,0 +1,187 @@
+"""MPC as MDGPS's guide: the initial controllers of ``init="mpc"`` and the teacher of
+``teacher="mpc"`` (MPC-guided policy search: Zhang, Kahn, Levine & Abbeel 2016; the DAgger
+view of PLATO, Kahn et al. 2017).
+
+Both drive one :class:`gpslab.algos.MPC` built on the raw simulator (:func:`make_mpc`). Two
+counts are kept apart, as a real robot would see them:
+
+- **rollout transitions**: the closed-loop rollouts from the conditions, stepped through
+  MDGPS's counted simulator by the one sampler (what the system itself is asked for);
+- **planning transitions**: the planner's own simulator queries (window rollouts, line
+  searches, finite differences), counted by the MPC's counted planning model and returned
+  as a number, which MDGPS records as such.
+
+The initial controller of a condition (:func:`mpc_controllers`) is, in the continuous chart
+about its start, ``u = u_ref_t + K_t (x - x_ref_t)`` with ``x_ref``, ``u_ref`` the mean states
+and controls of ``rollouts`` closed-loop MPC rollouts, and ``K_t`` the planner's first-step gain
+at step t (iLQR: the feedback of its plan's first step, the LQR gain on a linear-quadratic
+problem), averaged over the rollouts; a planner without gains (sampling) gets gains fitted by
+a per-step regression of the controls on the states (with at least 2 rollouts; a GMM prior
+over all conditions' rows makes the regression well posed), whose residual plus ``init_var``
+is the covariance, else zero gains. Where the issue text asks for "Q_uu^-1 or the rollouts'
+spread" as the covariance, the iLQR case uses ``init_var`` (the exploration noise every other
+init uses): Q_uu^-1 is in the cost's units and on the thesis pendulum ranges over orders of
+magnitude along a swing, which made the first samples either noiseless or falling.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from gpslab.lq import LinearGaussianController
+
+__all__ = ["MPCTeacher", "closed_loop", "make_mpc", "mpc_controllers"]
+
+
+def make_mpc(sim: Any, options: dict, seed: int | None):
+    """The :class:`gpslab.algos.MPC` of the options ``options`` (MDGPS's ``mpc`` node) on the
+    raw simulator ``sim``; it counts its own planning transitions (``num_timesteps``)."""
+    from gpslab.algos.mpc import MPC
+    from gpslab.algos.mpc_settings import MPCSettings
+
+    return MPC(sim, settings=MPCSettings.from_dict(options), seed=seed)
+
+
+def closed_loop(mpc, counted: Any, x0s: np.ndarray, T: int, rollouts: int, *,
+                noise_var: float, rng: np.random.Generator):
+    """``rollouts`` closed-loop MPC rollouts of T steps from each condition of ``x0s`` (C, n),
+    stepped through ``counted`` by the one sampler (those are the rollout transitions).
+
+    Rollout 0 of each condition applies the planner's controls; the others add Gaussian noise
+    of variance ``noise_var`` (control units^2) to them, drawn from ``rng``, so that their states
+    spread. Returns the :class:`gpslab.sampling.Samples` (C, R, T) and the planners' first-step
+    gains (C, R, T, m, n), NaN where the planner has none (the planning transitions are the
+    MPC's own count, ``mpc.num_timesteps``).
+    """
+    from gpslab.sampling import sample
+
+    C, n = x0s.shape
+    m = int(mpc.action_dim)
+    R = int(rollouts)
+    gains = np.full((C * R, T, m, n), np.nan)
+    noisy = (np.arange(C * R) % R) > 0  # rows are condition-major
+    sd = np.sqrt(noise_var)
+
+    def act(x: np.ndarray, t: int) -> np.ndarray:
+        rows = x.shape[0]
+        a, _ = mpc.predict_state(x, state=np.full(rows, t), episode_start=np.full(rows, t == 0))
+        u = mpc.actions_to_controls(a)  # predict_state answers in the env's action units
+        for b in range(rows):
+            g = mpc.last_gains.get(b)
+            if g is not None:
+                gains[b, t] = g
+        if noisy.any():
+            u = u + noisy[:, None] * sd * rng.standard_normal(u.shape)
+        return u
+
+    run = sample(counted, act, x0s, n_samples=R, horizon=T, step_costs=False)
+    return run, gains.reshape(C, R, T, m, n)
+
+
+def mpc_controllers(sim: Any, counted: Any, x0s: np.ndarray, T: int, settings: Any, *,
+                    seed: int | None) -> tuple[list[LinearGaussianController], int, list[dict]]:
+    """The initial controllers of ``init="mpc"`` (module docstring) for the conditions ``x0s``
+    (C, n) over T steps: MPC of ``settings.mpc`` on the raw simulator ``sim``, its rollouts
+    through the counted ``counted``. Returns the controllers, the planning transitions spent
+    (not counted by ``counted``) and one info dict per condition (``mpc_cost``: the task cost of
+    the noiseless closed loop; ``mpc_gains``: where the feedback came from)."""
+    from gpslab.algos.mdgps import dynamics as dyn
+
+    s = settings
+    C, n = x0s.shape
+    m = int(sim.action_dim)
+    mpc = make_mpc(sim, s.mpc, seed)
+    rng = np.random.default_rng(seed)
+    run, gains = closed_loop(mpc, counted, x0s, T, s.mpc_rollouts, noise_var=s.init_var,
+                             rng=rng)
+    planning = int(mpc.num_timesteps)  # its setup (the goal's LQR) included
+    from gpslab.sampling import usable_rows
+
+    keep = usable_rows(run, min_per_condition=1, context="init='mpc' closed loops")
+    diff = getattr(sim, "state_difference", None)
+    X = [dyn.unwrap(run.x[c, keep[c]], diff, x0s[c]) for c in range(C)]
+    U = [run.u[c, keep[c]] for c in range(C)]
+    var = np.full(m, s.init_var)
+    cov0 = np.broadcast_to(s.init_var * np.eye(m), (T, m, m)).copy()
+    prior = None
+    has_gains = bool(np.all(np.isfinite(gains[keep])))
+    if not has_gains and s.mpc_rollouts >= 2:
+        prior = dyn.GMMPrior(max_clusters=s.max_clusters,
+                             min_samples_per_cluster=s.min_samples_per_cluster,
+                             max_samples=s.mpc_rollouts * C, strength=s.prior_strength,
+                             max_iter=30, seed=seed)
+        pts = np.concatenate([np.concatenate([Xc[:, :T], Uc], axis=-1) for Xc, Uc in zip(X, U)])
+        prior.update(pts.reshape(-1, n + m), n_trajectories=pts.shape[0])
+    ctrls, infos = [], []
+    for c in range(C):
+        Xc, Uc = X[c], U[c]
+        x_ref, u_ref = Xc.mean(axis=0), Uc.mean(axis=0)
+        info = {"mpc_cost": float(run.cost[c, 0]), "mpc_rollouts": int(Xc.shape[0])}
+        if has_gains:
+            K, cov, info["mpc_gains"] = gains[c, keep[c]].mean(axis=0), cov0, "planner"
+        elif prior is not None and Xc.shape[0] >= 2:
+            K, k_abs, cov = dyn.fit_policy_linearization(Xc[:, :T], Uc, var, prior=prior)
+            u_ref = k_abs + np.einsum("tmn,tn->tm", K, x_ref[:T])  # u = K x + k_abs
+            info["mpc_gains"] = "fitted"
+        else:
+            K, cov, info["mpc_gains"] = np.zeros((T, m, n)), cov0, "none"
+        ctrls.append(LinearGaussianController(K, np.zeros((T, m)), x_ref, u_ref, cov))
+        infos.append(info)
+    return ctrls, planning, infos
+
+
+class MPCTeacher:
+    """``teacher="mpc"``: MPC relabels the states the network visits; the relabelled rows
+    aggregate over iterations (DAgger), and the S-step fits the network to all of them.
+
+    Parameters
+    ----------
+    sim : the raw simulator; ``options``: MDGPS's ``mpc`` node; ``seed``: the MPC's seed.
+
+    Attributes
+    ----------
+    obs (N, d_in), u (N, m) : the aggregated network inputs and MPC's controls (control units).
+    """
+
+    def __init__(self, sim: Any, options: dict, seed: int | None):
+        self.mpc = make_mpc(sim, options, seed)
+        self.obs: np.ndarray | None = None
+        self.u: np.ndarray | None = None
+        self._reported = 0  # the MPC's transitions already returned (its setup's at first)
+
+    def relabel(self, X: np.ndarray, obs: np.ndarray) -> int:
+        """Relabel the trajectories X (R, T+1, n) (simulator states; each row planned as an
+        episode from its step 0, warm-started along the row) with MPC's control at each of their
+        T steps, and aggregate those with the network's inputs there, obs (R, T, d_in).
+        Returns the planning transitions spent."""
+        R, T = X.shape[0], X.shape[1] - 1
+        u = np.empty((R, T, int(self.mpc.action_dim)))
+        for t in range(T):
+            a, _ = self.mpc.predict_state(X[:, t], state=np.full(R, t),
+                                          episode_start=np.full(R, t == 0))
+            u[:, t] = self.mpc.actions_to_controls(a)
+        self.add(obs.reshape(R * T, -1), u.reshape(R * T, -1))
+        spent, self._reported = self.mpc.num_timesteps - self._reported, self.mpc.num_timesteps
+        return int(spent)
+
+    def add(self, obs: np.ndarray, u: np.ndarray) -> None:
+        """Aggregate rows obs (N, d_in), u (N, m)."""
+        self.obs = obs if self.obs is None else np.concatenate([self.obs, obs])
+        self.u = u if self.u is None else np.concatenate([self.u, u])
+
+    def fit(self, policy: Any, settings: Any, *, seed: int) -> float:
+        """Fit ``policy`` (:class:`~gpslab.algos.mdgps.policy.GaussianMLPPolicy`) to every row
+        aggregated so far, each with precision ``1 / settings.init_var`` (so that the network's
+        own variance becomes ``init_var``), by the settings' Adam steps; returns the loss."""
+        s, m = settings, self.u.shape[1]
+        prec = np.broadcast_to(np.eye(m) / s.init_var, (self.rows, m, m))
+        fit = policy.fit(self.obs, self.u, prec, iterations=s.policy_iterations,
+                         batch_size=s.batch_size, lr=s.lr, weight_decay=s.weight_decay, seed=seed)
+        return float(fit["loss"])
+
+    @property
+    def rows(self) -> int:
+        """Rows aggregated so far."""
+        return 0 if self.u is None else int(self.u.shape[0])
