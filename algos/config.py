@@ -203,11 +203,23 @@ def build_init(cfg: DictConfig, env) -> tuple[dict[str, Any], int | None]:
 
 def build_conditions(cfg: DictConfig, env) -> np.ndarray:
     """The training conditions (C, n) of an experiment's top-level ``conditions``: a list of
-    initial states, or ``{resets: [options, ...]}``: the states of ``env.reset(seed=seed,
-    options=options)`` (e.g. SUPERball's resting faces, ``{face: 2}``)."""
+    initial states; ``{resets: [options, ...]}``: the states of ``env.reset(seed=seed,
+    options=options)`` (e.g. SUPERball's resting faces, ``{face: 2}``); or an int C: the states
+    of C draws of the env's own reset distribution, ``env.reset(seed=seed + c)`` for c < C (an
+    env gpslab did not write, e.g. dm_control's random starts)."""
+    from gpslab.simulator import as_simulator
+
     raw = cfg.get("conditions")
     if raw is None:
         raise ConfigError("conditions must be given for algo=mdgps (a list of initial states)")
+    if isinstance(raw, int) and not isinstance(raw, bool):
+        if raw < 1:
+            raise ConfigError(f"conditions must be >= 1 resets, got {raw!r}")
+        states = []
+        for c in range(raw):
+            _, info = env.reset(seed=int(cfg.seed) + c)
+            states.append(info["state"] if "state" in info else as_simulator(env).get_state())
+        raw = states
     if isinstance(raw, DictConfig):
         resets = raw.get("resets")
         if set(raw.keys()) != {"resets"} or not resets:
@@ -219,15 +231,13 @@ def build_conditions(cfg: DictConfig, env) -> np.ndarray:
                 _, info = env.reset(seed=int(cfg.seed), options=opt)
             except (TypeError, ValueError) as exc:
                 raise ConfigError(f"conditions.resets[{i}]: {exc}") from None
-            states.append(info["state"] if "state" in info else env.unwrapped.get_state())
+            states.append(info["state"] if "state" in info else as_simulator(env).get_state())
         raw = states
     try:
         x0s = np.asarray(raw if isinstance(raw, list) else
                          OmegaConf.to_container(raw, resolve=True), dtype=float)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"conditions must be a list of states (numbers): {exc}") from None
-    from gpslab.simulator import as_simulator
-
     n = int(as_simulator(env).state_dim)  # through its adapter for an env gpslab did not write
     if x0s.ndim != 2 or x0s.shape[1] != n or not np.all(np.isfinite(x0s)):
         raise ConfigError(f"conditions must be a list of finite states of length {n}, got "

@@ -54,8 +54,9 @@ def budget(run) -> dict[str, Any]:
     across resumes."""
     algo = run.algo
     n = int(algo.num_timesteps)
-    out: dict[str, Any] = {"transitions": n,
-                           "sampled_transitions": n - int(getattr(algo, "init_transitions", 0))}
+    sampled = getattr(algo, "sampled_transitions", None)  # MDGPS's, less a teacher's planning
+    out: dict[str, Any] = {"transitions": n, "sampled_transitions": int(
+        sampled if sampled is not None else n - int(getattr(algo, "init_transitions", 0)))}
     planning = getattr(algo, "planning_transitions", None)
     if planning is not None:
         out.update(rollout_transitions=n - int(planning), planning_transitions=int(planning))

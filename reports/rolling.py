@@ -38,7 +38,10 @@ class RollingEvaluation(Settings):
     """Rolling evaluation settings: ``seconds`` of simulated time per start; the belt and the
     passive faces; ``noisy_resets`` resets on random faces with ``reset_noise_scale`` =
     ``noise_scale`` drawn from ``seed``; ``curve_seconds`` per belt face after every training
-    iteration (0: no curve); an mp4 of ``video_seconds`` from the first belt face (0: none)."""
+    iteration (0: no curve); an mp4 of ``video_seconds`` from the first belt face (0: none).
+    ``curve_faces``: the faces the curve (and the kept best network's selection) rolls from:
+    ``"belt"`` (the six belt faces) or ``"all"`` (the eight closed faces, the two passive ones
+    included, for a network trained from every face)."""
 
     seconds: Any = 60.0
     noisy_resets: Any = 10
@@ -47,6 +50,7 @@ class RollingEvaluation(Settings):
     curve_seconds: Any = 20.0
     video_seconds: Any = 20.0
     baseline: Any = True
+    curve_faces: Any = "belt"
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -57,6 +61,9 @@ class RollingEvaluation(Settings):
         put(self, "seed", check_int("rolling.seed", self.seed, 0))
         for name in ("curve_seconds", "video_seconds"):
             put(self, name, check_float(f"rolling.{name}", getattr(self, name), low=0.0))
+        if self.curve_faces not in ("belt", "all"):
+            raise ValueError(f"rolling.curve_faces must be 'belt' or 'all', got "
+                             f"{self.curve_faces!r}")
         if not isinstance(self.baseline, bool):
             raise ValueError(f"rolling.baseline must be true or false, got {self.baseline!r}")
 
@@ -177,14 +184,15 @@ def summarize(rows: list[dict[str, Any]], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def belt_speeds(env, act, seconds: float) -> tuple[np.ndarray, list[int]]:
-    """A batched policy ``act(x (B, n), t) -> u (B, m)`` (controls) from every belt face for
-    ``seconds``, on the batched simulator of ``env`` (not a training env: not counted):
-    the speed along the heading (m/s) and the flops, per belt face."""
+def belt_speeds(env, act, seconds: float, faces=None) -> tuple[np.ndarray, list[int]]:
+    """A batched policy ``act(x (B, n), t) -> u (B, m)`` (controls) from every belt face (or
+    the closed faces ``faces``) for ``seconds``, on the batched simulator of ``env`` (not a
+    training env: not counted): the speed along the heading (m/s) and the flops, per face."""
     from gpslab.sampling import sample
 
     sb = env.unwrapped
-    x0s = np.stack([sb.reset(options={"face": int(f)})[1]["state"] for f in sb.belt_faces])
+    faces = sb.belt_faces if faces is None else faces
+    x0s = np.stack([sb.reset(options={"face": int(f)})[1]["state"] for f in faces])
     steps = int(round(seconds / sb.dt))
     X = sample(sb, act, x0s, n_samples=1, horizon=steps, cost=False).x[:, 0]
     c = X[:, :, :36].reshape(X.shape[0], X.shape[1], 6, 6)[..., :2].mean(axis=2)
@@ -195,7 +203,7 @@ def belt_speeds(env, act, seconds: float) -> tuple[np.ndarray, list[int]]:
 @dataclass
 class RollingCurve:
     """Per-iteration callback (SB3's callable form): the network alone from every belt face
-    for ``ev.curve_seconds`` on the batched simulator of ``env`` (a separate env, so these
+    (every closed face with ``ev.curve_faces="all"``) for ``ev.curve_seconds`` on the batched simulator of ``env`` (a separate env, so these
     transitions are not training transitions); adds ``eval_speed`` (mean m/s along the
     heading), ``eval_speed_min`` (the slowest face) and ``eval_flops_min`` to the iteration's
     log entry and keeps ``rows``. With ``best_path`` it also saves the network of the iteration
@@ -217,7 +225,8 @@ class RollingCurve:
             u = model.policy.act(model._inputs(x, t))
             return np.clip(u, model.action_low, model.action_high)
 
-        speed, flops = belt_speeds(self.env, act, self.ev.curve_seconds)
+        faces = None if self.ev.curve_faces == "belt" else range(8)
+        speed, flops = belt_speeds(self.env, act, self.ev.curve_seconds, faces)
         entry.update(eval_speed=float(speed.mean()), eval_speed_min=float(speed.min()),
                      eval_flops_min=int(min(flops)))
         self.rows.append(curve_row(entry))

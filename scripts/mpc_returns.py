@@ -19,15 +19,27 @@ import time
 
 import numpy as np
 
-__all__ = ["CONFIGS", "evaluate", "full_horizon_return", "main", "run_episode"]
+__all__ = ["CONFIGS", "RECIPES", "evaluate", "full_horizon_return", "main", "run_episode"]
 
-#: MPC settings per registered adapter (docs/own_env.md quotes them); ``window``: the planning
-#: window in control steps (the episode is the env's own)
-CONFIGS: dict[str, dict] = {
-    "Pendulum-v1": dict(window=30, iterations_per_step=3, terminal="lqr", lqr_start=True),
-    "dm_control/pendulum-swingup-v0": dict(window=60, iterations_per_step=2),
-    "InvertedPendulum-v5": dict(window=25, iterations_per_step=2),
-}
+#: the MPC recipe (configs/mpc/<name>.yaml, shared with the experiments) of each registered
+#: adapter; ``window``: the planning window in control steps (the episode is the env's own)
+RECIPES: dict[str, str] = {"Pendulum-v1": "pendulum_v1",
+                           "dm_control/pendulum-swingup-v0": "dm_pendulum",
+                           "InvertedPendulum-v5": "inverted_pendulum"}
+
+
+def recipe(name: str) -> dict:
+    """The MPC options of the recipe ``configs/mpc/<name>.yaml`` (a plain dict)."""
+    from importlib import resources
+
+    from omegaconf import OmegaConf
+
+    text = (resources.files("gpslab.configs") / "mpc" / f"{name}.yaml").read_text()
+    return OmegaConf.to_container(OmegaConf.create(text), resolve=True)
+
+
+#: MPC settings per registered adapter (docs/own_env.md quotes them), read from the recipes
+CONFIGS: dict[str, dict] = {env_id: recipe(name) for env_id, name in RECIPES.items()}
 
 
 def run_episode(env, model, seed: int, max_steps: int | None = None) -> tuple[float, int]:

@@ -214,3 +214,36 @@ def test_mdgps_without_an_observation_map_still_refuses():
     with warnings.catch_warnings(), pytest.raises(ValueError, match="SimulatorAdapter has no "
                                                                     "observation"):
         MDGPS(sim, conditions=np.zeros((1, 2)), init="modelfree", horizon=5)
+
+
+@pytest.mark.parametrize("kind, env_id, obs_dim", [
+    ("dm_control", "dm_control/cartpole-swingup-v0", 5),   # dict observation, flattened
+    ("gymnasium", "InvertedDoublePendulum-v5", 9),         # sin/cos, clipped qvel, constraint
+])
+def test_configured_envs_observe_states_as_their_step_does(kind, env_id, obs_dim):
+    """The map an env made from config gets (gpslab.adapters.observations): at every state an
+    episode of random actions visits, exactly the observation the env's own step returned,
+    batched, and the env's state left as it was."""
+    from gpslab.adapters.configured import make_planning_env
+
+    env = make_planning_env(kind, env_id)
+    sim = as_simulator(env)
+    assert not getattr(sim, "observation_is_state", False)
+    env.action_space.seed(5)
+    obs, _ = env.reset(seed=11)
+    seen, states = [obs], [sim.get_state()]
+    for _ in range(40):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            break
+        seen.append(obs)
+        states.append(sim.get_state())
+    before = sim.get_state()
+    got = sim.observation(np.array(states))
+    assert got.shape == (len(states), obs_dim)
+    np.testing.assert_allclose(got, np.array(seen), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(sim.get_state(), before)
+    np.testing.assert_allclose(sim.observation(np.array(states).reshape(2, -1, sim.state_dim)
+                                               if len(states) % 2 == 0 else
+                                               np.array(states)[None]).reshape(-1, obs_dim),
+                               np.array(seen), atol=1e-12)  # leading dimensions kept

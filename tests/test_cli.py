@@ -35,7 +35,11 @@ def test_every_experiment_composes(experiment):
     # the episode follows the horizon (an env gpslab did not write: its own TimeLimit); MPC
     # without one runs the env's episode
     episode = getattr(env.unwrapped, "horizon", env.spec.max_episode_steps)
-    assert settings.horizon == episode or (cfg.algo.name == "mpc" and settings.horizon is None)
+    # without one runs the env's episode; MDGPS samples a part of an episode it does not
+    # own (an env made from config: its network then scores whole episodes)
+    assert settings.horizon == episode or (cfg.algo.name == "mpc" and settings.horizon is None) \
+        or ("kind" in cfg.env and cfg.algo.name == "mdgps"
+            and (episode is None or settings.horizon < episode))
     init = OmegaConf.to_container(cfg.init, resolve=True)
     if init["kind"] in ("rrt", "sst"):
         from gpslab.algos.planners.settings import make_settings
@@ -43,6 +47,26 @@ def test_every_experiment_composes(experiment):
         make_settings(init.pop("kind"), init)
     else:
         assert init["kind"] in ("zeros", "constant")
+
+
+def test_an_int_of_conditions_draws_the_envs_own_resets():
+    """``conditions: 8`` (an env gpslab did not write): the states of resets with seeds seed,
+    seed + 1, ..., read through the env's planning simulator."""
+    from gpslab.algos.config import build_conditions, make_env
+    from gpslab.simulator import as_simulator
+
+    with initialize_config_module(config_module="gpslab.configs", version_base="1.3"):
+        cfg = compose("train", overrides=["experiment=cartpole_mdgps", "seed=40"])
+    env = make_env(cfg)
+    x0s = build_conditions(cfg, env)
+    assert x0s.shape == (8, 4)
+    for c in (0, 7):
+        env.reset(seed=40 + c)
+        np.testing.assert_array_equal(x0s[c], as_simulator(env).get_state())
+    assert len({tuple(x) for x in x0s}) == 8  # eight different starts
+    cfg.conditions = 0
+    with pytest.raises(ValueError, match="conditions must be >= 1"):
+        build_conditions(cfg, env)
 
 
 def test_default_run_writes_outputs_and_reaches_upright(tmp_path):

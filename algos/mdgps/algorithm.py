@@ -97,6 +97,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         self.iteration_count = 0
         self._log_rows = 0  # progress.csv rows written (a resumed run keeps them)
         self.planning_transitions = 0  # planners' and MPC's queries (the rest are rollouts)
+        self.init_transitions = self.init_planning_transitions = 0
         self._teacher = None
         sim = self.sim
         if sim is None:
@@ -140,6 +141,13 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         return int(self.num_timesteps - self.planning_transitions)
 
     @property
+    def sampled_transitions(self) -> int:
+        """The iterations' samples of the system: ``num_timesteps`` less the initialisation's
+        transitions and the teacher's planning."""
+        teacher = self.planning_transitions - self.init_planning_transitions
+        return int(self.num_timesteps - self.init_transitions - teacher)
+
+    @property
     def n_given_conditions(self) -> int:
         """Conditions given by the user (the rest, with ``continue_conditions``, continue)."""
         C = self.x0s.shape[0]
@@ -178,6 +186,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
             ctrls, self.init_info = ctrls + more, self.init_info + info2
             C = self.x0s.shape[0]
         self.init_transitions = self.num_timesteps - before
+        self.init_planning_transitions = self.planning_transitions
         self.controllers: list[LinearGaussianController] = ctrls
         self._train_rng = np.random.default_rng(self.seed)
         self._iterations_left = None

@@ -96,6 +96,7 @@ class MDGPSPersistence:
                 "policy_rng": self.policy._rng.bit_generator.state,
                 "log_rows": int(self._log_rows), "init_transitions": int(self.init_transitions),
                 "planning_transitions": int(self.planning_transitions),
+                "init_planning_transitions": int(self.init_planning_transitions),
                 "init_info": self.init_info}
         return arrays, meta
 
@@ -124,8 +125,11 @@ class MDGPSPersistence:
             self._log_rows = int(training["log_rows"])
             self.init_transitions = int(training["init_transitions"])
             self.init_info = list(training["init_info"])
+            # files from before the two counts: everything but the samples was the init's
             self.planning_transitions = int(training.get("planning_transitions",
                                                          self.init_transitions))
+            self.init_planning_transitions = int(training.get("init_planning_transitions",
+                                                              self.planning_transitions))
             if self._teacher is not None and "train.teacher.u" in arrays:
                 obs, u = (np.array(arrays[f"train.teacher.{k}"], dtype=float)
                           for k in ("obs", "u"))

@@ -4,6 +4,9 @@
 # sampled rollout, for the sample-efficiency comparison with direct policy search.
 #   gps-train experiment=pendulum_mdgps_modelfree seed=0
 defaults:
+  # algo.init=mpc instead of the model-free start: closed-loop MPC from each condition, no
+  # init_value, no task knowledge (docs/mdgps.md, "MPC-guided")
+  - /mpc@algo.mpc: pendulum_track_state
   - override /env: pendulum_track_state
   - override /algo: mdgps
 env:
@@ -33,10 +36,6 @@ evaluation:
 algo:
   init: modelfree
   init_value: -1.25          # (N m) a small mean torque the way these starts fall: one swing each
-  # algo.init=mpc instead: closed-loop MPC from each condition (no init_value used, no task
-  # knowledge): a 0.6 s window of the task cost, iLQR planner (docs/mdgps.md, "MPC-guided")
-  mpc:
-    window: 60
   samples_per_condition: 3   # 3 x 9 conditions x 9 iterations x 180 steps = 43,740 transitions,
   iterations: 9              # within the 46k budget
   max_step_mult: 3.0         # not 10: the C-step stays where the network can follow it

@@ -8,6 +8,7 @@
 # round); the comparison reports it as measured (docs/results.md). Why these algo settings:
 # docs/mdgps.md, "Why these settings".
 defaults:
+  - /mpc@algo.mpc: pendulum_v1   # the MPC of algo.init=mpc / algo.teacher=mpc (docs/mdgps.md)
   - override /env: pendulum_v1
   - override /algo: mdgps
 # 8 training conditions drawn from Pendulum-v1's reset distribution (numpy default_rng(12345):
@@ -32,10 +33,3 @@ algo:
   kl_step: 0.05
   on_policy: true
   init_var: 1.0
-  # algo.init=mpc (and algo.teacher=mpc): MPC as in scripts/mpc_returns.py's recipe for this
-  # env (docs/mdgps.md, "MPC-guided")
-  mpc:
-    window: 30
-    iterations_per_step: 3
-    terminal: lqr
-    lqr_start: true

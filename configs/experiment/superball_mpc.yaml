@@ -7,19 +7,11 @@
 # About 0.9 s of planning per 0.1 s control step on 2 cores: a planner study, not a real-time
 # controller (docs/superball.md).
 defaults:
+  - /mpc@algo: superball     # the sampling planner's recipe (also experiment=superball_allfaces')
   - override /env: superball
   - override /algo: mpc
 algo:
   horizon: 300               # the env's episode (30 s at 10 Hz)
-  planner: sampling
-  window: 10                 # 1 s
-  iterations_per_step: 1
-  first_iterations: 2
-  sampling:
-    samples: 16
-    noise: 0.3
-    knots: 4
-    method: predictive
 # from every closed face (the 6 belt faces and the 2 passive ones), 20 s each
 rolling:
   seconds: 20.0

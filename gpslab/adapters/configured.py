@@ -17,6 +17,9 @@ model's names before any work) when given; else a registered recipe's smooth cos
 task's own reward (slow and often flat: see :mod:`gpslab.adapters.mujoco_adapter`). The env's
 own reward still scores every episode; for ``mjcf`` the cost is the task, so the reward is
 ``-cost``.
+
+Where the observation is not the state, the simulator gets the env's own observation of a state
+(:func:`gpslab.adapters.observations.env_observation`), which MDGPS's network is trained on.
 """
 
 from __future__ import annotations
@@ -122,4 +125,12 @@ def make_planning_env(kind: str, env_id: str | None = None, *, kwargs: dict | No
     if not is_mujoco_env(env):
         raise ValueError(f"env {env_id!r} is not a MuJoCo env and has no registered adapter "
                          f"({sorted(ADAPTERS)}); cost terms need a MuJoCo model")
-    return PlanningEnv(env, _mujoco_adapter(env, cost, nthread))
+    sim = _mujoco_adapter(env, cost, nthread)
+    if not getattr(sim, "observation_is_state", False) and \
+            not callable(getattr(sim, "observation", None)):
+        from gpslab.adapters.observations import env_observation
+
+        fn = env_observation(env, sim)  # MDGPS's network trains on the env's observations
+        if fn is not None:
+            sim.observation = fn
+    return PlanningEnv(env, sim)
