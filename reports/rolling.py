@@ -203,8 +203,9 @@ def belt_speeds(env, act, seconds: float, faces=None) -> tuple[np.ndarray, list[
 @dataclass
 class RollingCurve:
     """Per-iteration callback (SB3's callable form): the network alone from every belt face
-    (every closed face with ``ev.curve_faces="all"``) for ``ev.curve_seconds`` on the batched simulator of ``env`` (a separate env, so these
-    transitions are not training transitions); adds ``eval_speed`` (mean m/s along the
+    (every closed face with ``ev.curve_faces="all"``) for ``ev.curve_seconds`` on the batched
+    simulator of ``env`` (a separate env, so these transitions are not training transitions);
+    adds ``eval_speed`` (mean m/s along the
     heading), ``eval_speed_min`` (the slowest face) and ``eval_flops_min`` to the iteration's
     log entry and keeps ``rows``. With ``best_path`` it also saves the network of the iteration
     whose slowest face is fastest (a face that does not roll scores 0), as SB3's
