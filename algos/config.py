@@ -213,13 +213,12 @@ def build_conditions(cfg: DictConfig, env) -> np.ndarray:
     if raw is None:
         raise ConfigError("conditions must be given for algo=mdgps (a list of initial states)")
     if isinstance(raw, int) and not isinstance(raw, bool):
-        if raw < 1:
-            raise ConfigError(f"conditions must be >= 1 resets, got {raw!r}")
-        states = []
-        for c in range(raw):
-            _, info = env.reset(seed=int(cfg.seed) + c)
-            states.append(info["state"] if "state" in info else as_simulator(env).get_state())
-        raw = states
+        from gpslab.algos.mdgps.init import condition_states
+
+        try:
+            raw = condition_states(raw, env, as_simulator(env), int(cfg.seed)).tolist()
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     if isinstance(raw, DictConfig):
         resets = raw.get("resets")
         if set(raw.keys()) != {"resets"} or not resets:

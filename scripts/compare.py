@@ -139,6 +139,8 @@ def collect(task: Task, sweep: Path) -> list[dict[str, Any]]:
                      "best": s.get(f"best_{task.final}"),
                      "transitions": s.get("transitions", s.get("env_steps")),
                      "sampled": s.get("sampled_transitions"), "to_bar": hit,
+                     "rollouts": s.get("rollout_transitions"),
+                     "planning": s.get("planning_transitions"),
                      "wall_s": s.get("train_wall_s", s.get("wall_time_s")), "curve": curve,
                      "flops": s.get("belt_flops_min")})
     return runs
@@ -239,11 +241,16 @@ def markdown(name: str, task: Task, results: dict[str, Any], figure: str | None)
         runs, cmd = res["runs"], res["command"]
         if not runs:  # a sweep not run (yet) in this work folder
             continue
-        # MDGPS: every transition of the counted simulator, its rollout-only count beside it
+        # MDGPS: every transition of the counted simulator, and beside it the rollouts of the
+        # system and the planners' queries (runs that tell them apart), else the samples
         smp = [r.get("sampled") for r in runs]
-        sampled = ("" if all(a is None or a == b for a, b in
-                                 zip(smp, [r["transitions"] for r in runs]))
-                   else f"; rollouts only {_stat(smp, ',.0f')}")
+        rollouts, planning = [r.get("rollouts") for r in runs], [r.get("planning") for r in runs]
+        if all(p is not None for p in planning) and any(planning):
+            sampled = f"; rollouts {_stat(rollouts, ',.0f')}, planning {_stat(planning, ',.0f')}"
+        else:
+            sampled = ("" if all(a is None or a == b for a, b in
+                                     zip(smp, [r["transitions"] for r in runs]))
+                       else f"; rollouts only {_stat(smp, ',.0f')}")
         to_bar = "-" if task.bar is None else _stat([r["to_bar"] for r in runs], ",.0f")
         bests = [r.get("best") for r in runs]
         best = _stat(bests, ".3g") if any(b is not None for b in bests) else "-"

@@ -70,6 +70,8 @@ def test_rollout_and_planning_transitions_match_an_independent_count():
     summary = model.summary()
     assert summary["rollout_transitions"] == C * T + 2 * C * 3 * T
     assert summary["planning_transitions"] + summary["rollout_transitions"] == sim.rows_evaluated
+    # both per-step times measured in this run (their ratio is for a benchmark, not a test)
+    assert np.isfinite(summary["mpc_ms_per_step"]) and summary["network_ms_per_step"] > 0
     assert [h["rollout_transitions"] for h in model.history] == [C * T + k * C * 3 * T
                                                                  for k in (1, 2)]
 
@@ -123,7 +125,30 @@ def test_teacher_run_resumes_exactly(tmp_path):
     resumed.learn()
     x = np.array([[0.3, -0.1], [-0.5, 0.2]])
     np.testing.assert_array_equal(resumed.predict(x)[0], whole.predict(x)[0])
-    assert resumed.rollout_transitions == whole.rollout_transitions
+    # the counts too: the rebuilt teacher's setup is not counted a second time
+    assert (resumed.num_timesteps, resumed.planning_transitions, resumed.rollout_transitions) \
+        == (whole.num_timesteps, whole.planning_transitions, whole.rollout_transitions)
+    assert [h["planning_transitions"] for h in resumed.history] == \
+        [h["planning_transitions"] for h in whole.history]
+
+
+def test_sampling_planner_teacher_resumes_exactly(tmp_path):
+    """The sampling planner draws from its own stream at every step: a checkpoint keeps it."""
+    mpc = dict(window=6, planner="sampling", first_iterations=2, iterations_per_step=1,
+               sampling={"samples": 8, "knots": 3})
+    opts = dict(horizon=12, init="mpc", teacher="mpc", mpc=mpc, seed=5, iterations=2,
+                samples_per_condition=1, policy_iterations=20, hidden=(8,))
+    whole = MDGPS(make_sim(), CONDS, **opts).learn()
+    ckpt = tmp_path / "ckpt.safetensors"
+    MDGPS(make_sim(), CONDS, checkpoint=ckpt, **opts).learn(total_timesteps=1)
+    resumed = MDGPS.resume(ckpt, env=make_sim()).learn()
+    np.testing.assert_array_equal(resumed._teacher.u, whole._teacher.u)  # the same relabels
+    assert resumed.num_timesteps == whole.num_timesteps
+
+
+def test_conditions_as_a_number_need_something_to_reset():
+    with pytest.raises(ValueError, match="has no env and no reset"):
+        MDGPS(make_sim(), 3, horizon=T, init="modelfree")
 
 
 @pytest.mark.parametrize("options, message", [

@@ -440,3 +440,25 @@ def test_bad_observations_raise_naming_obs(method):
     for bad in (np.zeros(3), np.zeros((2, 5)), np.zeros((2, 2, 4)), np.full(4, np.nan)):
         with pytest.raises(ValueError, match="obs"):
             getattr(pi, method)(bad)
+
+
+@pytest.mark.parametrize("activation", ["relu", "tanh", "elu"])
+def test_inference_is_act_without_torch_and_follows_fits_and_loads(activation):
+    """``inference`` (predict's path: numpy views of the weights) equals ``act`` to rounding,
+    before and after a fit changes the weights in place and after a load; an activation numpy
+    lacks here (elu) runs through torch."""
+    rng = np.random.default_rng(3)
+    pi = GaussianMLPPolicy(3, 2, hidden=(16, 8), activation=activation, seed=0,
+                           action_low=[-1.0, -2.0], action_high=[1.0, 2.0])
+    o = rng.standard_normal((40, 3)) * 2
+    np.testing.assert_allclose(pi.inference(o), pi.act(o), rtol=0, atol=1e-12)
+    before = pi.inference(o[0])
+    pi.fit(o, np.tanh(o[:, :2]), np.broadcast_to(np.eye(2), (40, 2, 2)), iterations=50,
+           batch_size=10, lr=1e-2, seed=1)
+    assert not np.allclose(pi.inference(o[0]), before)  # the fit shows through
+    np.testing.assert_allclose(pi.inference(o), pi.act(o), rtol=0, atol=1e-12)
+    back = GaussianMLPPolicy.from_arrays(pi.config(), pi.to_arrays("p."), "p.")
+    np.testing.assert_allclose(back.inference(o), pi.act(o), rtol=0, atol=1e-12)
+    assert pi.inference(o[0]).shape == (2,)
+    with pytest.raises(ValueError, match="obs must have shape"):
+        pi.inference(np.zeros(4))

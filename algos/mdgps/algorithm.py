@@ -48,8 +48,17 @@ from gpslab.algos.mdgps.checkpoint import MDGPSPersistence
 from gpslab.algos.mdgps.init import condition_states, initial_controllers
 from gpslab.algos.mdgps.iteration import TIME_SPLIT, IterationData, record
 from gpslab.algos.mdgps.linearization import linearize_network
+from gpslab.algos.mdgps.mpc_guide import MPCGuided
 from gpslab.algos.mdgps.settings import MDGPSSettings
-from gpslab.algos.mdgps.traj_opt import CStepError, TrajInfo, c_step, in_frame, kl_per_step, step_change
+from gpslab.algos.mdgps.traj_opt import (
+    CStepError,
+    TrajInfo,
+    c_step,
+    in_frame,
+    kl_per_step,
+    s_step_targets,
+    step_change,
+)
 from gpslab.lq import LinearGaussianController, quadratize_cost
 from gpslab.policies import as_rows, env_actions, time_indices
 from gpslab.sampling import Samples, sample, simulation_context, usable_rows
@@ -58,7 +67,7 @@ from gpslab.validation import resolve_horizon
 __all__ = ["MDGPS"]
 
 
-class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
+class MDGPS(MPCGuided, MDGPSPersistence, BaseAlgorithm, name="mdgps"):
     """MDGPS: a neural-network policy trained from local linear-Gaussian controllers.
 
     Parameters
@@ -106,13 +115,11 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         self.action_low = np.asarray(sim.action_low, dtype=float).reshape(self.action_dim)
         self.action_high = np.asarray(sim.action_high, dtype=float).reshape(self.action_dim)
         self.horizon = resolve_horizon(s.horizon, sim, self.env)
-        self.x0s = condition_states(conditions, self.env, sim, self.seed)
+        # a loaded model takes its conditions from the file (here: the current state's shape)
+        self.x0s = condition_states(conditions, self.env, sim, self.seed) if _init_setup_model \
+            else sim.get_state()[None]
         obs = dyn.observe(sim, self.x0s[:1])
         self.obs_dim = int(obs.shape[-1])  # the env's observation; the network may add time
-        if s.teacher == "mpc":
-            from gpslab.algos.mdgps.mpc_guide import MPCTeacher
-
-            self._teacher = MPCTeacher(sim.sim, s.mpc, seed)
         if _init_setup_model:
             self._setup_model()
 
@@ -134,18 +141,6 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         """States moved by the env's ``canonical_state`` (its symmetries), if it has one."""
         fn = getattr(self.sim, "canonical_state", None)
         return np.asarray(fn(x) if callable(fn) else x, dtype=float)
-
-    @property
-    def rollout_transitions(self) -> int:
-        """Transitions of rollouts of the system (``num_timesteps`` less the planners')."""
-        return int(self.num_timesteps - self.planning_transitions)
-
-    @property
-    def sampled_transitions(self) -> int:
-        """The iterations' samples of the system: ``num_timesteps`` less the initialisation's
-        transitions and the teacher's planning."""
-        teacher = self.planning_transitions - self.init_planning_transitions
-        return int(self.num_timesteps - self.init_transitions - teacher)
 
     @property
     def n_given_conditions(self) -> int:
@@ -188,6 +183,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         self.init_transitions = self.num_timesteps - before
         self.init_planning_transitions = self.planning_transitions
         self.controllers: list[LinearGaussianController] = ctrls
+        self._setup_teacher()
         self._train_rng = np.random.default_rng(self.seed)
         self._iterations_left = None
         self.eta = np.ones(C)
@@ -243,19 +239,6 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
             X[c, keep[c]] = dyn.unwrap(run.x[c, keep[c]], self.sim.state_difference, self.x0s[c])
         self._continue(run, keep)
         it.X, it.U, it.keep, it.cost, it.x_raw = X, run.u, keep, run.cost, run.x
-
-    def _relabel(self, it: IterationData) -> None:
-        """``teacher="mpc"``: MPC's control at every state of every usable sample, aggregated
-        with the network's inputs there (planning transitions, recorded as such)."""
-        obs = self._inputs(it.X[it.keep][:, :self.horizon], np.arange(self.horizon))
-        spent = self._teacher.relabel(it.x_raw[it.keep], obs)
-        self.sim.record(spent)
-        self.planning_transitions += spent
-
-    def _fit_teacher(self, it: IterationData) -> None:
-        """``teacher="mpc"``: the S-step on every relabelled state so far."""
-        it.policy_loss = self._teacher.fit(self.policy, self.settings,
-                                           seed=int(it.rng.integers(2**31)))
 
     def _fit_dynamics(self, it: IterationData) -> None:
         """Update the dynamics prior with this iteration's transitions, then fit each
@@ -418,18 +401,12 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         s, T, m, X = self.settings, self.horizon, self.action_dim, it.X
         cs, js = np.nonzero(it.keep)  # the rows
         obs = self._inputs(X[cs, js, :T], np.arange(T))  # (R, T, d_in)
-        R = cs.shape[0]
-        targets, prec = np.empty((R, T, m)), np.empty((R, T, m, m))
-        diff, times = self.sim.state_difference, np.arange(T)
         residual = refs is not None and s.s_step_targets == "residual"
-        if residual:
-            own = self.policy.act(obs.reshape(-1, obs.shape[-1])).reshape(R, T, m)
-        for r, (c, j) in enumerate(zip(cs, js)):
-            ctrl = self.controllers[c]
-            targets[r] = ctrl.mean(X[c, j, :T], times, diff)
-            if residual:
-                targets[r] += own[r] - refs[c].mean(X[c, j, :T], times, diff)
-            prec[r] = ctrl.inv_cov
+        own = self.policy.act(obs.reshape(-1, obs.shape[-1])).reshape(len(cs), T, m) \
+            if residual else None
+        targets, prec = s_step_targets(self.controllers, X[cs, js, :T], cs,
+                                       self.sim.state_difference,
+                                       refs=refs if residual else None, own=own)
         w = None if weights is None else weights[cs].reshape(-1)  # each row's condition's dual
         return self.policy.fit(obs.reshape(-1, obs.shape[-1]), targets.reshape(-1, m),
                                prec.reshape(-1, m, m), iterations=s.policy_iterations,
@@ -501,7 +478,7 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         if self.settings.time_input:
             t = time_indices(state, episode_start, obs.shape[0])
             obs, state = self._with_time(obs, np.minimum(t, self.horizon)), t + 1
-        u = self.policy.act(obs) if deterministic else self.policy.sample(obs, self.rng)
+        u = self.policy.inference(obs) if deterministic else self.policy.sample(obs, self.rng)
         a = env_actions(self, u)
         return (a[0] if single else a), state
 
@@ -515,4 +492,4 @@ class MDGPS(MDGPSPersistence, BaseAlgorithm, name="mdgps"):
                 "planning_transitions": int(self.planning_transitions),
                 "init": self.settings.init, "teacher": self.settings.teacher,
                 "dropped_samples": sum(int(h.get("dropped_samples", 0)) for h in self.history),
-                "horizon": int(self.horizon)}
+                "horizon": int(self.horizon), **self._speeds()}

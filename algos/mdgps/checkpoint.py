@@ -97,6 +97,7 @@ class MDGPSPersistence:
                 "log_rows": int(self._log_rows), "init_transitions": int(self.init_transitions),
                 "planning_transitions": int(self.planning_transitions),
                 "init_planning_transitions": int(self.init_planning_transitions),
+                "teacher": None if teacher is None else teacher.state(),
                 "init_info": self.init_info}
         return arrays, meta
 
@@ -125,11 +126,16 @@ class MDGPSPersistence:
             self._log_rows = int(training["log_rows"])
             self.init_transitions = int(training["init_transitions"])
             self.init_info = list(training["init_info"])
-            # files from before the two counts: everything but the samples was the init's
-            self.planning_transitions = int(training.get("planning_transitions",
-                                                         self.init_transitions))
+            # files from before the two counts: the init's transitions were planning ones
+            # unless it ran the env's own controller or none
+            own = self.settings.init in ("baseline", "modelfree")
+            self.planning_transitions = int(training.get(
+                "planning_transitions", 0 if own else self.init_transitions))
             self.init_planning_transitions = int(training.get("init_planning_transitions",
                                                               self.planning_transitions))
+            self._setup_teacher()
+            if self._teacher is not None and training.get("teacher"):
+                self._teacher.restore(training["teacher"])
             if self._teacher is not None and "train.teacher.u" in arrays:
                 obs, u = (np.array(arrays[f"train.teacher.{k}"], dtype=float)
                           for k in ("obs", "u"))

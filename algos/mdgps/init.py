@@ -30,16 +30,19 @@ __all__ = ["condition_states", "initial_controllers"]
 
 def condition_states(conditions, env, sim, seed: int | None) -> np.ndarray:
     """The conditions' initial states (C, n): ``conditions`` as given (C, n), or an int C: the
-    states of C resets of ``env`` (or of the simulator, without an env) with seeds ``seed, seed
-    + 1, ...`` (None: unseeded)."""
+    states of C resets of ``env`` (or of the simulator's own ``reset``, without an env) with
+    seeds ``seed, seed + 1, ...`` (None: unseeded)."""
     n = int(sim.state_dim)
     if isinstance(conditions, (int, np.integer)) and not isinstance(conditions, bool):
         if conditions < 1:
             raise ValueError(f"conditions must be >= 1, got {conditions!r}")
+        reset = env.reset if env is not None else getattr(sim, "reset", None)
+        if not callable(reset):
+            raise ValueError(f"conditions={conditions!r} draws resets, and {type(sim).__name__} "
+                             "has no env and no reset(); give the initial states (C, n)")
         x0s = []
         for c in range(int(conditions)):
-            if env is not None:
-                env.reset(seed=None if seed is None else seed + c)
+            reset(seed=None if seed is None else seed + c)
             x0s.append(sim.get_state())
         return np.array(x0s)
     return np.ascontiguousarray(as_array("conditions", conditions, ndim=2, shape=(None, n)))

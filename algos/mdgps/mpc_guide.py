@@ -26,13 +26,17 @@ magnitude along a swing, which made the first samples either noiseless or fallin
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from gpslab.lq import LinearGaussianController
 
-__all__ = ["MPCTeacher", "closed_loop", "make_mpc", "mpc_controllers"]
+if TYPE_CHECKING:
+    from gpslab.algos.mdgps.iteration import IterationData
+
+__all__ = ["MPCGuided", "MPCTeacher", "closed_loop", "make_mpc", "mpc_controllers", "planning_ms",
+           "predict_ms", "speeds"]
 
 
 def make_mpc(sim: Any, options: dict, seed: int | None):
@@ -93,7 +97,7 @@ def mpc_controllers(sim: Any, counted: Any, x0s: np.ndarray, T: int, settings: A
     C, n = x0s.shape
     m = int(sim.action_dim)
     mpc = make_mpc(sim, s.mpc, seed)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(None if seed is None else [seed, 1])  # not the planner's stream
     run, gains = closed_loop(mpc, counted, x0s, T, s.mpc_rollouts, noise_var=s.init_var,
                              rng=rng)
     planning = int(mpc.num_timesteps)  # its setup (the goal's LQR) included
@@ -118,7 +122,8 @@ def mpc_controllers(sim: Any, counted: Any, x0s: np.ndarray, T: int, settings: A
     for c in range(C):
         Xc, Uc = X[c], U[c]
         x_ref, u_ref = Xc.mean(axis=0), Uc.mean(axis=0)
-        info = {"mpc_cost": float(run.cost[c, 0]), "mpc_rollouts": int(Xc.shape[0])}
+        info = {"mpc_cost": float(run.cost[c, 0]), "mpc_rollouts": int(Xc.shape[0]),
+                "mpc_ms_per_step": float(np.median(mpc.step_ms))}
         if has_gains:
             K, cov, info["mpc_gains"] = gains[c, keep[c]].mean(axis=0), cov0, "planner"
         elif prior is not None and Xc.shape[0] >= 2:
@@ -130,6 +135,43 @@ def mpc_controllers(sim: Any, counted: Any, x0s: np.ndarray, T: int, settings: A
         ctrls.append(LinearGaussianController(K, np.zeros((T, m)), x_ref, u_ref, cov))
         infos.append(info)
     return ctrls, planning, infos
+
+
+def planning_ms(teacher: MPCTeacher | None, init_info: list[dict] | None) -> float | None:
+    """The MPC's median planning time per control step (ms): the teacher's over its relabels,
+    else that of ``init="mpc"``'s closed loops (in ``init_info``); None without either."""
+    if teacher is not None and teacher.mpc.step_ms:
+        return float(np.median(teacher.mpc.step_ms))
+    ms = [i["mpc_ms_per_step"] for i in (init_info or []) if "mpc_ms_per_step" in i]
+    return float(np.median(ms)) if ms else None
+
+
+def speeds(model: Any) -> dict[str, float]:
+    """MDGPS ``model``'s MPC-guided speeds: the MPC's median planning time per control step
+    (:func:`planning_ms`) and the network's own (:func:`predict_ms` on the first condition's
+    observation), both measured on this machine in this run, and their ratio; empty without
+    an MPC guide or a network."""
+    from gpslab.algos.mdgps.dynamics import observe
+
+    mpc = planning_ms(getattr(model, "_teacher", None), getattr(model, "init_info", None))
+    if mpc is None or model.policy is None or model.sim is None:
+        return {}
+    net = predict_ms(model, observe(model.sim, model.x0s[:1])[0])
+    return {"mpc_ms_per_step": mpc, "network_ms_per_step": net, "speedup": mpc / net}
+
+
+def predict_ms(model: Any, obs: np.ndarray, calls: int = 200) -> float:
+    """The median wall time (ms) of ``model.predict`` on the one observation ``obs`` (what a
+    controller does each control step), over ``calls`` calls after one warm-up call."""
+    import time
+
+    model.predict(obs)
+    times = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        model.predict(obs)
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
 
 
 class MPCTeacher:
@@ -146,7 +188,9 @@ class MPCTeacher:
     """
 
     def __init__(self, sim: Any, options: dict, seed: int | None):
-        self.mpc = make_mpc(sim, options, seed)
+        # a stream of its own (not the initial closed loops' planner's)
+        self.mpc = make_mpc(sim, options, None if seed is None else
+                            int(np.random.SeedSequence([seed, 2]).generate_state(1)[0]))
         self.obs: np.ndarray | None = None
         self.u: np.ndarray | None = None
         self._reported = 0  # the MPC's transitions already returned (its setup's at first)
@@ -181,7 +225,64 @@ class MPCTeacher:
                          batch_size=s.batch_size, lr=s.lr, weight_decay=s.weight_decay, seed=seed)
         return float(fit["loss"])
 
+    def state(self) -> dict[str, Any]:
+        """What a checkpoint keeps besides the rows (JSON): the planner's random stream and the
+        transitions already reported."""
+        return {"rng": self.mpc.rng.bit_generator.state, "reported": int(self._reported)}
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Put :meth:`state` back on a freshly made teacher: its stream continues, and its
+        setup's transitions (already counted by the run that wrote the checkpoint) are not
+        reported again."""
+        self.mpc.rng.bit_generator.state = state["rng"]
+        self._reported = int(self.mpc.num_timesteps)
+
     @property
     def rows(self) -> int:
         """Rows aggregated so far."""
         return 0 if self.u is None else int(self.u.shape[0])
+
+
+class MPCGuided:
+    """The MPC-guided pieces of :class:`~gpslab.algos.MDGPS` (mixed into it, as its
+    persistence is): the two transition counts, the teacher's setup, relabelling and S-step,
+    and the speeds in the summary."""
+
+    @property
+    def rollout_transitions(self) -> int:
+        """Transitions of rollouts of the system (``num_timesteps`` less the planners')."""
+        return int(self.num_timesteps - self.planning_transitions)
+
+    @property
+    def sampled_transitions(self) -> int:
+        """The iterations' samples of the system: ``num_timesteps`` less the initialisation's
+        transitions and the teacher's planning."""
+        teacher = self.planning_transitions - self.init_planning_transitions
+        return int(self.num_timesteps - self.init_transitions - teacher)
+
+    def _setup_teacher(self) -> None:
+        """``teacher="mpc"``: the MPC that relabels (built for training only, never by
+        ``load``; its setup's transitions, e.g. a goal LQR, are counted at the first relabel)."""
+        if self.settings.teacher == "mpc":
+            self._teacher = MPCTeacher(self.sim.sim, self.settings.mpc, self.seed)
+
+    def _relabel(self, it: IterationData) -> None:
+        """``teacher="mpc"``: MPC's control at every state of every usable sample, aggregated
+        with the network's inputs there (planning transitions, recorded as such)."""
+        obs = self._inputs(it.X[it.keep][:, :self.horizon], np.arange(self.horizon))
+        spent = self._teacher.relabel(it.x_raw[it.keep], obs)
+        self.sim.record(spent)
+        self.planning_transitions += spent
+
+    def _fit_teacher(self, it: IterationData) -> None:
+        """``teacher="mpc"``: the S-step on every relabelled state so far."""
+        it.policy_loss = self._teacher.fit(self.policy, self.settings,
+                                           seed=int(it.rng.integers(2**31)))
+
+    def _speeds(self) -> dict[str, float]:
+        """:func:`speeds`, measured once per iteration of training (``summary`` is read
+        several times by gps-train)."""
+        key = self.iteration_count
+        if getattr(self, "_speed_cache", None) is None or self._speed_cache[0] != key:
+            self._speed_cache = (key, speeds(self))
+        return self._speed_cache[1]

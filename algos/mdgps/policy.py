@@ -65,6 +65,7 @@ from torch import nn
 
 from gpslab.algos.mdgps.policy_utils import (  # re-exported: ACTIVATIONS and the two functions
     ACTIVATIONS,
+    NUMPY_ACTIVATIONS,
     _check_activation,
     _check_hidden,
     _check_int,
@@ -72,6 +73,7 @@ from gpslab.algos.mdgps.policy_utils import (  # re-exported: ACTIVATIONS and th
     _check_seed,
     _limits_from_json,
     _limits_to_json,
+    mlp_mean,
     policy_variance,
     weighted_quadratic_loss,
 )
@@ -378,6 +380,26 @@ class GaussianMLPPolicy:
         """Mean actions, clipped to the limits if any: (B, m) for obs (B, obs_dim), (m,) for
         (obs_dim,); numpy float64, control units."""
         return np.clip(self.mean(obs), self.action_low, self.action_high)
+
+    def inference(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`act` for acting (``predict``): numpy views of the same weights
+        (:func:`~gpslab.algos.mdgps.policy_utils.mlp_mean`; equal to :meth:`act` to rounding,
+        tested), torch's path for activations numpy lacks here. Shapes as :meth:`act`."""
+        if self.activation not in NUMPY_ACTIVATIONS:
+            return self.act(obs)
+        a = as_array("obs", obs)
+        if a.ndim not in (1, 2) or a.shape[-1] != self.obs_dim:
+            raise ValueError(f"obs must have shape ({self.obs_dim},) or (B, {self.obs_dim}), "
+                             f"got {a.shape}")
+        if getattr(self, "_views", None) is None:
+            # .numpy() views share the tensors' memory, which fits and loads update in place
+            net = self._net
+            self._views = ([(lin.weight.detach().numpy(), lin.bias.detach().numpy())
+                            for lin in net.linears()], net.obs_mean.numpy(), net.obs_std.numpy())
+        layers, mean, std = self._views
+        mu = mlp_mean(layers, self.activation, mean, std, a.reshape(-1, self.obs_dim))
+        mu = np.clip(mu, self.action_low, self.action_high)
+        return mu[0] if a.ndim == 1 else mu
 
     def sample(self, obs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Draw ``u = mu(o) + sqrt(var) * eps``, ``eps ~ N(0, I)`` from ``rng``, clipped to the

@@ -46,6 +46,25 @@ def policy_variance(precision: np.ndarray, weights: np.ndarray | None = None) ->
     return 1.0 / diag
 
 
+def mlp_mean(layers: Sequence[tuple[np.ndarray, np.ndarray]], activation: str,
+             obs_mean: np.ndarray, obs_std: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """The policy network's forward pass in numpy: ``body((obs - obs_mean) / obs_std)`` with
+    ``layers`` [(W (out, in), b (out,)), ...] and ``activation`` between them (a key of
+    :data:`NUMPY_ACTIVATIONS`); obs (B, obs_dim) -> (B, m). The same operations as the torch
+    module, without its per-call overhead (tens of microseconds against a few for one row)."""
+    z = (obs - obs_mean) / obs_std
+    act = NUMPY_ACTIVATIONS[activation]
+    for i, (W, b) in enumerate(layers):
+        z = z @ W.T + b
+        if i < len(layers) - 1:
+            z = act(z)
+    return z
+
+
+#: the activations :func:`mlp_mean` has (the others run through torch)
+NUMPY_ACTIVATIONS = {"relu": lambda z: np.maximum(z, 0.0), "tanh": np.tanh}
+
+
 # -- argument checks -----------------------------------------------------------------------------
 def _check_int(name: str, value, *, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) < minimum:

@@ -32,6 +32,7 @@ from gpslab.backward import backward_pass
 from gpslab.lq import LinearGaussianController, LQApproximation
 
 __all__ = ["CStepError", "CStepResult", "TrajInfo", "c_step", "expected_cost", "forward_marginals",
+           "s_step_targets",
            "in_frame", "kl_per_step", "step_change"]
 
 
@@ -279,3 +280,25 @@ def c_step(info: TrajInfo, ref: tuple, epsilon: float, *, eta: float = 1.0,
     (K, k, cov), eta, kl = best
     ctrl = LinearGaussianController(K, k, info.x_ref, info.u_ref, cov)
     return CStepResult(ctrl, float(eta), kl, tried)
+
+
+def s_step_targets(controllers: list[LinearGaussianController], X: np.ndarray, cs: np.ndarray,
+                   state_difference=None, *, refs: list[LinearGaussianController] | None = None,
+                   own: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """What the S-step fits the network to at sampled states: the new controllers' means and
+    precisions.
+
+    X (R, T, n) the rows' states (t < T) in the controllers' chart, ``cs`` (R,) each row's
+    condition. With ``refs`` (the C-step's references, the network's linearisations) and
+    ``own`` (R, T, m) the network's own actions there, the targets are ``own + (mu_new(x) -
+    mu_ref(x))`` (``s_step_targets="residual"``). Returns targets (R, T, m) (control units) and
+    precisions (R, T, m, m)."""
+    R, T = X.shape[:2]
+    m = controllers[0].u_ref.shape[-1]
+    targets, prec, times = np.empty((R, T, m)), np.empty((R, T, m, m)), np.arange(T)
+    for r, c in enumerate(cs):
+        targets[r] = controllers[c].mean(X[r], times, state_difference)
+        if refs is not None:
+            targets[r] += own[r] - refs[c].mean(X[r], times, state_difference)
+        prec[r] = controllers[c].inv_cov
+    return targets, prec
