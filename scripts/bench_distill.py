@@ -5,9 +5,10 @@ driving the same env along the same episode.
 Run ``python -m gpslab.scripts.bench_distill --policy RUN/policy.safetensors --experiment
 pendulum_v1`` (``--experiment`` names the gps-train experiment the policy was trained with: its
 env and its ``algo.mpc`` recipe are composed from it). One episode from reset seed ``--seed``:
-the network acts (its ``predict`` on each observation is timed); at every state it visits, MPC
-plans from it too (timed, its control discarded), so both are timed on the same states and the
-same load. Prints the medians, the ratio and the control period (docs/mdgps.md quotes it).
+the network acts alone (its ``predict`` on each observation is timed), then MPC plans from
+every state the network visited, in order (timed, its controls discarded): both are timed on
+the same states, one after the other (a deployed network does not share the cores with the
+planner's thread pools). Prints the medians, the ratio and the control period (docs/mdgps.md quotes it).
 
 Times are wall-clock (``time.perf_counter``) of single calls, as a controller would see them.
 """
@@ -47,20 +48,20 @@ def bench(policy: str, experiment: str, *, seed: int = 20261400, steps: int | No
     mpc = make_mpc(sim, MPCSettings.from_dict(opts).to_dict(), seed)
     obs, _ = env.reset(seed=seed)
     T = steps or env.spec.max_episode_steps or 1000
-    net_ms, ret = [], 0.0
-    for t in range(T):
-        x = sim.get_state()
-        mpc.predict_state(x, state=np.array([t]), episode_start=np.array([t == 0]))
+    net_ms, states, ret = [], [], 0.0
+    for t in range(T):  # the network alone drives the episode
+        states.append(sim.get_state())
         t0 = time.perf_counter()
         action, _ = model.predict(obs)
         net_ms.append(1e3 * (time.perf_counter() - t0))
-        sim.set_state(x)  # the planner's queries left the env where it was
         obs, reward, terminated, truncated, _ = env.step(action)
         ret += float(reward)
         if terminated or truncated:
             break
+    for k, x in enumerate(states):  # then MPC plans from each state it visited, in order
+        mpc.predict_state(x, state=np.array([k]), episode_start=np.array([k == 0]))
     mpc_med, net_med = float(np.median(mpc.step_ms)), float(np.median(net_ms))
-    return {"experiment": experiment, "policy": str(policy), "seed": seed, "steps": t + 1,
+    return {"experiment": experiment, "policy": str(policy), "seed": seed, "steps": len(states),
             "network_return": ret, "network_ms_per_step": net_med, "mpc_ms_per_step": mpc_med,
             "speedup": mpc_med / net_med, "control_period_ms": 1e3 * float(sim.dt)}
 
