@@ -49,7 +49,7 @@ def bench(policy: str, experiment: str, *, seed: int = 20261400, steps: int | No
     obs, _ = env.reset(seed=seed)
     T = steps or env.spec.max_episode_steps or 1000
     net_ms, states, ret = [], [], 0.0
-    for t in range(T):  # the network alone drives the episode
+    for _ in range(T):  # the network alone drives the episode
         states.append(sim.get_state())
         t0 = time.perf_counter()
         action, _ = model.predict(obs)

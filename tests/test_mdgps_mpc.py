@@ -198,3 +198,19 @@ def test_thesis_pendulum_with_mpc_init_reaches_the_bar_and_reloads(tmp_path):
     assert out.returncode == 0, out.stderr
     np.testing.assert_array_equal(np.array(json.loads(out.stdout.strip().splitlines()[-1]),
                                            dtype=here.dtype), here)
+
+
+def test_bench_distill_times_network_and_mpc_on_the_same_states(tmp_path):
+    """scripts/bench_distill.py on a (tiny, untrained-for-the-bar) Pendulum-v1 network: the
+    episode is the network's, the MPC recipe plans from each of its states."""
+    from gpslab.adapters import make_adapter
+    from gpslab.scripts.bench_distill import bench
+
+    sim = make_adapter("Pendulum-v1")
+    model = MDGPS(sim, np.array([[3.0, 0.0]]), horizon=20, init="modelfree", iterations=1,
+                  samples_per_condition=2, policy_iterations=5, hidden=(8,), seed=0).learn()
+    path = model.save(tmp_path / "policy")
+    out = bench(str(path), "pendulum_v1", seed=3, steps=6)
+    assert out["steps"] == 6 and out["control_period_ms"] == 50.0
+    assert out["mpc_ms_per_step"] > 0 and out["network_ms_per_step"] > 0
+    assert np.isfinite(out["network_return"]) and out["network_return"] < 0  # the env's reward
