@@ -6,6 +6,9 @@
 # experiment=superball's MDGPS. The network alone, through predict, rolls for 60 s from
 # every face (and noisy resets).
 #   gps-train experiment=superball_allfaces seed=0
+# Measured so far: the network does not roll (the sampling planner's controls are not a state
+# function the network fits from these samples; docs/mdgps.md, "MPC-guided", what the failures
+# say). Kept as the experiment the next attempt starts from.
 defaults:
   - /mpc@algo.mpc: superball
   - override /env: superball
