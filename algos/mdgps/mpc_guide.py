@@ -18,10 +18,11 @@ at step t (iLQR: the feedback of its plan's first step, the LQR gain on a linear
 problem), averaged over the rollouts; a planner without gains (sampling) gets gains fitted by
 a per-step regression of the controls on the states (with at least 2 rollouts; a GMM prior
 over all conditions' rows makes the regression well posed), whose residual plus ``init_var``
-is the covariance, else zero gains. Where the issue text asks for "Q_uu^-1 or the rollouts'
-spread" as the covariance, the iLQR case uses ``init_var`` (the exploration noise every other
-init uses): Q_uu^-1 is in the cost's units and on the thesis pendulum ranges over orders of
-magnitude along a swing, which made the first samples either noiseless or falling.
+is the covariance, else zero gains. Of the two covariances one could take ("Q_uu^-1 or the
+rollouts' spread"), the regression's residual is used where gains are fitted; with the
+planner's gains the covariance is ``init_var``, the exploration noise every other init uses
+(Q_uu^-1 is in the cost's units, not the controls'; it is not kept by the planner and was not
+tried).
 """
 
 from __future__ import annotations
