@@ -34,7 +34,6 @@ def bench(policy: str, experiment: str, *, seed: int = 20261400, steps: int | No
     from gpslab.algos import MDGPS
     from gpslab.algos.config import make_env
     from gpslab.algos.mdgps.mpc_guide import make_mpc
-    from gpslab.algos.mpc_settings import MPCSettings
     from gpslab.simulator import as_simulator
 
     with initialize_config_module("gpslab.configs", version_base="1.3"):
@@ -45,7 +44,7 @@ def bench(policy: str, experiment: str, *, seed: int = 20261400, steps: int | No
     from omegaconf import OmegaConf
 
     opts = OmegaConf.to_container(cfg.algo.mpc, resolve=True)
-    mpc = make_mpc(sim, MPCSettings.from_dict(opts).to_dict(), seed)
+    mpc = make_mpc(sim, opts, seed)
     obs, _ = env.reset(seed=seed)
     T = steps or env.spec.max_episode_steps or 1000
     net_ms, states, ret = [], [], 0.0

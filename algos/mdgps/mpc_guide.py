@@ -36,8 +36,8 @@ from gpslab.lq import LinearGaussianController
 if TYPE_CHECKING:
     from gpslab.algos.mdgps.iteration import IterationData
 
-__all__ = ["MPCGuided", "MPCTeacher", "closed_loop", "make_mpc", "mpc_controllers", "planning_ms",
-           "predict_ms", "speeds"]
+__all__ = ["MPCGuided", "MPCTeacher", "closed_loop", "make_mpc", "mpc_controllers",
+           "planned_controls", "planning_ms", "predict_ms", "speeds"]
 
 
 def make_mpc(sim: Any, options: dict, seed: int | None):
@@ -47,6 +47,14 @@ def make_mpc(sim: Any, options: dict, seed: int | None):
     from gpslab.algos.mpc_settings import MPCSettings
 
     return MPC(sim, settings=MPCSettings.from_dict(options), seed=seed)
+
+
+def planned_controls(mpc, x: np.ndarray, t: int) -> np.ndarray:
+    """The controls (B, m), in simulator units, MPC applies at episode step t to the rows of
+    x (B, n), each row its own episode (warm-started from its plan at the previous step)."""
+    rows = x.shape[0]
+    a, _ = mpc.predict_state(x, state=np.full(rows, t), episode_start=np.full(rows, t == 0))
+    return mpc.actions_to_controls(a)  # predict_state answers in the env's action units
 
 
 def closed_loop(mpc, counted: Any, x0s: np.ndarray, T: int, rollouts: int, *,
@@ -70,10 +78,8 @@ def closed_loop(mpc, counted: Any, x0s: np.ndarray, T: int, rollouts: int, *,
     sd = np.sqrt(noise_var)
 
     def act(x: np.ndarray, t: int) -> np.ndarray:
-        rows = x.shape[0]
-        a, _ = mpc.predict_state(x, state=np.full(rows, t), episode_start=np.full(rows, t == 0))
-        u = mpc.actions_to_controls(a)  # predict_state answers in the env's action units
-        for b in range(rows):
+        u = planned_controls(mpc, x, t)
+        for b in range(x.shape[0]):
             g = mpc.last_gains.get(b)
             if g is not None:
                 gains[b, t] = g
@@ -204,9 +210,7 @@ class MPCTeacher:
         R, T = X.shape[0], X.shape[1] - 1
         u = np.empty((R, T, int(self.mpc.action_dim)))
         for t in range(T):
-            a, _ = self.mpc.predict_state(X[:, t], state=np.full(R, t),
-                                          episode_start=np.full(R, t == 0))
-            u[:, t] = self.mpc.actions_to_controls(a)
+            u[:, t] = planned_controls(self.mpc, X[:, t], t)
         self.add(obs.reshape(R * T, -1), u.reshape(R * T, -1))
         spent, self._reported = self.mpc.num_timesteps - self._reported, self.mpc.num_timesteps
         return int(spent)
@@ -227,9 +231,8 @@ class MPCTeacher:
         return float(fit["loss"])
 
     def state(self) -> dict[str, Any]:
-        """What a checkpoint keeps besides the rows (JSON): the planner's random stream and the
-        transitions already reported."""
-        return {"rng": self.mpc.rng.bit_generator.state, "reported": int(self._reported)}
+        """What a checkpoint keeps besides the rows (JSON): the planner's random stream."""
+        return {"rng": self.mpc.rng.bit_generator.state}
 
     def restore(self, state: dict[str, Any]) -> None:
         """Put :meth:`state` back on a freshly made teacher: its stream continues, and its
