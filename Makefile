@@ -29,8 +29,11 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PY) -m pytest -n 2 -q -m "not slow" $(PYTEST_ARGS)
 
+## Benchmarks with small settings, each printed as a ratio measured side by side:
+## iLQR vs crocoddyl, the backward pass's BLAS path, the S-step's early stop, Ray workers.
 bench: $(STAMP)
-	$(PY) -m gpslab.scripts.bench_ilqr
+	$(PY) -m gpslab.scripts.bench_ilqr --repeats 10
+	$(PY) -m gpslab.scripts.bench_perf --small
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -17,7 +17,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["MODE_BOXQP", "MODE_CLAMP", "backward_pass", "box_qp", "regularized_inverse"]
+__all__ = ["BLAS_MIN_STATE", "MODE_BOXQP", "MODE_CLAMP", "backward_pass", "box_qp", "regularized_inverse"]
+
+#: state size from which the backward pass's O(n^3) products (V_xx f_x, f_x' V_xx f_x, ...) go
+#: through BLAS (numba's np.dot) instead of the scalar loops: SUPERball's n = 84 pass is about
+#: 5x faster that way; small systems keep the loops, whose results (and every published number
+#: of them) stay bit for bit what they were. Both paths are tested against the reference.
+BLAS_MIN_STATE = 16
 
 MODE_BOXQP = 0  # box-constrained QP on du inside the backward pass (Tassa et al. 2014)
 MODE_CLAMP = 1  # unconstrained step; the forward pass clips the controls
@@ -216,7 +222,7 @@ def box_qp(H, g, lower, upper, x0, max_iter=100, min_grad=1e-10, min_rel_improve
 
 @njit(cache=True)
 def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar, low, high,
-                  mode, k_warm, fxx, fuu, fux, second_order, fc, has_fc):
+                  mode, k_warm, fxx, fuu, fux, second_order, fc, has_fc, blas_min_state):
     """Riccati-like backward pass of iLQR (thesis 3.9-3.17) or DDP (``second_order``).
 
     Parameters
@@ -233,6 +239,8 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
     k_warm (T, m) : warm start of the box QP (the previous iteration's k).
     fxx (T, n, n, n), fuu (T, n, m, m), fux (T, n, m, n) : second-order dynamics terms, used
         only when ``second_order`` (pass zero-size arrays otherwise).
+    blas_min_state : from this state size on, the O(n^3) products go through BLAS
+        (:data:`BLAS_MIN_STATE` by default in :func:`gpslab.backward.backward_pass`).
 
     Returns
     -------
@@ -288,42 +296,53 @@ def backward_pass(fx, fu, lx, lu, lxx, luu, lux, vx_final, vxx_final, lam, u_bar
                 for q in range(n):
                     s += Vxx[i, q] * fc[t, q]
             Vxe[i] = s
-        for i in range(n):
-            for j in range(n):
-                s = 0.0
+        if n >= blas_min_state:  # the O(n^3) products through BLAS (BLAS_MIN_STATE)
+            VF[:, :] = np.dot(Vxx, A)
+            VB[:, :] = np.dot(Vxx, B)
+            At = np.ascontiguousarray(A.T)
+            Bt = np.ascontiguousarray(B.T)
+            Qx[:] = lx[t] + np.dot(At, Vxe)
+            Qxx[:, :] = lxx[t] + np.dot(At, VF)
+            Qu[:] = lu[t] + np.dot(Bt, Vxe)
+            Quu[:, :] = luu[t] + np.dot(Bt, VB)
+            Qux[:, :] = lux[t] + np.dot(Bt, VF)
+        else:
+            for i in range(n):
+                for j in range(n):
+                    s = 0.0
+                    for q in range(n):
+                        s += Vxx[i, q] * A[q, j]
+                    VF[i, j] = s
+                for j in range(m):
+                    s = 0.0
+                    for q in range(n):
+                        s += Vxx[i, q] * B[q, j]
+                    VB[i, j] = s
+            for i in range(n):
+                s = lx[t, i]
                 for q in range(n):
-                    s += Vxx[i, q] * A[q, j]
-                VF[i, j] = s
-            for j in range(m):
-                s = 0.0
+                    s += A[q, i] * Vxe[q]
+                Qx[i] = s
+                for j in range(n):
+                    s = lxx[t, i, j]
+                    for q in range(n):
+                        s += A[q, i] * VF[q, j]
+                    Qxx[i, j] = s
+            for i in range(m):
+                s = lu[t, i]
                 for q in range(n):
-                    s += Vxx[i, q] * B[q, j]
-                VB[i, j] = s
-        for i in range(n):
-            s = lx[t, i]
-            for q in range(n):
-                s += A[q, i] * Vxe[q]
-            Qx[i] = s
-            for j in range(n):
-                s = lxx[t, i, j]
-                for q in range(n):
-                    s += A[q, i] * VF[q, j]
-                Qxx[i, j] = s
-        for i in range(m):
-            s = lu[t, i]
-            for q in range(n):
-                s += B[q, i] * Vxe[q]
-            Qu[i] = s
-            for j in range(m):
-                s = luu[t, i, j]
-                for q in range(n):
-                    s += B[q, i] * VB[q, j]
-                Quu[i, j] = s
-            for j in range(n):
-                s = lux[t, i, j]
-                for q in range(n):
-                    s += B[q, i] * VF[q, j]
-                Qux[i, j] = s
+                    s += B[q, i] * Vxe[q]
+                Qu[i] = s
+                for j in range(m):
+                    s = luu[t, i, j]
+                    for q in range(n):
+                        s += B[q, i] * VB[q, j]
+                    Quu[i, j] = s
+                for j in range(n):
+                    s = lux[t, i, j]
+                    for q in range(n):
+                        s += B[q, i] * VF[q, j]
+                    Qux[i, j] = s
         if second_order:  # the V_x' f_.. terms of 3.11-3.13 kept by DDP
             for c in range(n):
                 v = Vxe[c]

@@ -80,13 +80,16 @@ def _gains_fail_t(K: np.ndarray, k: np.ndarray, dV: np.ndarray, fail_t: int) -> 
 
 
 def backward_pass(lq: LQApproximation, lam: float, low: np.ndarray, high: np.ndarray, *,
-                  mode: str = "boxqp", k_warm: np.ndarray | None = None) -> BackwardResult:
+                  mode: str = "boxqp", k_warm: np.ndarray | None = None,
+                  blas_min_state: int | None = None) -> BackwardResult:
     """Compiled backward pass along ``lq`` (see the module docstring).
 
     ``lam`` > 0 the regulariser (``ValueError`` otherwise); ``low``/``high`` (m,) control
     limits (box bounds on du are ``low - u_ref_t <= du <= high - u_ref_t``; infinite limits
     are fine); ``mode`` "boxqp" or "clamp"; ``k_warm`` (T, m) warm start of the box QP (the
-    previous iteration's k).
+    previous iteration's k); ``blas_min_state``: the state size from which the kernel
+    multiplies through BLAS (default :data:`gpslab._lq_kernels.BLAS_MIN_STATE`; the benchmark
+    sets it to compare the two paths).
     The DDP terms are used when ``lq`` has them, and the defect ``lq.fc`` (affine dynamics
     ``dx' = fx dx + fu du + fc``, e.g. dynamics fitted from samples) when it is not None.
     """
@@ -103,7 +106,8 @@ def backward_pass(lq: LQApproximation, lam: float, low: np.ndarray, high: np.nda
     high = np.ascontiguousarray(high, dtype=float)
     K, k, dV, fail_t, n_clamped, Quu = kernels.backward_pass(
         lq.fx, lq.fu, lq.lx, lq.lu, lq.lxx, lq.luu, lq.lux, lq.vx, lq.vxx, lam, lq.u_ref,
-        low, high, MODES[mode], k_warm, fxx, fuu, fux, second, fc, has_fc)
+        low, high, MODES[mode], k_warm, fxx, fuu, fux, second, fc, has_fc,
+        kernels.BLAS_MIN_STATE if blas_min_state is None else int(blas_min_state))
     return BackwardResult(K, k, dV, _gains_fail_t(K, k, dV, fail_t), n_clamped, Quu)
 
 

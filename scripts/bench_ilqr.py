@@ -4,6 +4,7 @@ Run::
 
     python -m gpslab.scripts.bench_ilqr                 # 20 warm repeats, N = 137, |u| <= 5
     python -m gpslab.scripts.bench_ilqr --repeats 50 --json bench.json
+    python -m gpslab.scripts.bench_ilqr --repeats 10 --horizons 78 100 137 180 240   # sweep
 
 Both solvers get the identical problem:
 
@@ -525,6 +526,29 @@ def profile_gpslab(horizon: int = DEFAULT_HORIZON, max_torque: float = DEFAULT_M
     return buf.getvalue()
 
 
+def _sweep(args) -> int:
+    """``--horizons``: the benchmark at each horizon, one table row each."""
+    rows, failed, out = [], False, {}
+    for N in args.horizons:
+        r = run_benchmark(repeats=args.repeats, horizon=N, max_torque=args.max_torque,
+                          max_iter=args.max_iter, crocoddyl_threads=args.crocoddyl_threads)
+        g, c = r["gpslab"], r["crocoddyl"]
+        failed |= bool(r["verification_failed"])
+        out[N] = {k: r[k] for k in ("cost_ratio", "time_ratio")} | {
+            "gpslab_ms": 1e3 * g["warm_median_s"], "crocoddyl_ms": 1e3 * c["warm_median_s"]}
+        rows.append(f"| {N} | {g['cost']:.6f} | {c['cost']:.6f} | {g['iterations']} | "
+                    f"{c['iterations']} | {1e3 * g['warm_median_s']:.2f} | "
+                    f"{1e3 * c['warm_median_s']:.2f} | {1 / r['time_ratio']:.2f}x |")
+    print(f"\nhorizon sweep, median of {args.repeats} warm solves each\n")
+    print("| N | gpslab J | crocoddyl J | gpslab it. | crocoddyl it. | gpslab ms | crocoddyl ms "
+          "| speed-up |\n|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("\n".join(rows))
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2, default=float))
+    return 1 if failed else 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit status (1 when a verification check fails)."""
     parser = argparse.ArgumentParser(
@@ -545,6 +569,9 @@ def main(argv: list[str] | None = None) -> int:
                              "its top K functions by cumulative time")
     parser.add_argument("--json", type=Path, default=None, metavar="PATH",
                         help="also write the results (incl. both control sequences) as JSON")
+    parser.add_argument("--horizons", type=int, nargs="+", default=None, metavar="N",
+                        help="the sweep mode: one benchmark per horizon (e.g. 78 100 137 180 "
+                             "240), a table of both solvers' costs and warm times per horizon")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
@@ -555,6 +582,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.max_torque > 0:
         parser.error(f"--max-torque must be > 0, got {args.max_torque}")
 
+    if args.horizons:
+        return _sweep(args)
     results = run_benchmark(repeats=args.repeats, horizon=args.horizon,
                             max_torque=args.max_torque, max_iter=args.max_iter,
                             crocoddyl_threads=args.crocoddyl_threads)

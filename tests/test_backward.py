@@ -206,6 +206,28 @@ def test_kernel_equals_reference(m, quu, limits, mode, second):
         assert clamped > 0  # the limits were active: the clamped branch was exercised
 
 
+@pytest.mark.parametrize("second,fc", [(False, True), (True, False)])
+def test_kernel_blas_path_equals_reference_and_the_loops(second, fc):
+    """From ``BLAS_MIN_STATE`` states on the pass multiplies through BLAS: equal to the
+    reference (box limits active, affine defect, second-order terms) and to the loops it
+    replaces there, which small systems keep."""
+    from gpslab._lq_kernels import BLAS_MIN_STATE
+
+    rng = np.random.default_rng(31)
+    n = BLAS_MIN_STATE + 8
+    lq, low, high = random_lq(rng, 6, n, 3, quu="psd", second_order=second, limits="finite",
+                              fc=fc)
+    ref = backward_pass_reference(lq, 1e-3, low, high, mode="boxqp")
+    blas = backward_pass(lq, 1e-3, low, high, mode="boxqp")
+    loops = backward_pass(lq, 1e-3, low, high, mode="boxqp", blas_min_state=10**9)
+    assert blas.fail_t == loops.fail_t == ref.fail_t == -1
+    assert blas.n_clamped == loops.n_clamped == ref.n_clamped > 0
+    for got in (blas, loops):
+        for a, b in ((got.K, ref.K), (got.k, ref.k), (got.dV, ref.dV), (got.Quu, ref.Quu)):
+            _close(a, b)
+    assert not np.array_equal(blas.K, loops.K)  # two summation orders: the BLAS path ran
+
+
 def test_kernel_equals_reference_many_seeds():
     """A wider sweep (random T, n, m, problem kind, limits and mode per seed)."""
     rng = np.random.default_rng(7)

@@ -178,3 +178,21 @@ def test_cli_rejects_bad_arguments(capsys):
     with pytest.raises(SystemExit):
         bench_ilqr.main(["--repeats", "0"])
     assert "--repeats" in capsys.readouterr().err
+
+
+def test_horizon_sweep_reports_each_horizon_with_both_solvers_costs(tmp_path, capsys):
+    """``--horizons``: one row per horizon; gpslab's cost at most crocoddyl's + 1 % at each,
+    and the costs are those of an independent replay of a direct solve."""
+    out = tmp_path / "sweep.json"
+    assert bench_ilqr.main(["--repeats", "1", "--horizons", "78", "240", "--json",
+                            str(out)]) == 0
+    rows = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("| ") and
+            ln.split("|")[1].strip().isdigit()]
+    assert [int(r.split("|")[1]) for r in rows] == [78, 240]
+    for r in rows:
+        g_cost, c_cost = (float(c) for c in r.split("|")[2:4])
+        assert g_cost <= 1.01 * c_cost
+    env = bench_ilqr.make_env(horizon=78, max_torque=U_MAX)
+    direct = bench_ilqr.solve_gpslab(env)
+    replay = env.unwrapped.cost.total(_states(env, direct["us"]), direct["us"])
+    assert float(rows[0].split("|")[2]) == pytest.approx(replay, rel=1e-5)

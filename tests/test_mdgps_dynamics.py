@@ -285,6 +285,30 @@ def test_gmm_prior_keeps_the_newest_trajectories_and_is_reproducible():
     np.testing.assert_array_equal(prior.points, batches[0])
 
 
+def test_prior_state_restores_the_mixture_bit_for_bit_without_storing_precisions():
+    """A checkpoint keeps weights, means and covariances only; the restored mixture has the
+    fitted one's precisions to the bit, evaluates the same and warm-starts the same."""
+    rng = np.random.default_rng(8)
+    batches = [rng.normal(size=(5 * 12, 6)) @ rng.normal(size=(6, 6)) + i for i in range(3)]
+    kw = dict(max_clusters=3, min_samples_per_cluster=15, max_samples=8, seed=4)
+    prior = GMMPrior(**kw)
+    for b in batches[:2]:
+        prior.update(b, 5)
+    arrays, meta = prior.state("p.")
+    assert not any("precision" in k for k in arrays)
+    twin = GMMPrior(**kw)
+    twin.restore(arrays, meta, "p.")
+    np.testing.assert_array_equal(twin._gmm.precisions_cholesky_, prior._gmm.precisions_cholesky_)
+    np.testing.assert_array_equal(twin._gmm.precisions_, prior._gmm.precisions_)
+    q = rng.normal(size=(4, 3, 6))
+    for a, b in zip(prior.eval(q), twin.eval(q)):
+        np.testing.assert_array_equal(a, b)
+    prior.update(batches[2], 5)
+    twin.update(batches[2], 5)
+    assert twin.warm_started and twin.n_iter == prior.n_iter
+    np.testing.assert_array_equal(twin.covariances, prior.covariances)
+
+
 # -- the chart ----------------------------------------------------------------------------------
 def pendulum_crossing(S=20, T=60, seed=0):
     """Pendulum rollouts through upright with theta_dot > 0: each crosses +-pi once."""

@@ -50,6 +50,33 @@ def test_network_matches_linear_targets_on_held_out_observations(activation):
     assert info["loss_history"][-1] == info["loss"]
 
 
+def test_held_out_early_stop_ends_at_the_plateau_with_the_fixed_fits_quality():
+    """With ``holdout`` the fit stops once the held-out loss stalls, well before the cap on
+    an easy problem, keeps the best check's weights and fits about as well as the full run;
+    a noisy target (nothing more to learn after a while) stops it sooner than a clean one."""
+    rng = np.random.default_rng(3)
+    d, m, N = 3, 2, 1500
+    A = rng.normal(size=(m, d))
+    obs = rng.uniform(-1, 1, size=(N, d))
+    clean = np.tanh(obs @ A.T)
+    noisy = clean + 0.5 * rng.normal(size=clean.shape)
+    test = rng.uniform(-0.9, 0.9, size=(400, d))
+    errs, steps = {}, {}
+    for name, u in (("clean", clean), ("noisy", noisy)):
+        for holdout in (0.0, 0.2):
+            pi = GaussianMLPPolicy(d, m, hidden=(32, 32), seed=0)
+            info = pi.fit(obs, u, _eye(N, m), iterations=4000, batch_size=50, lr=3e-3,
+                          weight_decay=1e-5, seed=1, holdout=holdout, patience=3)
+            errs[name, holdout] = np.sqrt(np.mean((pi.act(test) - np.tanh(test @ A.T))**2))
+            steps[name, holdout] = info.get("steps", info["iterations"])
+            assert info["loss_history"][-1] == info["loss"]
+            assert info["history_iterations"][-1] == steps[name, holdout]
+    assert steps["noisy", 0.2] < steps["clean", 0.2] <= 4000
+    assert steps["noisy", 0.2] < 0.5 * 4000
+    for name in ("clean", "noisy"):
+        assert errs[name, 0.2] < 1.5 * errs[name, 0.0] + 0.01, errs
+
+
 def _conflicting_targets(N=300):
     rng = np.random.default_rng(2)
     obs = rng.uniform(-1, 1, size=(N, 2))
@@ -390,7 +417,9 @@ def _bad(name):
               "lr_zero": {"lr": 0.0}, "lr_neg": {"lr": -1e-3}, "batch_zero": {"batch_size": 0},
               "batch_float": {"batch_size": 2.5}, "iter_neg": {"iterations": -1},
               "wd_neg": {"weight_decay": -1.0}, "threads_zero": {"threads": 0},
-              "seed_neg": {"seed": -2}, "renorm": {"renormalize": "yes"}}[name]
+              "seed_neg": {"seed": -2}, "renorm": {"renormalize": "yes"},
+              "holdout_big": {"holdout": 0.5}, "holdout_neg": {"holdout": -0.1},
+              "patience_zero": {"holdout": 0.1, "patience": 0}}[name]
     return obs, u, P, kw
 
 
@@ -401,6 +430,7 @@ def _bad(name):
     ("lr_zero", "lr"), ("lr_neg", "lr"), ("batch_zero", "batch_size"),
     ("batch_float", "batch_size"), ("iter_neg", "iterations"), ("wd_neg", "weight_decay"),
     ("threads_zero", "threads"), ("seed_neg", "seed"), ("renorm", "renormalize"),
+    ("holdout_big", "holdout"), ("holdout_neg", "holdout"), ("patience_zero", "patience"),
 ])
 def test_bad_fit_arguments_raise_naming_the_argument(case, argument):
     obs, u, P, kw = _bad(case)

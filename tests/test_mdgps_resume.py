@@ -9,6 +9,7 @@ import gymnasium
 import numpy as np
 import pytest
 from conftest import edit_header  # tests/ is on sys.path
+from safetensors.numpy import load_file
 
 import gpslab  # noqa: F401
 from gpslab.algos import MDGPS
@@ -29,16 +30,30 @@ def _stop_after(n):
     return lambda locals_, globals_: locals_["iteration"] < n - 1
 
 
-@pytest.mark.parametrize("variant", ["mdgps", "trajopt"])
-def test_resume_equals_the_uninterrupted_run(tmp_path, variant):
+@pytest.mark.parametrize("variant,on_policy", [("mdgps", False), ("trajopt", False),
+                                               ("mdgps", True)])
+def test_resume_equals_the_uninterrupted_run(tmp_path, variant, on_policy):
     env = make_env()
-    full = MDGPS(env, CONDS, iterations=4, variant=variant, **SMALL).learn()
+    full = MDGPS(env, CONDS, iterations=4, variant=variant, on_policy=on_policy,
+                 **SMALL).learn()
     ck = tmp_path / "ck.safetensors"
-    part = MDGPS(env, CONDS, iterations=4, variant=variant, checkpoint=ck, **SMALL)
+    part = MDGPS(env, CONDS, iterations=4, variant=variant, on_policy=on_policy,
+                 checkpoint=ck, **SMALL)
     part.learn(callback=_stop_after(2))  # "killed" after iteration 1
     assert part.iteration_count == 2
     res = MDGPS.resume(ck, env=make_env())
     assert res.iteration_count == 2 and res.num_timesteps == part.num_timesteps
+    names = set(load_file(ck))
+    # the previous models are refitted from the kept samples, never stored whole; an
+    # on-policy MDGPS iteration reads no controller of the last one, so none is stored
+    assert "train.samples.X" in names if variant == "mdgps" else "train.samples.X" not in names
+    assert not any(k.startswith("train.prev") and k != "train.prev_obj" for k in names)
+    assert any(k.startswith("train.ctrl") for k in names) != on_policy
+    if variant == "mdgps":  # the rebuilt previous models are the ones the run had
+        for (a, oa), (b, ob) in zip(res._prev, part._prev):
+            assert oa == ob
+            for key in ("fx", "fu", "fc", "dyn_cov", "x_ref", "x0_cov"):
+                np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
     res.learn()
     assert res.iteration_count == 4
     np.testing.assert_allclose([h["cost_mean"] for h in res.history],

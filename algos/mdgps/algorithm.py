@@ -54,6 +54,7 @@ from gpslab.algos.mdgps.traj_opt import (
     CStepError,
     TrajInfo,
     c_step,
+    expected_cost,
     in_frame,
     kl_per_step,
     s_step_targets,
@@ -160,6 +161,7 @@ class MDGPS(MPCGuided, MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         from gpslab.algos.mdgps.policy import GaussianMLPPolicy
 
         s, C, T, m = self.settings, self.x0s.shape[0], self.horizon, self.action_dim
+        self._setup_sampler()
         self.policy = GaussianMLPPolicy(self.obs_dim + int(s.time_input), m, hidden=s.hidden,
                                         activation=s.activation, seed=self.seed,
                                         action_low=self.action_low,
@@ -189,18 +191,8 @@ class MDGPS(MPCGuided, MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         self.eta = np.ones(C)
         self.step_mult = np.ones(C)
         self.dual = np.ones((C, T))
-        self._prev: list[tuple[TrajInfo, LinearGaussianController] | None] = [None] * C
+        self._prev: list[tuple[TrajInfo, float] | None] = [None] * C
         self._setup_priors()
-
-    def _setup_priors(self) -> None:
-        # one prior for all conditions, keeping the newest max_samples trajectories of each
-        # (the rows of an update are grouped by trajectory, so a capacity of fewer than C * S
-        # would drop whole conditions)
-        s, C = self.settings, self.x0s.shape[0]
-        prior = dict(max_clusters=s.max_clusters, min_samples_per_cluster=s.min_samples_per_cluster,
-                     max_samples=s.max_samples * C, strength=s.prior_strength, max_iter=30)
-        self._dyn_prior = dyn.GMMPrior(seed=self.seed, **prior)
-        self._pol_prior = dyn.GMMPrior(seed=None if self.seed is None else self.seed + 1, **prior)
 
     # -- the steps of an iteration ----------------------------------------------------------------
     def iteration(self, rng: np.random.Generator) -> dict[str, Any]:
@@ -246,13 +238,20 @@ class MDGPS(MPCGuided, MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         X, U, keep = it.X, it.U, it.keep
         tuples = np.concatenate([X[:, :, :-1], U, X[:, :, 1:]], axis=-1)[keep]
         self._dyn_prior.update(tuples.reshape(-1, tuples.shape[-1]), n_trajectories=len(tuples))
+        it.infos = self._condition_infos(it)
+
+    def _condition_infos(self, it: IterationData) -> list[TrajInfo]:
+        """Each condition's :class:`TrajInfo` fitted from its samples alone with the current
+        dynamics prior (also how a checkpoint's previous models are rebuilt)."""
+        infos = []
         for c in range(len(self.x0s)):
             Xc, Uc = it.samples(c)
             dynamics = dyn.fit_dynamics(Xc, Uc, prior=self._dyn_prior)
             n = Xc.shape[-1]
             x0_cov = np.cov(Xc[:, 0].T, bias=True).reshape(n, n) + 1e-6 * np.eye(n)
-            it.infos.append(self._condition_info(dynamics, Xc.mean(axis=0), Uc.mean(axis=0),
-                                                 Xc[:, 0].mean(axis=0), x0_cov))
+            infos.append(self._condition_info(dynamics, Xc.mean(axis=0), Uc.mean(axis=0),
+                                              Xc[:, 0].mean(axis=0), x0_cov))
+        return infos
 
     def _first_s_step(self, it: IterationData) -> None:
         """Iteration 0 of ``variant="mdgps"``: the network first fits the initial controllers,
@@ -274,15 +273,18 @@ class MDGPS(MPCGuided, MDGPSPersistence, BaseAlgorithm, name="mdgps"):
 
     def _update_step_sizes(self, it: IterationData) -> None:
         """Each condition's step multiplier by Montgomery & Levine's rule, against the
-        previous iteration's model and linearisation (kept for the next one)."""
+        previous iteration's model and its linearisation's expected cost there (kept for the
+        next one, with the samples that rebuild the model: ``_last_samples``)."""
         s = self.settings
         if s.variant != "mdgps":
             return
         for c, (info, pol) in enumerate(zip(it.infos, it.refs)):
+            obj = expected_cost(info, *in_frame(pol, info))
             if self._prev[c] is not None:
-                mult = step_change(*self._prev[c], info, pol) * self.step_mult[c]
+                mult = step_change(*self._prev[c], pol, obj) * self.step_mult[c]
                 self.step_mult[c] = float(np.clip(mult, s.min_step_mult, s.max_step_mult))
-            self._prev[c] = (info, pol)
+            self._prev[c] = (info, obj)
+        self._last_samples = (it.X, it.U, it.keep)
 
     def _c_step(self, it: IterationData) -> None:
         """New controllers, one condition at a time: the expected cost under the fitted
@@ -411,7 +413,8 @@ class MDGPS(MPCGuided, MDGPSPersistence, BaseAlgorithm, name="mdgps"):
         return self.policy.fit(obs.reshape(-1, obs.shape[-1]), targets.reshape(-1, m),
                                prec.reshape(-1, m, m), iterations=s.policy_iterations,
                                batch_size=s.batch_size, lr=s.lr, weight_decay=s.weight_decay,
-                               seed=int(it.rng.integers(2**31)), weights=w)
+                               seed=int(it.rng.integers(2**31)), weights=w,
+                               holdout=s.policy_holdout, patience=s.policy_patience)
 
     # -- training ---------------------------------------------------------------------------------
     def learn(self, total_timesteps: int | None = None, callback: Any = None,

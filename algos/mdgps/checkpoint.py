@@ -5,13 +5,19 @@ interrupted run as if it had not stopped (same seed: the same samples, fits and 
 A checkpoint is an ordinary MDGPS policy file (``MDGPS.load`` reads it and ignores the rest)
 with extra arrays under ``train.`` and a ``training`` object in the JSON results:
 
-- ``train.ctrl<c>.{K,k,x_ref,u_ref,cov}``: the local controllers;
+- ``train.ctrl<c>.{K,k,x_ref,u_ref,cov}``: the local controllers, when the next iteration
+  uses them (off-policy sampling, ``variant="trajopt"``, or before the first iteration; an
+  on-policy MDGPS iteration makes new ones from the network before it reads any);
 - ``train.eta``, ``train.step_mult``, ``train.dual``, ``train.x0s``: per-condition duals, step
   multipliers, Algorithm 3's lambda and the current starts (continuing conditions move);
-- ``train.prev<c>.{fx,fu,fc,dyn_cov,x_ref,u_ref,x0_mean,x0_cov}`` and ``train.prevpol<c>.*``:
-  the previous iteration's fitted dynamics, reference, start distribution and policy
-  linearisation (the step-size rule compares against them);
-- ``train.dyn_prior.*`` / ``train.pol_prior.*``: the GMM priors' kept trajectories and mixtures;
+- ``train.samples.{X,U,keep}``: the last iteration's samples (C, S, T+1, n), (C, S, T, m) and
+  their usable mask (C, S) as 0/1, and ``train.prev_obj`` (C,): the step-size rule's
+  expected cost of the last linearisation under the last model. The previous iteration's
+  fitted dynamics (two (T, n, n) arrays per condition, most of a large model's checkpoint) are
+  not stored: they are refitted from these samples with the restored dynamics prior, the
+  same computation on the same inputs;
+- ``train.dyn_prior.*`` / ``train.pol_prior.*``: the GMM priors' kept trajectories and mixtures
+  (weights, means, covariances; the precisions are recomputed as scikit-learn computes them);
 - JSON ``training``: the random streams (numpy ``bit_generator`` states), the progress.csv rows
   written, the initial controllers' info and transitions.
 
@@ -25,26 +31,24 @@ from typing import Any
 
 import numpy as np
 
-from gpslab.algos.mdgps.dynamics import LinearGaussianDynamics
+from gpslab.algos.mdgps.dynamics import GMMPrior
+from gpslab.algos.mdgps.iteration import IterationData
 from gpslab.lq import LinearGaussianController
 from gpslab.serialization import PolicyFileError
 
 __all__ = ["MDGPSPersistence"]
 
-#: the fitted dynamics and the condition's reference kept of the previous iteration
-_DYNAMICS = ("fx", "fu", "fc", "dyn_cov")
-_REFERENCE = ("x_ref", "u_ref", "x0_mean", "x0_cov")
 
 
 def _check_arrays(arrays: dict[str, np.ndarray], model, C: int, where: str) -> None:
     """Every ``train.`` array is float64 of the shape this model's training state has (an
     edited header cannot turn gains into integers or change a size unnoticed)."""
     T, n, m = model.horizon, model.state_dim, model.action_dim
+    S = model.settings.samples_per_condition
     fixed = {"train.eta": (C,), "train.step_mult": (C,), "train.dual": (C, T),
-             "train.x0s": (C, n)}
-    per = {"K": (T, m, n), "k": (T, m), "x_ref": (T + 1, n), "u_ref": (T, m), "cov": (T, m, m),
-           "fx": (T, n, n), "fu": (T, n, m), "fc": (T, n), "dyn_cov": (T, n, n),
-           "x0_mean": (n,), "x0_cov": (n, n)}
+             "train.x0s": (C, n), "train.prev_obj": (C,), "train.samples.X": (C, S, T + 1, n),
+             "train.samples.U": (C, S, T, m), "train.samples.keep": (C, S)}
+    per = {"K": (T, m, n), "k": (T, m), "x_ref": (T + 1, n), "u_ref": (T, m), "cov": (T, m, m)}
     for key, a in arrays.items():
         if not key.startswith("train."):
             continue
@@ -58,31 +62,43 @@ def _check_arrays(arrays: dict[str, np.ndarray], model, C: int, where: str) -> N
             raise PolicyFileError(f"{where}: array {key!r} has shape {a.shape}, expected {want}")
 
 
-def _previous(model, arrays: dict[str, np.ndarray], c: int):
-    """Condition c's previous (TrajInfo, policy linearisation) from the checkpoint arrays."""
-    a = {k: np.array(arrays[f"train.prev{c}.{k}"], dtype=float) for k in _DYNAMICS + _REFERENCE}
-    dynamics = LinearGaussianDynamics(*(a[k] for k in _DYNAMICS))
-    info = model._condition_info(dynamics, *(a[k] for k in _REFERENCE))
-    return info, LinearGaussianController.from_arrays(arrays, f"train.prevpol{c}.")
-
-
 class MDGPSPersistence:
     """The policy file and the training state of :class:`~gpslab.algos.MDGPS` (mixed into it;
     :class:`~gpslab.algos.base.BaseAlgorithm` writes and reads them)."""
+
+    # -- state made both at construction and on resume -------------------------------------------
+    def _setup_sampler(self) -> None:
+        """``sampler="ray"``: the simulator's steps on Ray workers (:mod:`gpslab.ray_sim`)."""
+        if self.settings.sampler == "ray":
+            from gpslab.ray_sim import use_ray
+
+            use_ray(self.sim, self.env, workers=self.settings.ray_workers,
+                    address=self.settings.ray_address)
+
+    def _setup_priors(self) -> None:
+        # one prior for all conditions, keeping the newest max_samples trajectories of each
+        # (the rows of an update are grouped by trajectory, so a capacity of fewer than C * S
+        # would drop whole conditions)
+        s, C = self.settings, self.x0s.shape[0]
+        prior = dict(max_clusters=s.max_clusters, min_samples_per_cluster=s.min_samples_per_cluster,
+                     max_samples=s.max_samples * C, strength=s.prior_strength, max_iter=30)
+        self._dyn_prior = GMMPrior(seed=self.seed, **prior)
+        self._pol_prior = GMMPrior(seed=None if self.seed is None else self.seed + 1, **prior)
 
     # -- the training state -----------------------------------------------------------------------
     def _training_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """The arrays (``train.`` prefixed) and the JSON object of the training state."""
         arrays: dict[str, np.ndarray] = {"train.eta": self.eta, "train.step_mult": self.step_mult,
                                          "train.dual": self.dual, "train.x0s": self.x0s}
-        for c, ctrl in enumerate(self.controllers):
-            arrays.update(ctrl.to_arrays(f"train.ctrl{c}."))
-        for c, prev in enumerate(self._prev):
-            if prev is not None:
-                info, pol = prev
-                arrays.update({f"train.prev{c}.{k}": getattr(info, k)
-                               for k in _DYNAMICS + _REFERENCE})
-                arrays.update(pol.to_arrays(f"train.prevpol{c}."))
+        if self._controllers_needed():
+            for c, ctrl in enumerate(self.controllers):
+                arrays.update(ctrl.to_arrays(f"train.ctrl{c}."))
+        if any(prev is not None for prev in self._prev):
+            X, U, keep = self._last_samples
+            arrays.update({"train.samples.X": X, "train.samples.U": U,
+                           "train.samples.keep": keep.astype(np.float64),
+                           "train.prev_obj": np.array([np.nan if p is None else p[1]
+                                                       for p in self._prev])})
         priors = {}
         for name in ("dyn_prior", "pol_prior"):
             a, priors[name] = getattr(self, "_" + name).state(f"train.{name}.")
@@ -113,13 +129,25 @@ class MDGPSPersistence:
             for key in ("x0s", "eta", "step_mult", "dual"):
                 setattr(self, key, np.array(arrays[f"train.{key}"], dtype=float))
             self.controllers = [LinearGaussianController.from_arrays(arrays, f"train.ctrl{c}.")
-                                for c in range(C)]
+                                for c in range(C)] if "train.ctrl0.K" in arrays else []
+            self._setup_sampler()
             self._setup_priors()
-            self._prev = [_previous(self, arrays, c) if has else None
-                          for c, has in enumerate(training["has_prev"])]
             for name in ("dyn_prior", "pol_prior"):
                 getattr(self, "_" + name).restore(arrays, training["priors"][name],
                                                   f"train.{name}.")
+            self._prev = [None] * C
+            if any(training["has_prev"]):
+                if "train.samples.X" not in arrays:
+                    raise ValueError("it keeps the previous models whole (a checkpoint of "
+                                     "gpslab before 0.2's smaller checkpoints): resume it with "
+                                     "the version that wrote it")
+                X, U, keep = (np.array(arrays[f"train.samples.{k}"], dtype=float)
+                              for k in ("X", "U", "keep"))
+                self._last_samples = (X, U, keep > 0.5)
+                it = IterationData(self.iteration_count - 1, None, X=X, U=U, keep=keep > 0.5)
+                infos, obj = self._condition_infos(it), arrays["train.prev_obj"]
+                self._prev = [(infos[c], float(obj[c])) if has else None
+                              for c, has in enumerate(training["has_prev"])]
             self._train_rng = np.random.default_rng()
             self._train_rng.bit_generator.state = training["rng"]
             self.policy._rng.bit_generator.state = training["policy_rng"]
@@ -145,11 +173,19 @@ class MDGPSPersistence:
                 self._teacher.obs, self._teacher.u = obs, u
         except (KeyError, TypeError, ValueError) as exc:
             raise PolicyFileError(f"{where}: the training state does not load: {exc!r}") from exc
-        if self.x0s.shape != (C, self.state_dim) or len(self.controllers) != C:
+        if self.x0s.shape != (C, self.state_dim) or \
+                (self._controllers_needed() and len(self.controllers) != C):
             raise PolicyFileError(f"{where}: the training state does not fit the env "
                                   f"({C} conditions of state size {self.x0s.shape[-1]}, env "
                                   f"state size {self.state_dim})")
         self._iterations_left = max(0, self.settings.iterations - self.iteration_count)
+
+    def _controllers_needed(self) -> bool:
+        """Whether the next iteration reads the current local controllers (it samples them,
+        or they are the C-step's references)."""
+        s = self.settings
+        return (s.variant == "trajopt" or self.iteration_count == 0
+                or not (s.on_policy or s.teacher == "mpc"))
 
     # -- the policy file --------------------------------------------------------------------------
     def _get_arrays(self) -> dict[str, np.ndarray]:

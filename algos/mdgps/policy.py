@@ -73,6 +73,7 @@ from gpslab.algos.mdgps.policy_utils import (  # re-exported: ACTIVATIONS and th
     _check_seed,
     _limits_from_json,
     _limits_to_json,
+    adam_fit,
     mlp_mean,
     policy_variance,
     weighted_quadratic_loss,
@@ -86,7 +87,6 @@ _DTYPE = torch.float64
 _NP_DTYPE = np.dtype(np.float64)
 _CONFIG_KEYS = {"obs_dim", "act_dim", "hidden", "activation", "action_low", "action_high", "dtype",
                 "normalized"}
-_HISTORY_POINTS = 20  # full-data loss evaluations per fit (plus the initial one)
 
 
 
@@ -118,16 +118,6 @@ class _Net(nn.Module):
 
     def forward(self, o: torch.Tensor) -> torch.Tensor:
         return self.body((o - self.obs_mean) / self.obs_std)
-
-
-def _adam(net: _Net, lr: float, weight_decay: float) -> torch.optim.Adam:
-    """Adam with coupled L2 (grad += weight_decay W) on the weight matrices only."""
-    groups = [{"params": [lin.weight for lin in net.linears()], "weight_decay": weight_decay},
-              {"params": [lin.bias for lin in net.linears()], "weight_decay": 0.0}]
-    try:  # the fused CPU kernel (torch >= 2.4) halves the optimiser's share of a step
-        return torch.optim.Adam(groups, lr=lr, fused=True)
-    except (RuntimeError, ValueError, TypeError):
-        return torch.optim.Adam(groups, lr=lr)
 
 
 @contextlib.contextmanager
@@ -221,7 +211,8 @@ class GaussianMLPPolicy:
             iterations: int = 2000, batch_size: int = 25, lr: float = 1e-3,
             weight_decay: float = 5e-3, seed: int | None = None,
             weights: np.ndarray | None = None, renormalize: bool = False,
-            threads: int | None = None) -> dict[str, Any]:
+            threads: int | None = None, holdout: float = 0.0, patience: int = 3,
+            check_every: int = 50) -> dict[str, Any]:
         """Precision-weighted regression of the mean onto the controllers (the S-step).
 
         Minimises, by minibatch Adam from the current weights,
@@ -245,13 +236,20 @@ class GaussianMLPPolicy:
             (the first layer is rewritten so that the network's function is unchanged).
         threads: torch intra-op threads for this fit (restored afterwards); None: the
             policy's ``threads``.
+        holdout: fraction in [0, 0.5) of the points (drawn from the fit's seed) kept out of
+            the minibatches to stop early: from ``iterations // 4`` steps on, every
+            ``check_every`` steps their loss is measured, and the fit stops once it has not
+            improved on its best by 0.1 % for ``patience`` checks in a row, returning to the
+            weights of that best check. 0 (the default): exactly ``iterations`` steps on all
+            points. ``iterations`` stays the cap.
 
         Returns
         -------
         dict with ``loss`` (final full-data weighted loss, the data term without the weight
         penalty), ``loss_initial``, ``loss_history`` (full-data loss at ``history_iterations``,
         about 20 points from 0 to ``iterations``), ``iterations``, ``batch_size`` (effective),
-        ``n_samples``, ``wall_s``.
+        ``n_samples``, ``wall_s``; with ``holdout``: ``steps`` (those taken),
+        ``holdout_loss`` (the best check's).
 
         Raises ``ValueError`` naming the argument on bad input (before anything changes) and
         ``FloatingPointError`` when the loss becomes non-finite (the policy is then restored).
@@ -279,6 +277,10 @@ class GaussianMLPPolicy:
         threads = self.threads if threads is None else _check_int("threads", threads, minimum=1)
         if not isinstance(renormalize, (bool, np.bool_)):
             raise ValueError(f"renormalize must be a bool, got {renormalize!r}")
+        if not 0.0 <= holdout < 0.5:
+            raise ValueError(f"holdout must be in [0, 0.5), got {holdout!r}")
+        patience = _check_int("patience", patience, minimum=1)
+        check_every = _check_int("check_every", check_every, minimum=1)
         var = policy_variance(precision, weights)  # before any change: raises on zero precision
 
         start = time.perf_counter()
@@ -289,14 +291,22 @@ class GaussianMLPPolicy:
             with _torch_threads(threads):
                 if not self.normalized or renormalize:
                     self._set_normalisation(obs, preserve=self.normalized)
-                info = self._adam(obs, u_target, precision, weights, iterations,
-                                  min(batch_size, N), lr, weight_decay, gen)
+                stop = None
+                n_out = int(holdout * N)
+                if n_out > 0:
+                    order = torch.randperm(N, generator=gen).numpy()
+                    stop = (order[:n_out], patience, check_every)
+                Z = (torch.from_numpy(np.ascontiguousarray(obs)) - self._net.obs_mean) \
+                    / self._net.obs_std  # normalised once, as _Net.forward does
+                wP = precision if weights is None else weights[:, None, None] * precision
+                info = adam_fit(self._net, Z, u_target, wP, iterations,
+                                min(batch_size, N - n_out), lr, weight_decay, gen, stop)
         except FloatingPointError:
             self._net.load_state_dict(saved[0])  # a diverged fit leaves the policy as it was
             self.normalized = saved[1]
             raise
         self.var = var
-        info.update(iterations=iterations, batch_size=min(batch_size, N), n_samples=N,
+        info.update(iterations=iterations, batch_size=min(batch_size, N - n_out), n_samples=N,
                     wall_s=time.perf_counter() - start)
         return info
 
@@ -316,48 +326,6 @@ class GaussianMLPPolicy:
             net.obs_mean.copy_(new_mean)
             net.obs_std.copy_(new_std)
         self.normalized = True
-
-    def _adam(self, obs, u_target, precision, weights, iterations: int, B: int, lr: float,
-              weight_decay: float, gen: torch.Generator) -> dict[str, Any]:
-        net = self._net
-        N = obs.shape[0]
-        # normalised once here, not per step (the same elementwise ops as _Net.forward)
-        Z = (torch.from_numpy(np.ascontiguousarray(obs)) - net.obs_mean) / net.obs_std
-        U = torch.from_numpy(np.ascontiguousarray(u_target))
-        wP = torch.from_numpy(np.ascontiguousarray(
-            precision if weights is None else weights[:, None, None] * precision))
-        checkpoints = sorted(set(np.linspace(0, iterations, _HISTORY_POINTS + 1).round()
-                                 .astype(int).tolist()))
-        history: list[float] = []
-
-        def full_loss() -> float:
-            with torch.no_grad():
-                return float(weighted_quadratic_loss(net.body(Z), U, wP))
-
-        with torch.enable_grad():
-            opt = _adam(net, lr, weight_decay)
-            pos = N  # forces a permutation on the first step
-            for it in range(iterations + 1):
-                if it == checkpoints[len(history)]:
-                    history.append(full_loss())
-                    if not math.isfinite(history[-1]):
-                        raise FloatingPointError(
-                            f"the S-step diverged: the loss is {history[-1]} at iteration {it} "
-                            f"(lr={lr}); lower lr")
-                if it == iterations:
-                    break
-                if pos + B > N:
-                    perm = torch.randperm(N, generator=gen)
-                    Zb, Ub, wPb = Z[perm], U[perm], wP[perm]
-                    pos = 0
-                sl = slice(pos, pos + B)
-                pos += B
-                loss = weighted_quadratic_loss(net.body(Zb[sl]), Ub[sl], wPb[sl])
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-        return {"loss": history[-1], "loss_initial": history[0], "loss_history": history,
-                "history_iterations": checkpoints}
 
     # -- acting ----------------------------------------------------------------------------------
     def _rows(self, name: str, obs) -> tuple[torch.Tensor, bool]:

@@ -4,7 +4,9 @@ policy variance of MDGPS, and the argument checks and JSON forms of the policy's
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -63,6 +65,93 @@ def mlp_mean(layers: Sequence[tuple[np.ndarray, np.ndarray]], activation: str,
 
 #: the activations :func:`mlp_mean` has (the others run through torch)
 NUMPY_ACTIVATIONS = {"relu": lambda z: np.maximum(z, 0.0), "tanh": np.tanh}
+
+
+def _adam(net, lr: float, weight_decay: float) -> torch.optim.Adam:
+    """Adam with coupled L2 (grad += weight_decay W) on the weight matrices only."""
+    groups = [{"params": [lin.weight for lin in net.linears()], "weight_decay": weight_decay},
+              {"params": [lin.bias for lin in net.linears()], "weight_decay": 0.0}]
+    try:  # the fused CPU kernel (torch >= 2.4) halves the optimiser's share of a step
+        return torch.optim.Adam(groups, lr=lr, fused=True)
+    except (RuntimeError, ValueError, TypeError):
+        return torch.optim.Adam(groups, lr=lr)
+
+
+def adam_fit(net, Z: torch.Tensor, u_target: np.ndarray, wP: np.ndarray, iterations: int,
+             B: int, lr: float, weight_decay: float, gen: torch.Generator, stop=None
+             ) -> dict[str, Any]:
+    """The S-step's minibatch Adam on ``net.body`` (normalised inputs Z (N, d), targets
+    (N, m), weighted precisions wP (N, m, m)): epochs of a permutation drawn from ``gen``,
+    about 20 full-data loss evaluations in the history. ``stop``: (held-out indices,
+    patience, check_every) for early stopping (:meth:`GaussianMLPPolicy.fit`), or None."""
+    U = torch.from_numpy(np.ascontiguousarray(u_target))
+    wP = torch.from_numpy(np.ascontiguousarray(wP))
+    checkpoints = sorted(set(np.linspace(0, iterations, _HISTORY_POINTS + 1).round()
+                             .astype(int).tolist()))
+    history: list[float] = []
+    Zall, Uall, wPall = Z, U, wP  # the full-data loss of the history is over every point
+    extra: dict[str, Any] = {}
+    if stop is not None:
+        out, patience, every = stop
+        inside = np.setdiff1d(np.arange(Z.shape[0]), out)
+        Zo, Uo, wPo = Z[out], U[out], wP[out]
+        Z, U, wP = Z[inside], U[inside], wP[inside]
+        best, since, best_state = math.inf, 0, None
+        # no check in the first quarter: a fresh Adam's first steps move every weight by
+        # about lr whatever its gradient, so a warm-started network's loss rises before it
+        # falls, and stopping there would undo the fit
+        warmup = iterations // 4
+    N = Z.shape[0]
+
+    def full_loss() -> float:
+        with torch.no_grad():
+            return float(weighted_quadratic_loss(net.body(Zall), Uall, wPall))
+
+    with torch.enable_grad():
+        opt = _adam(net, lr, weight_decay)
+        pos = N  # forces a permutation on the first step
+        for it in range(iterations + 1):
+            if stop is not None and it >= warmup and (it % every == 0 or it == iterations):
+                with torch.no_grad():
+                    held = float(weighted_quadratic_loss(net.body(Zo), Uo, wPo))
+                if not math.isfinite(held):
+                    raise FloatingPointError(f"the S-step diverged: the held-out loss is {held} "
+                                             f"at iteration {it} (lr={lr}); lower lr")
+                if held < best * (1.0 - 1e-3):
+                    best, since = held, 0
+                    best_state = {k: v.clone() for k, v in net.state_dict().items()}
+                else:
+                    since += 1
+                if since >= patience or it == iterations:
+                    net.load_state_dict(best_state)
+                    history.append(full_loss())
+                    checkpoints = [c for c in checkpoints if c < it] + [it]
+                    extra = {"steps": it, "holdout_loss": best}
+                    break
+            if it == checkpoints[len(history)]:
+                history.append(full_loss())
+                if not math.isfinite(history[-1]):
+                    raise FloatingPointError(
+                        f"the S-step diverged: the loss is {history[-1]} at iteration {it} "
+                        f"(lr={lr}); lower lr")
+            if it == iterations:
+                break
+            if pos + B > N:
+                perm = torch.randperm(N, generator=gen)
+                Zb, Ub, wPb = Z[perm], U[perm], wP[perm]
+                pos = 0
+            sl = slice(pos, pos + B)
+            pos += B
+            loss = weighted_quadratic_loss(net.body(Zb[sl]), Ub[sl], wPb[sl])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+    return {"loss": history[-1], "loss_initial": history[0], "loss_history": history,
+            "history_iterations": checkpoints, **extra}
+
+
+#: full-data loss evaluations per fit (plus the initial one)
+_HISTORY_POINTS = 20
 
 
 # -- argument checks -----------------------------------------------------------------------------

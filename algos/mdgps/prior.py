@@ -300,11 +300,11 @@ class GMMPrior:
         if self._trajectories:
             arrays[prefix + "trajectories"] = np.stack(list(self._trajectories))
         if self._gmm is not None:
+            # the precisions are not stored: restore recomputes them from the covariances
+            # exactly as scikit-learn's M-step does (same function, same input, same bits)
             g = self._gmm
             arrays.update({prefix + "gmm.weights": g.weights_, prefix + "gmm.means": g.means_,
                            prefix + "gmm.covariances": g.covariances_,
-                           prefix + "gmm.precisions_cholesky": g.precisions_cholesky_,
-                           prefix + "gmm.precisions": g.precisions_,
                            prefix + "center": self._center, prefix + "scale": self._scale})
         return arrays, meta
 
@@ -323,11 +323,12 @@ class GMMPrior:
             return
         g = GaussianMixture(n_components=self.n_components, covariance_type="full",
                             reg_covar=self.reg_covar, tol=self.tol)
-        g.weights_ = np.array(arrays[prefix + "gmm.weights"], dtype=float)
-        g.means_ = np.array(arrays[prefix + "gmm.means"], dtype=float)
-        g.covariances_ = np.array(arrays[prefix + "gmm.covariances"], dtype=float)
-        g.precisions_cholesky_ = np.array(arrays[prefix + "gmm.precisions_cholesky"], dtype=float)
-        g.precisions_ = np.array(arrays[prefix + "gmm.precisions"], dtype=float)
+        from sklearn.mixture._gaussian_mixture import _compute_precision_cholesky
+
+        covariances = np.array(arrays[prefix + "gmm.covariances"], dtype=float)
+        g._set_parameters((np.array(arrays[prefix + "gmm.weights"], dtype=float),
+                           np.array(arrays[prefix + "gmm.means"], dtype=float), covariances,
+                           _compute_precision_cholesky(covariances, "full")))
         g.n_iter_, g.converged_ = self.n_iter, self.converged
         g.n_features_in_ = g.means_.shape[1]
         center = np.array(arrays[prefix + "center"], dtype=float)

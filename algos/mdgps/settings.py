@@ -113,7 +113,20 @@ class MDGPSSettings(Settings):
         Hidden layer widths of the policy MLP.
     activation : "relu" | "tanh"
     policy_iterations, batch_size : int >= 1
-        Adam steps and minibatch size of each S-step.
+        Adam steps (with ``policy_holdout``: at most) and minibatch size of each S-step.
+    policy_holdout : float in [0, 0.5)
+        Fraction of each S-step's points kept out of its minibatches to stop it early: from
+        a quarter of ``policy_iterations`` on, their loss every 50 steps; stop after
+        ``policy_patience`` checks without a 0.1 % improvement and keep the best check's
+        weights (:meth:`GaussianMLPPolicy.fit`). 0: exactly ``policy_iterations`` steps on all
+        points (the thesis setting).
+    policy_patience : int >= 1
+    sampler : "local" | "ray"
+        Where the simulator steps: in this process, or on ``ray_workers`` Ray actors (one
+        control step's rows split among them; results equal the local ones,
+        :mod:`gpslab.ray_sim`), on a local Ray instance or the cluster at ``ray_address``.
+    ray_workers : int >= 1
+    ray_address : str or None
     lr, weight_decay : float
         Adam's learning rate (> 0) and weight decay (>= 0).
     time_input : bool
@@ -159,6 +172,11 @@ class MDGPSSettings(Settings):
     activation: Literal["relu", "tanh"] = "relu"
     policy_iterations: int = 2000
     batch_size: int = 25
+    policy_holdout: float = 0.0
+    policy_patience: int = 3
+    sampler: Literal["local", "ray"] = "local"
+    ray_workers: int = 2
+    ray_address: str | None = None
     lr: float = 1e-3
     weight_decay: float = 5e-3
     time_input: bool = False
@@ -176,7 +194,8 @@ class MDGPSSettings(Settings):
         put(self, "horizon", check_int("horizon", self.horizon, 1, optional=True))
         for name in ("iterations", "samples_per_condition", "init_ilqr_iterations",
                      "planner_iterations", "max_clusters", "min_samples_per_cluster",
-                     "max_samples", "policy_iterations", "batch_size", "mpc_rollouts"):
+                     "max_samples", "policy_iterations", "batch_size", "mpc_rollouts",
+                     "policy_patience", "ray_workers"):
             put(self, name, check_int(name, getattr(self, name), 1))
         put(self, "variant", check_choice("variant", self.variant, VARIANTS))
         put(self, "init", check_choice("init", self.init, INITS))
@@ -190,6 +209,8 @@ class MDGPSSettings(Settings):
                              f"max_step_mult ({self.max_step_mult!r})")
         put(self, "init_value", check_float("init_value", self.init_value))
         put(self, "weight_decay", check_float("weight_decay", self.weight_decay, low=0.0))
+        put(self, "policy_holdout", check_float("policy_holdout", self.policy_holdout, low=0.0,
+                                                high=0.5, high_open=True))
         h = self.hidden
         if isinstance(h, (str, bytes)) or not hasattr(h, "__iter__"):
             raise ValueError(f"hidden must be a list of layer widths, got {h!r}")
@@ -205,6 +226,9 @@ class MDGPSSettings(Settings):
         if self.variant == "trajopt" and self.teacher != "none":
             raise ValueError("teacher='mpc' trains the network: variant='trajopt' has none")
         put(self, "mpc", _mpc_options(self.mpc))
+        put(self, "sampler", check_choice("sampler", self.sampler, ("local", "ray")))
+        if self.ray_address is not None and not isinstance(self.ray_address, str):
+            raise ValueError(f"ray_address must be a string or null, got {self.ray_address!r}")
 
 
 def register_configs() -> None:

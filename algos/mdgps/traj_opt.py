@@ -145,16 +145,16 @@ def expected_cost(info: TrajInfo, K: np.ndarray, k: np.ndarray, cov: np.ndarray)
     return float(run.sum() + fin)
 
 
-def step_change(prev_info: TrajInfo, prev_pol: LinearGaussianController, info: TrajInfo,
-                pol: LinearGaussianController) -> float:
+def step_change(prev_info: TrajInfo, prev_obj: float, pol: LinearGaussianController,
+                new_obj: float) -> float:
     """Montgomery & Levine's step-size rule: the factor in [0.1, 5] that a condition's step
-    multiplier is scaled by, from the improvement of the global policy (its linearisations
-    ``prev_pol``, then ``pol``) that the previous model ``prev_info`` predicted and the one the
-    new model ``info`` sees (Laplace estimates, :func:`expected_cost`): ``predicted /
-    (2 (predicted - actual))``, 0.1 when that is not finite."""
-    prev_obj = expected_cost(prev_info, *in_frame(prev_pol, prev_info))
+    multiplier is scaled by, from the improvement of the global policy that the previous
+    model ``prev_info`` predicted and the one the new model sees (Laplace estimates,
+    :func:`expected_cost`): ``predicted / (2 (predicted - actual))``, 0.1 when that is not
+    finite. ``prev_obj`` is the expected cost of the previous linearisation under
+    ``prev_info``, ``pol`` the new linearisation and ``new_obj`` its expected cost under the
+    new model (the caller computes it once and keeps it as the next ``prev_obj``)."""
     pred_obj = expected_cost(prev_info, *in_frame(pol, prev_info))
-    new_obj = expected_cost(info, *in_frame(pol, info))
     predicted, actual = prev_obj - pred_obj, prev_obj - new_obj
     mult = predicted / (2.0 * max(1e-4, predicted - actual))
     return float(np.clip(mult, 0.1, 5.0)) if np.isfinite(mult) else 0.1
