@@ -22,7 +22,8 @@ The driver talks to the workers once per control step; each worker's share is
 the physics dominates the round trip (docs/benchmarks.md has the measured throughput and the
 cost model).
 
-``address``: None starts (or joins) a local Ray instance with ``workers`` CPUs; a Ray address
+``address``: None starts a new local Ray instance with ``workers`` CPUs (unless this process
+has one already); a Ray address
 (``"auto"``, ``"ray://host:10001"``) joins that cluster. Ray is an optional dependency
 (``pip install gpslab[ray]``).
 """
@@ -94,7 +95,7 @@ class RaySimulator:
         ray = _ray()
         if not ray.is_initialized():
             if address is None:
-                ray.init(num_cpus=int(workers), include_dashboard=False,
+                ray.init(address="local", num_cpus=int(workers), include_dashboard=False,
                          log_to_driver=False, configure_logging=False)
             else:
                 ray.init(address=address, log_to_driver=False, configure_logging=False)

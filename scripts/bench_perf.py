@@ -109,7 +109,7 @@ def bench_ray(steps: int = 10, rows: int = 120) -> dict[str, Any]:
     out: dict[str, Any] = {"local_1_thread": run(sim.step_state)}
     started = not ray.is_initialized()
     if started:
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+        ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
                  configure_logging=False)
     try:
         for w in (1, 2):

@@ -22,7 +22,9 @@ SMALL = dict(samples_per_condition=3, policy_iterations=40, hidden=(16,), init="
 
 @pytest.fixture(scope="module")
 def ray_instance():
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
+    # a new local instance of its own (never one another test or process started)
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False,
+             configure_logging=False)
     yield
     ray.shutdown()
 
