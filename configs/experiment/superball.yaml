@@ -25,8 +25,8 @@ algo:
   max_clusters: 20
   min_samples_per_cluster: 20
   max_samples: 4
-  policy_iterations: 2000    # at most: ...
-  policy_holdout: 0.1        # ... each S-step stops once 10 % held-out points stop improving
+  policy_iterations: 2000    # (policy_holdout=0.1 stops S-steps early: 2.4x faster S-steps,
+                             #  but a weaker network in the one run measured, docs/benchmarks.md)
 # the network alone, through predict and the env's step, for 60 s from every belt face, both
 # passive faces and 10 noisy resets (held out: their own seed); per iteration 20 s from each
 # belt face (the learning curve); the mp4 of 20 s; the scripted gait measured alongside
