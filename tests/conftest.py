@@ -50,6 +50,24 @@ def stray_paths(root: Path = ROOT) -> set[str] | None:
     return paths
 
 
+#: MuJoCo's warnings during the tests (its default handler appends them to MUJOCO_LOG.TXT in
+#: the working directory, i.e. the checkout: Gymnasium's HalfCheetah-v5 XML warns on every
+#: compile, an unstable simulation warns once per data). Kept here instead; the simulators
+#: detect instability from MuJoCo's warning counters and NaNs, never from this text.
+MUJOCO_WARNINGS: list[str] = []
+
+
+def _install_mujoco_warning_handler() -> None:
+    try:
+        import mujoco
+    except ImportError:  # pragma: no cover - mujoco is a core dependency
+        return
+    mujoco.set_mju_user_warning(MUJOCO_WARNINGS.append)
+
+
+_install_mujoco_warning_handler()
+
+
 class CheckoutWriteWarning(UserWarning):
     """A file or folder appeared at the top of the checkout while a test ran."""
 
