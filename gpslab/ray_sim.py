@@ -119,12 +119,10 @@ class RaySimulator:
         x, u = np.atleast_2d(np.asarray(x, dtype=float)), np.atleast_2d(np.asarray(u, dtype=float))
         if x.shape[0] != u.shape[0]:
             raise ValueError(f"x and u must have the same rows, got {x.shape} and {u.shape}")
-        ray = _ray()
-        bounds = np.linspace(0, x.shape[0], min(self.workers, x.shape[0]) + 1).round()
-        bounds = bounds.astype(int)
-        futures = [a.step.remote(x[b0:b1], u[b0:b1])
-                   for a, b0, b1 in zip(self._actors, bounds[:-1], bounds[1:])]
-        return np.concatenate(ray.get(futures), axis=0)
+        k = min(self.workers, x.shape[0])  # contiguous chunks, in row order
+        futures = [a.step.remote(xc, uc) for a, xc, uc in
+                   zip(self._actors, np.array_split(x, k), np.array_split(u, k))]
+        return np.concatenate(_ray().get(futures), axis=0)
 
     def close(self) -> None:
         """Stop the actors (the Ray instance stays up for others)."""

@@ -10,9 +10,9 @@ one process (the machine's load hits both sides alike):
 3. ``ray``: SUPERball's batched transition (120 rows, one 0.1 s control period each) on 1 and
    2 Ray workers (one thread each) and, for reference, locally on 1 thread: rows per second.
 
-Run ``python -m gpslab.scripts.bench_perf`` (about 3 minutes on 2 cores) or with ``--small``
-(``make bench``, about a minute); ``--only backward s_step`` runs a subset; ``--json F`` writes
-the figures.
+Run ``python -m gpslab.scripts.bench_perf``, or with ``--small`` (fewer repeats and steps, as
+``make bench`` does); ``--only backward s_step`` runs a subset; ``--json F`` writes the
+figures.
 """
 
 from __future__ import annotations

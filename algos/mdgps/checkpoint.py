@@ -138,13 +138,13 @@ class MDGPSPersistence:
             self._prev = [None] * C
             if any(training["has_prev"]):
                 if "train.samples.X" not in arrays:
-                    raise ValueError("it keeps the previous models whole (a checkpoint of "
-                                     "gpslab before 0.2's smaller checkpoints): resume it with "
-                                     "the version that wrote it")
-                X, U, keep = (np.array(arrays[f"train.samples.{k}"], dtype=float)
-                              for k in ("X", "U", "keep"))
-                self._last_samples = (X, U, keep > 0.5)
-                it = IterationData(self.iteration_count - 1, None, X=X, U=U, keep=keep > 0.5)
+                    raise ValueError("it keeps the previous models whole, not the samples that "
+                                     "rebuild them (written before checkpoints kept samples): "
+                                     "resume it with the version that wrote it")
+                X, U = (np.array(arrays[f"train.samples.{k}"], dtype=float) for k in "XU")
+                keep = arrays["train.samples.keep"] > 0.5
+                self._last_samples = (X, U, keep)
+                it = IterationData(self.iteration_count - 1, None, X=X, U=U, keep=keep)
                 infos, obj = self._condition_infos(it), arrays["train.prev_obj"]
                 self._prev = [(infos[c], float(obj[c])) if has else None
                               for c, has in enumerate(training["has_prev"])]
