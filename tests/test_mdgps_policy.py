@@ -419,6 +419,7 @@ def _bad(name):
               "wd_neg": {"weight_decay": -1.0}, "threads_zero": {"threads": 0},
               "seed_neg": {"seed": -2}, "renorm": {"renormalize": "yes"},
               "holdout_big": {"holdout": 0.5}, "holdout_neg": {"holdout": -0.1},
+              "holdout_str": {"holdout": "0.1"},
               "patience_zero": {"holdout": 0.1, "patience": 0}}[name]
     return obs, u, P, kw
 
@@ -430,7 +431,8 @@ def _bad(name):
     ("lr_zero", "lr"), ("lr_neg", "lr"), ("batch_zero", "batch_size"),
     ("batch_float", "batch_size"), ("iter_neg", "iterations"), ("wd_neg", "weight_decay"),
     ("threads_zero", "threads"), ("seed_neg", "seed"), ("renorm", "renormalize"),
-    ("holdout_big", "holdout"), ("holdout_neg", "holdout"), ("patience_zero", "patience"),
+    ("holdout_big", "holdout"), ("holdout_neg", "holdout"), ("holdout_str", "holdout"),
+    ("patience_zero", "patience"),
 ])
 def test_bad_fit_arguments_raise_naming_the_argument(case, argument):
     obs, u, P, kw = _bad(case)

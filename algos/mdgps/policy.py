@@ -277,7 +277,9 @@ class GaussianMLPPolicy:
         threads = self.threads if threads is None else _check_int("threads", threads, minimum=1)
         if not isinstance(renormalize, (bool, np.bool_)):
             raise ValueError(f"renormalize must be a bool, got {renormalize!r}")
-        if not 0.0 <= holdout < 0.5:
+        if isinstance(holdout, (bool, np.bool_)) or \
+                not isinstance(holdout, (int, float, np.integer, np.floating)) or \
+                not 0.0 <= holdout < 0.5:
             raise ValueError(f"holdout must be in [0, 0.5), got {holdout!r}")
         patience = _check_int("patience", patience, minimum=1)
         check_every = _check_int("check_every", check_every, minimum=1)
