@@ -1,5 +1,6 @@
 """Algorithms of gpslab: the LQR family (``gpslab.algos.lqr``), iLQR/DDP, receding-horizon
-iLQR (MPC), planners, MDGPS, and PPO (stable-baselines3) as the direct-policy-search baseline.
+iLQR (MPC), planners, MDGPS, and PPO and SAC (stable-baselines3) as the direct-policy-search
+baselines.
 
 The algorithms and their settings are imported lazily (on first attribute access) so that
 ``import gpslab.algos`` stays cheap: it imports neither torch nor numba. ``SimulatorAdapter``,
@@ -10,7 +11,8 @@ re-exported here for convenience.
 from __future__ import annotations
 
 __all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings", "MDGPS", "MDGPSSettings", "MPC",
-           "MPCSettings", "MujocoAdapter", "PPO", "PPOSettings", "RewardCost", "SimulatorAdapter"]
+           "MPCSettings", "MujocoAdapter", "PPO", "PPOSettings", "RewardCost", "SAC", "SACSettings",
+           "SimulatorAdapter"]
 
 _LAZY = {
     "ILQR": "gpslab.algos.ilqr",
@@ -22,6 +24,8 @@ _LAZY = {
     "MPCSettings": "gpslab.algos.mpc_settings",
     "PPO": "gpslab.algos.ppo",
     "PPOSettings": "gpslab.algos.ppo_settings",
+    "SAC": "gpslab.algos.sac",
+    "SACSettings": "gpslab.algos.sac_settings",
     "SimulatorAdapter": "gpslab.adapters",
     "MujocoAdapter": "gpslab.adapters",
     "RewardCost": "gpslab.adapters",

@@ -14,12 +14,14 @@ def _register() -> None:
     from gpslab.algos.mpc_settings import register_configs as register_mpc
     from gpslab.algos.planners.settings import register_configs as register_planners
     from gpslab.algos.ppo_settings import register_configs as register_ppo
+    from gpslab.algos.sac_settings import register_configs as register_sac
 
     register_ilqr()
     register_mdgps()
     register_mpc()
     register_planners()
     register_ppo()
+    register_sac()
 
 
 _register()

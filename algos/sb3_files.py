@@ -1,20 +1,23 @@
-"""The file format of :class:`gpslab.algos.PPO`: stable-baselines3's own zip plus one JSON
-member, ``gpslab.json``, read without unpickling anything.
+"""The file format of gpslab's stable-baselines3 baselines (:class:`gpslab.algos.PPO`,
+:class:`gpslab.algos.SAC`): SB3's own zip plus one JSON member, ``gpslab.json``, read without
+unpickling anything.
 
-``write_zip`` lets SB3 write its zip (``data``, ``policy.pth``, ``policy.optimizer.pth``,
-``pytorch_variables.pth``, so that ``stable_baselines3.PPO.load(path)`` works for users who
-trust the file) and appends ``gpslab.json``: the metadata :meth:`BaseAlgorithm.save` builds
-for every algorithm (class, hyperparameters, env id and kwargs, seed, env steps, results and,
-in a checkpoint, ``results.training``) plus the format name and version and the observation and
-action spaces. ``read_zip`` never reads ``data`` (SB3's loader unpickles it: a crafted zip runs
-code there); it reads ``gpslab.json`` and the ``.pth`` members with
-``torch.load(weights_only=True)`` (tensors and plain containers only). The policy is then
-rebuilt from the metadata (:func:`build_policy`) and every tensor's name, dtype and shape is
-checked against it (:func:`check_state_dict`); a checkpoint's Adam state is checked against the
-policy's parameters (:func:`check_optimizer_state`).
+``write_zip`` lets SB3 write its zip (``data``, ``policy.pth``, the optimizers' ``.pth``
+members, ``pytorch_variables.pth``, so that ``stable_baselines3.PPO.load(path)`` /
+``SAC.load`` work for users who trust the file) and appends ``gpslab.json``: the metadata
+:meth:`BaseAlgorithm.save` builds for every algorithm (class, hyperparameters, env id and
+kwargs, seed, env steps, results and, in a checkpoint, ``results.training``) plus the format
+name (``gpslab-ppo``, ``gpslab-sac``) and version and the observation and action spaces, and,
+for a SAC checkpoint, ``replay_buffer.npz`` (plain arrays). ``read_zip`` never reads ``data``
+(SB3's loader unpickles it: a crafted zip runs code there); it reads ``gpslab.json``, the
+``.pth`` members with ``torch.load(weights_only=True)`` (tensors and plain containers only) and
+``.npz`` members with ``numpy.load(allow_pickle=False)``. The policy is then rebuilt from the
+metadata by the algorithm and every tensor's name, dtype and shape is checked against it
+(:func:`check_state_dict`); a checkpoint's optimizer states are checked against the
+parameters they update (:func:`check_optimizer_state`).
 
-Format versions: 2 (this one) stores the shared metadata layout; version-1 files (``settings``
-and ``train`` keys, gpslab before the common algorithm base) load as policies.
+Format versions: 2 (this one) stores the shared metadata layout; version-1 PPO files
+(``settings`` and ``train`` keys, gpslab before the common algorithm base) load as policies.
 """
 
 from __future__ import annotations
@@ -28,18 +31,17 @@ from typing import Any
 
 import numpy as np
 
-from gpslab.algos.ppo_settings import ACTIVATIONS
 from gpslab.serialization import PolicyFileError, atomic_write
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "META_NAME", "OPTIMIZER_KEY", "build_policy",
-           "check_optimizer_state", "check_spaces", "check_state_dict", "policy_kwargs",
-           "read_zip", "space_from_meta", "space_meta", "write_zip"]
+__all__ = ["FORMAT_VERSION", "META_NAME", "OPTIMIZER_KEY", "check_optimizer_state",
+           "check_spaces", "check_state_dict", "read_zip", "space_from_meta", "space_meta",
+           "write_zip"]
 
-#: the member of the zip that gpslab reads (JSON), and its format name / version
+#: the member of the zip that gpslab reads (JSON), and the format version (the format name,
+#: ``gpslab-<algorithm>``, is the algorithm's)
 META_NAME = "gpslab.json"
-FORMAT = "gpslab-ppo"
 FORMAT_VERSION = 2
-#: the key of a checkpoint's optimizer state among the arrays :func:`read_zip` returns
+#: the key of a PPO checkpoint's optimizer state among the arrays :func:`read_zip` returns
 OPTIMIZER_KEY = "train.optimizer"
 
 
@@ -49,7 +51,8 @@ def space_meta(space) -> dict[str, Any]:
     import gymnasium
 
     if not isinstance(space, gymnasium.spaces.Box):
-        raise TypeError(f"PPO here supports Box spaces, got {type(space).__name__}")
+        raise TypeError(f"gpslab's SB3 baselines support Box spaces, got "
+                        f"{type(space).__name__}")
 
     def bounds(values):
         return [float(v) if np.isfinite(v) else None
@@ -74,25 +77,6 @@ def space_from_meta(meta: Any, what: str):
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{what} in {META_NAME} is malformed ({exc})") from None
     return gymnasium.spaces.Box(low.astype(dtype), high.astype(dtype), shape, dtype=dtype)
-
-
-def policy_kwargs(s) -> dict[str, Any]:
-    """SB3's ``policy_kwargs`` of the architecture of settings ``s`` (``use_sde`` is SB3's
-    own argument)."""
-    import torch
-
-    return {"net_arch": {"pi": list(s.net_arch), "vf": list(s.net_arch)},
-            "activation_fn": getattr(torch.nn, ACTIVATIONS[s.activation]),
-            "log_std_init": float(s.log_std_init)}
-
-
-def build_policy(settings, obs_space, act_space):
-    """SB3's ``ActorCriticPolicy`` with the architecture ``settings`` names (CPU)."""
-    import torch
-    from stable_baselines3.common.policies import ActorCriticPolicy
-
-    return ActorCriticPolicy(obs_space, act_space, lambda _: 0.0, use_sde=bool(settings.use_sde),
-                             **policy_kwargs(settings)).to(torch.device("cpu"))
 
 
 def check_spaces(env, obs_space, act_space) -> None:
@@ -124,45 +108,48 @@ def check_state_dict(state: Any, expected: dict) -> None:
             raise ValueError(f"tensor {name!r} holds NaN or inf")
 
 
-def check_optimizer_state(state: Any, params: list) -> None:
+def check_optimizer_state(state: Any, params: list,
+                          member: str = "policy.optimizer.pth") -> None:
     """``ValueError`` unless ``state`` is an optimizer ``state_dict()`` over exactly ``params``
-    (the policy's parameters, in order) whose per-parameter tensors (Adam's moments) have the
-    parameters' shapes and are finite."""
+    (the parameters it updates, in order) whose per-parameter tensors (Adam's moments) have the
+    parameters' shapes and are finite; ``member`` names the zip member in messages."""
     import torch
 
     if not isinstance(state, dict) or set(state) != {"state", "param_groups"}:
-        raise ValueError("policy.optimizer.pth is not an optimizer state")
+        raise ValueError(f"{member} is not an optimizer state")
     groups = state["param_groups"]
     if not isinstance(groups, list) or not all(isinstance(g, dict) for g in groups):
-        raise ValueError("policy.optimizer.pth: param_groups is not a list of dicts")
+        raise ValueError(f"{member}: param_groups is not a list of dicts")
     ids = [i for g in groups for i in g.get("params", [])]
     if sorted(ids) != list(range(len(params))):
-        raise ValueError(f"policy.optimizer.pth covers parameters {sorted(ids)}, the policy "
-                         f"has {len(params)}")
+        raise ValueError(f"{member} covers parameters {sorted(ids)}, the model has "
+                         f"{len(params)}")
     per_param = state["state"]
     if not isinstance(per_param, dict):
-        raise ValueError("policy.optimizer.pth: state is not a dict")
+        raise ValueError(f"{member}: state is not a dict")
     for i, entry in per_param.items():
         if i not in range(len(params)) or not isinstance(entry, dict):
-            raise ValueError(f"policy.optimizer.pth: state of unknown parameter {i!r}")
+            raise ValueError(f"{member}: state of unknown parameter {i!r}")
         for key, value in entry.items():
             if not isinstance(value, torch.Tensor):
                 continue
             if value.dim() > 0 and tuple(value.shape) != tuple(params[i].shape):
-                raise ValueError(f"policy.optimizer.pth: {key} of parameter {i} has shape "
+                raise ValueError(f"{member}: {key} of parameter {i} has shape "
                                  f"{tuple(value.shape)}, the parameter "
                                  f"{tuple(params[i].shape)}")
             if not bool(torch.isfinite(value).all()):
-                raise ValueError(f"policy.optimizer.pth: {key} of parameter {i} holds NaN or inf")
+                raise ValueError(f"{member}: {key} of parameter {i} holds NaN or inf")
 
 
 # -- the zip ----------------------------------------------------------------------------------
-def write_zip(path: str | os.PathLike, sb3_model, meta: dict[str, Any]) -> Path:
-    """SB3's zip of ``sb3_model`` plus ``gpslab.json`` (``meta`` with the format and the
-    policy's spaces), atomically: a temporary file in the same folder, fsynced, then renamed
-    over ``path``. Returns the path (suffix ``.zip``)."""
+def write_zip(path: str | os.PathLike, sb3_model, meta: dict[str, Any], *, fmt: str,
+              arrays: dict[str, dict[str, np.ndarray]] | None = None) -> Path:
+    """SB3's zip of ``sb3_model`` plus ``gpslab.json`` (``meta`` with the format ``fmt`` and
+    the policy's spaces) and, for each ``arrays`` entry, an ``.npz`` member of plain arrays
+    (e.g. a SAC checkpoint's ``replay_buffer.npz``), atomically: a temporary file in the same
+    folder, fsynced, then renamed over ``path``. Returns the path (suffix ``.zip``)."""
     policy = sb3_model.policy
-    meta = {"format": FORMAT, "format_version": FORMAT_VERSION, **meta,
+    meta = {"format": fmt, "format_version": FORMAT_VERSION, **meta,
             "observation_space": space_meta(policy.observation_space),
             "action_space": space_meta(policy.action_space)}
     path = Path(path)
@@ -171,6 +158,9 @@ def write_zip(path: str | os.PathLike, sb3_model, meta: dict[str, Any]) -> Path:
         sb3_model.save(tmp)
         with zipfile.ZipFile(tmp, "a") as zf:
             zf.writestr(META_NAME, json.dumps(meta, indent=1, allow_nan=False))
+            for member, content in (arrays or {}).items():
+                with zf.open(member, "w", force_zip64=True) as fh:
+                    np.savez(fh, **content)
     return path
 
 
@@ -187,6 +177,16 @@ def _load_tensors(raw: bytes, member: str, where: str) -> Any:
                               f"running it ({type(exc).__name__}: {first})") from None
 
 
+def _load_npz(raw: bytes, member: str, where: str) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` member, ``allow_pickle=False`` (object arrays are refused)."""
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise PolicyFileError(f"{where}: {member} is not a plain array file, refused "
+                              f"({type(exc).__name__}: {exc})") from None
+
+
 def _from_version_1(meta: dict[str, Any]) -> dict[str, Any]:
     """A version-1 header in the layout of version 2 (its ``train`` record is not a
     checkpoint of this version: such a file loads as a policy)."""
@@ -195,43 +195,50 @@ def _from_version_1(meta: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def read_zip(path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``(arrays, meta)`` of a zip :func:`write_zip` wrote: the tensors of ``policy.pth`` by
-    name (plus, for a checkpoint, the optimizer state under :data:`OPTIMIZER_KEY`) and the
-    ``gpslab.json`` header; SB3's pickled ``data`` member is never read.
+def read_zip(path: str | os.PathLike, *, fmt: str, label: str, train_members: dict[str, str],
+             optional: tuple[str, ...] = ()) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(arrays, meta)`` of a zip :func:`write_zip` wrote with format ``fmt``: the tensors of
+    ``policy.pth`` by name, for a checkpoint also each of ``train_members`` (zip member ->
+    the key it gets among the arrays: the optimizers' states, ``.npz`` members as dicts of
+    arrays; those in ``optional`` only where present, e.g. SAC's entropy optimizer), and the
+    ``gpslab.json`` header; SB3's pickled ``data`` member is never read. ``label`` names the
+    algorithm in messages (``"PPO"``).
 
     Raises :class:`gpslab.serialization.PolicyFileError` (a ``ValueError``) for a missing file,
-    one that is not a zip, a zip without ``gpslab.json`` (SB3's own zips), malformed or newer
-    metadata, or ``.pth`` members that are not plain tensor files.
+    one that is not a zip, a zip without ``gpslab.json`` (SB3's own zips), one of another
+    algorithm, malformed or newer metadata, or members that are not plain tensor/array files.
     """
     p, where = Path(path), repr(str(path))
     if not p.is_file():
         raise PolicyFileError(f"policy file {where} does not exist")
     if not zipfile.is_zipfile(p):
-        raise PolicyFileError(f"{where} is not a zip file: PPO policies are the zips gpslab's "
-                              "PPO.save writes")
+        raise PolicyFileError(f"{where} is not a zip file: {label} policies are the zips "
+                              f"gpslab's {label}.save writes")
     try:
         with zipfile.ZipFile(p) as zf:
             names = set(zf.namelist())
             if META_NAME not in names:
                 raise PolicyFileError(
-                    f"{where} has no {META_NAME}: not written by gpslab's PPO. gpslab does not "
-                    "read SB3's 'data' member (it is unpickled by SB3's loader and can run "
-                    "code); load it with stable_baselines3.PPO.load only if you trust its "
+                    f"{where} has no {META_NAME}: not written by gpslab's {label}. gpslab does "
+                    "not read SB3's 'data' member (it is unpickled by SB3's loader and can run "
+                    f"code); load it with stable_baselines3.{label}.load only if you trust its "
                     "source")
             if "policy.pth" not in names:
                 raise PolicyFileError(f"{where} has no policy.pth")
             raw_meta, raw_policy = zf.read(META_NAME), zf.read("policy.pth")
-            raw_optimizer = (zf.read("policy.optimizer.pth")
-                             if "policy.optimizer.pth" in names else None)
+            raw_train = {m: zf.read(m) for m in train_members if m in names}
     except (zipfile.BadZipFile, OSError) as exc:
         raise PolicyFileError(f"{where} is a corrupt zip file ({exc})") from None
     try:
         meta = json.loads(raw_meta)
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise PolicyFileError(f"{where}: {META_NAME} is not valid JSON ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise PolicyFileError(f"{where}: {META_NAME} is not a gpslab PPO header")
+    if not isinstance(meta, dict) or not str(meta.get("format", "")).startswith("gpslab-"):
+        raise PolicyFileError(f"{where}: {META_NAME} is not a gpslab {label} header")
+    if meta.get("format") != fmt:
+        raise PolicyFileError(f"{where} is a {meta.get('format')!r} file, not {fmt!r}: load it "
+                              f"with the algorithm that wrote it (its class: "
+                              f"{meta.get('class')!r})")
     version = meta.get("format_version")
     if isinstance(version, bool) or not isinstance(version, int) or version > FORMAT_VERSION:
         raise PolicyFileError(f"{where} uses format version {version!r}; this gpslab reads up "
@@ -239,12 +246,16 @@ def read_zip(path: str | os.PathLike) -> tuple[dict[str, Any], dict[str, Any]]:
     if version == 1:
         meta = _from_version_1(meta)
     arrays = _load_tensors(raw_policy, "policy.pth", where)
-    if not isinstance(arrays, dict) or OPTIMIZER_KEY in arrays:
+    if not isinstance(arrays, dict) or any(k.startswith("train.") for k in arrays):
         raise PolicyFileError(f"{where}: policy.pth does not hold a dict of the policy's tensors")
     arrays = dict(arrays)
     results = meta.get("results")
     if isinstance(results, dict) and results.get("training") is not None:  # a checkpoint
-        if raw_optimizer is None:
-            raise PolicyFileError(f"{where} is a checkpoint without policy.optimizer.pth")
-        arrays[OPTIMIZER_KEY] = _load_tensors(raw_optimizer, "policy.optimizer.pth", where)
+        for member, key in train_members.items():
+            if member not in raw_train:
+                if member in optional:
+                    continue
+                raise PolicyFileError(f"{where} is a checkpoint without {member}")
+            load = _load_npz if member.endswith(".npz") else _load_tensors
+            arrays[key] = load(raw_train[member], member, where)
     return arrays, meta
