@@ -33,6 +33,10 @@ class PendulumEnv(gymnasium.Env):
     start, goal : (2,)     (theta, theta_dot); default (pi/2, 0) and (pi, 0)
     start_noise : float    half-width (rad, rad/s) of uniform noise added to ``start`` at reset,
                            drawn from the env's seeded generator; default 0 (deterministic)
+    time_feature : bool    append ``t / horizon`` (0 at reset, 1 at the end) to the observation
+                           (4,): the time-to-go of the fixed-horizon task, which MDGPS's
+                           time-indexed local controllers know, for a direct-policy-search
+                           baseline (Pardo et al. 2018's time feature); default False
     render_mode : None | "rgb_array"
 
     ``reset(options={"state": (theta, theta_dot)})`` starts from a given state.
@@ -55,7 +59,7 @@ class PendulumEnv(gymnasium.Env):
                  l: float = 1.0, b: float = 0.0, g: float = 9.81, dt: float = 0.01,
                  max_speed: float = 7.0, integrator: str = "semi_implicit",
                  start=(np.pi / 2, 0.0), goal=(np.pi, 0.0), start_noise: float = 0.0,
-                 render_mode: str | None = None):
+                 time_feature: bool = False, render_mode: str | None = None):
         self.physics = PendulumPhysics(m=m, l=l, b=b, g=g, dt=dt, max_speed=max_speed,
                                        max_torque=max_torque, integrator=integrator)
         self.horizon = check_horizon("horizon", horizon)
@@ -72,8 +76,15 @@ class PendulumEnv(gymnasium.Env):
         self.action_high = np.array([self.physics.max_torque])
         self.action_space = spaces.Box(-self.physics.max_torque, self.physics.max_torque, (1,),
                                        dtype=np.float32)
+        if not isinstance(time_feature, (bool, np.bool_)):
+            raise ValueError(f"time_feature must be true or false, got {time_feature!r}")
+        self.time_feature = bool(time_feature)
         high = np.array([1.0, 1.0, self.physics.max_speed], dtype=np.float32)
-        self.observation_space = spaces.Box(-high, high, dtype=np.float32)
+        low = -high
+        if self.time_feature:
+            low = np.append(low, 0.0).astype(np.float32)
+            high = np.append(high, 1.0).astype(np.float32)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.cost: Cost = self._make_cost()
         self._x = self.start.copy()
         self._t = 0
@@ -131,14 +142,15 @@ class PendulumEnv(gymnasium.Env):
 
     @staticmethod
     def state_from_observation(obs) -> np.ndarray:
-        """(..., 3) observations [cos, sin, thd] -> (..., 2) states (theta, theta_dot)."""
+        """(..., 3) observations [cos, sin, thd] (or (..., 4) with the time feature, which a
+        state does not hold) -> (..., 2) states (theta, theta_dot)."""
         try:
             obs = np.asarray(obs, dtype=float)
         except (TypeError, ValueError):
             raise TypeError(f"obs must be an array of numbers, got {type(obs).__name__}") from None
-        if obs.ndim == 0 or obs.shape[-1] != 3:
-            raise ValueError(f"obs must have shape (..., 3) = [cos theta, sin theta, theta_dot], "
-                             f"got {obs.shape}")
+        if obs.ndim == 0 or obs.shape[-1] not in (3, 4):
+            raise ValueError(f"obs must have shape (..., 3) = [cos theta, sin theta, theta_dot] "
+                             f"(or (..., 4) with the time feature), got {obs.shape}")
         return np.stack([np.arctan2(obs[..., 1], obs[..., 0]), obs[..., 2]], axis=-1)
 
     def action_to_control(self, action) -> np.ndarray:
@@ -156,11 +168,21 @@ class PendulumEnv(gymnasium.Env):
             raise ValueError(f"u must have shape (..., {self.action_dim}), got {u.shape}")
         return np.clip(u, self.action_low, self.action_high)
 
-    def observation(self, x: np.ndarray | None = None) -> np.ndarray:
+    def observation(self, x: np.ndarray | None = None, t=None) -> np.ndarray:
         """Observation [cos th, sin th, thd] (float32) of state x (n,) or states (B, n) (default:
-        the current state): (3,) or (B, 3)."""
+        the current state): (3,) or (B, 3); with ``time_feature`` also ``t / horizon`` (t: the
+        time index, broadcast against the states; default the current one with the current
+        state; required with given states, which carry no time)."""
+        if x is not None and t is None and self.time_feature:
+            raise ValueError("observation(x) of given states needs their time index t when "
+                             "time_feature is on (for MDGPS use algo.time_input instead)")
         x = self._x if x is None else np.asarray(x, dtype=float)
-        return np.stack([np.cos(x[..., 0]), np.sin(x[..., 0]), x[..., 1]], axis=-1).astype(np.float32)
+        obs = np.stack([np.cos(x[..., 0]), np.sin(x[..., 0]), x[..., 1]], axis=-1)
+        if self.time_feature:
+            tt = np.broadcast_to(np.asarray(self._t if t is None else t, dtype=float)
+                                 / self.horizon, obs.shape[:-1])
+            obs = np.concatenate([obs, tt[..., None]], axis=-1)
+        return obs.astype(np.float32)
 
     # -- Gymnasium API -------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
