@@ -104,6 +104,9 @@ class PPO(SB3Algorithm, name="ppo"):
                                  use_sde=bool(self.settings.use_sde),
                                  **policy_kwargs(self.settings)).to(torch.device("cpu"))
 
+    def _mean_action(self, obs):
+        return self.model.policy.get_distribution(obs).distribution.mean
+
     # -- checkpoints ------------------------------------------------------------------------------
     def _extra_training(self) -> dict[str, Any]:
         """The reward normaliser's running statistics (Adam's state is the zip's

@@ -14,28 +14,23 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
+from gpslab.algos.sb3_settings import ACTIVATIONS, SB3Settings
+from gpslab.settings import check_bool, check_choice, check_float, check_int, register
 
 __all__ = ["ACTIVATIONS", "PPOSettings", "register_configs"]
 
-#: activation names -> torch.nn class names
-ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU"}
-
 
 @dataclasses.dataclass(frozen=True)
-class PPOSettings(Settings):
+class PPOSettings(SB3Settings):
     """Options of :class:`gpslab.algos.PPO` (names and meanings as stable-baselines3's PPO).
+
+    The shared options (``horizon``, ``total_timesteps``, ``eval_freq``, the warm start
+    ``bc_*``): :class:`gpslab.algos.sb3_settings.SB3Settings`.
 
     Attributes
     ----------
-    horizon : int or None
-        Episode length in env steps (the env's ``horizon`` follows it in the configs); None: the
-        env's own.
-    total_timesteps : int >= 1
-        Env steps of training (``learn()`` without an argument); SB3 counts them where the
-        vectorised env is stepped.
     n_envs : int >= 1
-        Parallel copies of the env (a ``DummyVecEnv``: one process, stepped in turn).
+        Parallel copies of the env (default 4).
     n_steps, batch_size, n_epochs : int >= 1
         Rollout length per env, minibatch size and epochs per update; ``n_steps * n_envs`` must
         be a multiple of ``batch_size``.
@@ -54,16 +49,12 @@ class PPOSettings(Settings):
     activation : "tanh" | "relu"
     normalize_reward : bool
         Normalise rewards by a running estimate of the return's scale during training.
-    eval_freq : int >= 0
-        Env steps between two evaluations of the learning curve (0: only after training).
     checkpoint_freq : int >= 0
         Env steps between two checkpoints of the run, taken after the update that completes
         them (1, the default: after every update; a save of these networks takes milliseconds;
         0: none).
     """
 
-    horizon: int | None = None
-    total_timesteps: int = 1_000_000
     n_envs: int = 4
     n_steps: int = 1024
     batch_size: int = 256
@@ -81,17 +72,12 @@ class PPOSettings(Settings):
     net_arch: tuple[int, ...] = (64, 64)
     activation: Literal["tanh", "relu"] = "tanh"
     normalize_reward: bool = True
-    eval_freq: int = 50_000
-    checkpoint_freq: int = 1
 
     def __post_init__(self) -> None:
         super().__post_init__()
         put = object.__setattr__
-        put(self, "horizon", check_int("horizon", self.horizon, 1, optional=True))
-        for name in ("total_timesteps", "n_envs", "n_steps", "batch_size", "n_epochs"):
+        for name in ("n_steps", "batch_size", "n_epochs"):
             put(self, name, check_int(name, getattr(self, name), 1))
-        for name in ("eval_freq", "checkpoint_freq"):
-            put(self, name, check_int(name, getattr(self, name), 0))
         put(self, "sde_sample_freq", check_int("sde_sample_freq", self.sde_sample_freq, -1))
         for name in ("gamma", "gae_lambda"):
             put(self, name, check_float(name, getattr(self, name), low=0.0, high=1.0,

@@ -107,6 +107,27 @@ class SAC(SB3Algorithm, name="sac"):
     def _iterations(self) -> int:
         return int(self.model._n_updates)
 
+    # -- the warm start: SB3's actor squashes its mean into [-1, 1] (the scaled action space)
+    def _mean_action(self, obs):
+        return self.model.actor(obs, deterministic=True)
+
+    def _action_targets(self, actions: np.ndarray) -> np.ndarray:
+        # tanh never reaches the bounds: aim just inside them
+        return np.clip(self.model.policy.scale_action(actions), -0.995, 0.995)
+
+    def _keep_teacher_data(self, data) -> None:
+        """The teacher's transitions go into the replay buffer (as SB3 stores its own: scaled
+        actions, timeouts flagged), so the critics learn from them too."""
+        rb, n_envs = self.model.replay_buffer, self.settings.n_envs
+        scaled = self.model.policy.scale_action(data.actions)
+        for i in range(len(data.obs)):
+            trunc = bool(data.truncated[i]) and not bool(data.terminated[i])
+            rb.add(np.repeat(data.obs[i][None], n_envs, 0), np.repeat(data.next_obs[i][None],
+                   n_envs, 0), np.repeat(scaled[i][None], n_envs, 0),
+                   np.full(n_envs, data.rewards[i]), np.full(n_envs, bool(data.terminated[i]
+                                                                          or data.truncated[i])),
+                   [{"TimeLimit.truncated": trunc} for _ in range(n_envs)])
+
     # -- checkpoints ------------------------------------------------------------------------------
     def _buffer_used(self) -> int:
         rb = self.model.replay_buffer

@@ -13,26 +13,21 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from gpslab.algos.ppo_settings import ACTIVATIONS
-from gpslab.settings import Settings, check_bool, check_choice, check_float, check_int, register
+from gpslab.algos.sb3_settings import ACTIVATIONS, SB3Settings
+from gpslab.settings import check_bool, check_choice, check_float, check_int, register
 
 __all__ = ["SACSettings", "register_configs"]
 
 
 @dataclasses.dataclass(frozen=True)
-class SACSettings(Settings):
+class SACSettings(SB3Settings):
     """Options of :class:`gpslab.algos.SAC` (names and meanings as stable-baselines3's SAC).
+
+    The shared options (``horizon``, ``total_timesteps``, ``n_envs``, ``eval_freq``, the warm
+    start ``bc_*``): :class:`gpslab.algos.sb3_settings.SB3Settings`.
 
     Attributes
     ----------
-    horizon : int or None
-        Episode length in env steps (the env's ``horizon`` follows it in the configs); None: the
-        env's own.
-    total_timesteps : int >= 1
-        Env steps of training (``learn()`` without an argument), counted by SB3 where the
-        vectorised env is stepped.
-    n_envs : int >= 1
-        Parallel copies of the env (a ``DummyVecEnv``).
     learning_rate : float > 0
         Adam's step for the actor, the critics and the entropy coefficient.
     buffer_size : int >= 1
@@ -59,16 +54,11 @@ class SACSettings(Settings):
     net_arch : list of int
         Hidden widths of the actor and of each critic.
     activation : "tanh" | "relu"
-    eval_freq : int >= 0
-        Env steps between two evaluations of the learning curve (0: only after training).
     checkpoint_freq : int >= 0
         Env steps between two checkpoints (0: none); each writes the replay buffer's filled
         part, so the default is 10,000 rather than PPO's every update.
     """
 
-    horizon: int | None = None
-    total_timesteps: int = 1_000_000
-    n_envs: int = 1
     learning_rate: float = 1e-3
     buffer_size: int = 1_000_000
     learning_starts: int = 100
@@ -85,17 +75,14 @@ class SACSettings(Settings):
     log_std_init: float = -3.0
     net_arch: tuple[int, ...] = (256, 256)
     activation: Literal["tanh", "relu"] = "relu"
-    eval_freq: int = 50_000
     checkpoint_freq: int = 10_000
 
     def __post_init__(self) -> None:
         super().__post_init__()
         put = object.__setattr__
-        put(self, "horizon", check_int("horizon", self.horizon, 1, optional=True))
-        for name in ("total_timesteps", "n_envs", "buffer_size", "batch_size", "train_freq"):
+        for name in ("buffer_size", "batch_size", "train_freq"):
             put(self, name, check_int(name, getattr(self, name), 1))
-        for name in ("learning_starts", "eval_freq", "checkpoint_freq"):
-            put(self, name, check_int(name, getattr(self, name), 0))
+        put(self, "learning_starts", check_int("learning_starts", self.learning_starts, 0))
         for name in ("gradient_steps", "sde_sample_freq"):
             put(self, name, check_int(name, getattr(self, name), -1))
         for name in ("tau", "gamma"):

@@ -213,6 +213,8 @@ class SB3Algorithm(BaseAlgorithm):
         self.model.set_logger(self.logger)
         self._learn_t0 = time.perf_counter()
         try:
+            if self.settings.bc_episodes and "warm_start" not in self.results:
+                total -= self._warm_start()
             self.model.learn(total, callback=CallbackList([*callbacks, _bookkeeping(self, every)]),
                              progress_bar=progress_bar, reset_num_timesteps=False,
                              **self._learn_kwargs())
@@ -222,6 +224,35 @@ class SB3Algorithm(BaseAlgorithm):
         if every:
             self.save_checkpoint()
         return self
+
+    def _warm_start(self) -> int:
+        """The behaviour-cloning warm start (:mod:`gpslab.algos.sb3_warm_start`): the teacher's
+        episodes through a training copy, the policy's mean action regressed on its actions;
+        returns the env steps it took (added to SB3's count; ``results["warm_start"]``)."""
+        from gpslab.algos import sb3_warm_start as ws
+
+        s = self.settings
+        data = ws.teacher_rollouts(self._make_env_copy(), s.bc_teacher, s.bc_episodes,
+                                   self.seed)
+        fit = ws.clone(self._mean_action, list(self.model.policy.parameters()), data.obs,
+                       self._action_targets(data.actions), steps=s.bc_steps,
+                       learning_rate=s.bc_learning_rate, seed=self.seed)
+        self._keep_teacher_data(data)
+        self.model.num_timesteps += data.steps
+        self.results["warm_start"] = {"teacher": s.bc_teacher, "episodes": s.bc_episodes,
+                                      "env_steps": int(data.steps), **fit}
+        return int(data.steps)
+
+    def _mean_action(self, obs):
+        """The policy's mean action of a torch batch, differentiable (subclasses)."""
+        raise NotImplementedError
+
+    def _action_targets(self, actions: np.ndarray) -> np.ndarray:
+        """The teacher's actions in the units :meth:`_mean_action` returns."""
+        return actions
+
+    def _keep_teacher_data(self, data) -> None:
+        """Hook: SAC puts the teacher's transitions into its replay buffer."""
 
     # -- inference --------------------------------------------------------------------------------
     def predict(self, observation: np.ndarray, state: Any = None,

@@ -305,8 +305,11 @@ class Rolling(Report):
             out.update({k: getattr(curve, k) for k in ("best_iteration", "best_transitions")
                         if hasattr(curve, k)})
             rows += [{"policy": "best", **r} for r in rb]
-        if ev.baseline:
-            base = rolling_evaluation(make_env, ScriptedGait, ev)
+        if ev.baseline:  # the gait on the plain env (a residual env would add it twice)
+            from gpslab.envs.superball.residual import without_residual
+
+            base = rolling_evaluation(lambda **kw: without_residual(make_env(**kw)),
+                                      ScriptedGait, ev)
             out.update(summarize(base, prefix="gait_"))
             rows += [{"policy": "gait", **r} for r in base]
         out["rolling_csv"] = str(write_rows(run.run_dir / "rolling.csv", rows))
