@@ -14,7 +14,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,bench,cluster,ray]"
+	$(PY) -m pip install --quiet -c constraints.txt -e ".[dev,bench,cluster,ray,compare]"
 	touch $(STAMP)
 
 ## Run the main job: gps-train on its default experiment (outputs under outputs/).

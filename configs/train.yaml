@@ -26,6 +26,8 @@ output:
   video: false       # mp4 of the closed-loop rollout (needs render_mode rgb_array support)
   video_steps: null  # default: the whole episode
 analysis: null       # experiment-specific post-processing (e.g. energy_passive)
+objective: null      # the summary.json number gps-train returns to a sweeper (null: final_cost);
+                     # +tune=<file> (configs/tune/) sets it and runs Optuna over the settings
 resume: null         # a run folder (iLQR, MDGPS, PPO): continue it from its last completed iteration
 mode: train          # train | eval: evaluate without training (eval.policy, or the configured algo)
 eval:

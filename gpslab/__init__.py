@@ -42,7 +42,7 @@ ENV_IDS = {
     "gpslab/Pendulum-custom-behavior-v0": "gpslab.envs.pendulum:PendulumCustomBehaviorEnv",
     "gpslab/SUPERball-MJCF-v0": "gpslab.envs.superball:SuperballEnv",
     # SUPERball whose actions are corrections to the scripted gait (a residual-policy baseline)
-    "gpslab/SUPERball-gait-residual-v0": "gpslab.envs.superball.residual:make_gait_residual",
+    "gpslab/SUPERball-gait-residual-v0": "gpslab.envs.superball.residual:SuperballGaitResidualEnv",
     "gpslab/MJCF-v0": "gpslab.envs.mjcf:MjcfEnv",  # any MuJoCo model file (env=mjcf)
 }
 

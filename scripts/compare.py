@@ -1,4 +1,4 @@
-"""GPS vs direct policy search (thesis 4.3): iLQR per condition, MDGPS and PPO on the same
+"""GPS vs direct policy search (thesis 4.3): iLQR per condition, MDGPS, PPO and SAC on the same
 tasks, the same reset distributions and the same measures, in transitions and wall time.
 
 Usage::
@@ -15,8 +15,18 @@ and the upper bound on quality; deterministic, so one run stands for every seed)
 go into one marked section of ``docs/results.md`` (one table per task: median and range over
 seeds of the transitions to reach the bar, the final measure and the wall time; the exact
 command of every row) and one figure per task (``docs/figures/compare/<task>.png``: the
-measure against transitions, log x-axis). ``--quick`` runs tiny settings (a smoke test of the
-whole pipeline; its numbers mean nothing).
+measure against transitions, log x-axis). Beside them, :mod:`gpslab.reports.stats` (rliable):
+per method the interquartile mean of the final scores with 95 % stratified-bootstrap intervals
+(SUPERball scores each belt face: 3 seeds give 18 scores), the env steps to each threshold with
+bootstrap intervals, the curves as IQM with shaded bands (``<task>_iqm.png``) and performance
+profiles (``<task>_profile.png``). ``--quick`` runs tiny settings (a smoke test of the whole
+pipeline; its numbers mean nothing); ``--collect`` runs nothing and tabulates the runs already
+in ``--work`` (a long run continued with ``gps-train resume=<run dir>`` is collected the same).
+
+Methods: ``mdgps``, ``ppo``, ``sac`` (from scratch) and the same-knowledge variants: on SUPERball
+``*_gait`` (the gait-residual env, ``gpslab/SUPERball-gait-residual-v0``: a zero action is the
+scripted gait MDGPS starts from) and ``*_bc`` (a behaviour-cloning warm start from 12 gait
+episodes, counted); on the pendulum ``*_time`` (the time feature ``t / T`` in the observation).
 
 Tasks
 -----
@@ -61,17 +71,34 @@ class Task:
     methods: dict[str, list[str]]
     quick: dict[str, list[str]] = field(default_factory=dict)
     bar_label: str = "bar"
+    #: (value, label) thresholds whose env steps are reported (the bar among them)
+    thresholds: tuple[tuple[float, str], ...] = ()
+    #: summary keys scored per run (SUPERball: each belt face); empty: ``final`` alone
+    score_keys: tuple[str, ...] = ()
 
+
+#: the SUPERball settings of the SB3 baselines (20-s episodes from the belt faces; SAC's
+#: networks 64 wide, see below) and the gait-residual env of the same-knowledge rows
+SB3 = {"ppo": ["algo=ppo", "algo.horizon=200", "algo.eval_freq=30720", "algo.n_steps=512"],
+       "sac": ["algo=sac", "algo.horizon=200", "algo.eval_freq=30000", "algo.net_arch=[64,64]"]}
+GAIT = ["env.id=gpslab/SUPERball-gait-residual-v0"]
 
 TASKS: dict[str, Task] = {
     "pendulum": Task(
         "pendulum_mdgps_modelfree", "success_rate", "held_out_success",
         "held-out success (20 starts)", 0.9,
-        {"mdgps": [], "ppo": ["algo=ppo", "algo.total_timesteps=1000000", "algo.eval_freq=20480"]},
+        {"mdgps": [], "ppo": ["algo=ppo", "algo.total_timesteps=1000000", "algo.eval_freq=20480"],
+         "ppo_time": ["algo=ppo", "algo.total_timesteps=1000000", "algo.eval_freq=20480",
+                      "+env.kwargs.time_feature=true"],
+         "sac": ["algo=sac", "algo.total_timesteps=1000000", "algo.eval_freq=20000"],
+         "sac_time": ["algo=sac", "algo.total_timesteps=1000000", "algo.eval_freq=20000",
+                      "+env.kwargs.time_feature=true"]},
         {"mdgps": ["algo.iterations=2", "algo.samples_per_condition=2"],
          "ppo": ["algo=ppo", "algo.total_timesteps=4096", "algo.eval_freq=2048",
-                 "algo.n_envs=2", "algo.n_steps=1024"]},
-        "the bar (90 % of the held-out starts)"),
+                 "algo.n_envs=2", "algo.n_steps=1024"],
+         "sac": ["algo=sac", "algo.total_timesteps=300", "algo.eval_freq=200",
+                 "algo.net_arch=[16,16]", "algo.batch_size=32"]},
+        "the bar (90 % of the held-out starts)", thresholds=((0.9, "90 % held-out"),)),
     "superball": Task(
         # the bar: the scripted gait's speed (0.293 m/s, measured by every MDGPS run's report)
         "superball", "eval_speed", "belt_speed_mean", "speed along heading (m/s)", 0.293,
@@ -79,21 +106,36 @@ TASKS: dict[str, Task] = {
          # PPO's budget: about the wall time of an MDGPS run (10-11 min on the busy reference
          # machine); 20-s episodes from the belt faces (PPO sees rolling states in them)
          "ppo": ["algo=ppo", "algo.horizon=200", "algo.total_timesteps=122880",
-                 "algo.eval_freq=12288", "algo.n_steps=512", "rolling.video_seconds=0"]},
+                 "algo.eval_freq=12288", "algo.n_steps=512", "rolling.video_seconds=0"],
+         # the anchor budget of every variant: 300k env steps (a SAC gradient step of SB3's
+         # 256-wide networks costs ~60 ms on the 2-core reference machine: 64-wide here)
+         **{f"{m}{v}": [*SB3[m], *over, "algo.total_timesteps=300000",
+                        "rolling.video_seconds=0"]
+            for m in ("ppo", "sac") for v, over in (("_300k", []), ("_gait", GAIT),
+                                                     ("_bc", ["algo.bc_episodes=12"]))}},
         {"mdgps": ["algo.iterations=1", "algo.samples_per_condition=2", "algo.horizon=10",
                    "algo.policy_iterations=50", "rolling.seconds=2", "rolling.curve_seconds=1",
                    "rolling.noisy_resets=0", "rolling.video_seconds=0", "rolling.baseline=false"],
          "ppo": ["algo=ppo", "algo.horizon=20", "algo.total_timesteps=2048", "algo.n_envs=2",
                  "algo.n_steps=512", "algo.eval_freq=1024", "rolling.seconds=2",
-                 "rolling.curve_seconds=1", "rolling.noisy_resets=0", "rolling.video_seconds=0"]},
-        "the scripted gait (0.293 m/s)"),
+                 "rolling.curve_seconds=1", "rolling.noisy_resets=0", "rolling.video_seconds=0"],
+         "sac_gait": ["algo=sac", "algo.horizon=20", "algo.total_timesteps=200",
+                      "algo.eval_freq=100", "algo.net_arch=[16,16]", "algo.batch_size=32",
+                      *GAIT, "rolling.seconds=2", "rolling.curve_seconds=1",
+                      "rolling.noisy_resets=0", "rolling.video_seconds=0"]},
+        "the scripted gait (0.293 m/s)",
+        thresholds=((0.293, "the gait (0.293 m/s)"), (0.38, "0.38 m/s")),
+        score_keys=tuple(f"speed_face{f}" for f in (0, 1, 2, 5, 6, 7))),
     "pendulum_v1": Task(
         "pendulum_v1", "return_mean", "held_out_return_mean", "mean return (20 held-out episodes)",
         None,
-        {"mdgps": [], "ppo": ["algo=ppo", "algo.total_timesteps=100000", "algo.eval_freq=10240"]},
+        {"mdgps": [], "ppo": ["algo=ppo", "algo.total_timesteps=100000", "algo.eval_freq=10240"],
+         # rl-zoo's tuned SAC: -157 after 20k env steps (its Pendulum-v1 settings: lr 1e-3)
+         "sac": ["algo=sac", "algo.total_timesteps=20000", "algo.eval_freq=2000"]},
         {"mdgps": ["algo.iterations=2", "algo.samples_per_condition=2"],
          "ppo": ["algo=ppo", "algo.total_timesteps=4096", "algo.eval_freq=2048",
-                 "algo.n_envs=2", "algo.n_steps=1024"]}),
+                 "algo.n_envs=2", "algo.n_steps=1024"]},
+        thresholds=((-200.0, "-200"), (-150.0, "-150"))),
 }
 
 
@@ -142,7 +184,8 @@ def collect(task: Task, sweep: Path) -> list[dict[str, Any]]:
                      "rollouts": s.get("rollout_transitions"),
                      "planning": s.get("planning_transitions"),
                      "wall_s": s.get("train_wall_s", s.get("wall_time_s")), "curve": curve,
-                     "flops": s.get("belt_flops_min")})
+                     "flops": s.get("belt_flops_min"),
+                     "scores": [s.get(k) for k in (task.score_keys or (task.final,))]})
     return runs
 
 
@@ -273,7 +316,8 @@ def plot(name: str, task: Task, results: dict[str, Any], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    colors = {"mdgps": "C0", "ppo": "C1", "ilqr": "C2"}
+    colors = {m: f"C{i}" for i, m in enumerate(["mdgps", "ppo", "ilqr", *sorted(
+        set(results) - {"mdgps", "ppo", "ilqr"})])}
     for method, res in results.items():
         if "starts" in res:  # a deterministic solver: one point
             ax.plot([res["transitions"]], [res["final"]], "*", ms=14, color=colors[method],
@@ -291,7 +335,7 @@ def plot(name: str, task: Task, results: dict[str, Any], path: Path) -> Path:
     ax.set_xscale("log")
     ax.set_xlabel("simulator transitions (log scale)")
     ax.set_ylabel(task.label)
-    ax.set_title(f"{name}: GPS vs PPO, every seed")
+    ax.set_title(f"{name}: GPS vs direct policy search, every seed")
     ax.grid(alpha=0.3)
     ax.legend(loc="best")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -315,6 +359,52 @@ def write_section(table: Path, body: str) -> Path:
     return table
 
 
+def stats_markdown(name: str, task: Task, results: dict[str, Any], figures: Path,
+                   relative: bool) -> str:
+    """rliable's view of one task (:mod:`gpslab.reports.stats`): per method the IQM and median
+    of the final scores with 95 % stratified-bootstrap intervals and the env steps to each
+    threshold; the IQM curves with shaded bands and the performance profiles as figures."""
+    from gpslab.reports import stats
+
+    swept = {m: r["runs"] for m, r in results.items() if "runs" in r and r["runs"]}
+    scores = {m: np.array([[np.nan if v is None else v for v in r.get("scores") or [r["final"]]]
+                           for r in runs], dtype=float) for m, runs in swept.items()}
+    scores = {m: v[np.isfinite(v).all(axis=1)] for m, v in scores.items()}
+    est = stats.interval_estimates({m: v for m, v in scores.items() if len(v)})
+    head = "| method | runs (scores) | IQM (95 % CI) | median (95 % CI) | " + " | ".join(
+        f"env steps to {label}" for _, label in task.thresholds) + " |"
+    lines = [f"#### {name}: statistics (rliable)", "", head,
+             "|" + "---|" * (4 + len(task.thresholds))]
+    for m, e in est.items():
+        cells = []
+        for value, _ in task.thresholds:
+            st = stats.steps_to([r["curve"] for r in swept[m]], task.metric, value)
+            if not st["reached"]:
+                cells.append(f"not reached in {st['budget']:,.0f}")
+            else:
+                ci = f" ({st['low']:,.0f} - {st['high']:,.0f})" if "low" in st else ""
+                cells.append(f"{st['median']:,.0f}{ci}, {st['reached']} of {st['runs']}")
+        lines.append(f"| {m.upper()} | {e['runs']} ({e['scores']}) | {e['iqm']:.3g} "
+                     f"({e['iqm_low']:.3g} - {e['iqm_high']:.3g}) | {e['median']:.3g} "
+                     f"({e['median_low']:.3g} - {e['median_high']:.3g}) | "
+                     + " | ".join(cells) + " |")
+    bands = {m.upper(): stats.curve_band([r["curve"] for r in runs], task.metric)
+             for m, runs in swept.items()}
+    points = {r.get("label", m): (r["transitions"], r["final"]) for m, r in results.items()
+              if "starts" in r}
+    curve = stats.plot_curves(bands, figures / f"{name}_iqm.png", ylabel=task.label,
+                              title=f"{name}: IQM across seeds, 95 % bootstrap bands",
+                              thresholds=list(task.thresholds), points=points)
+    out = [*lines, ""]
+    rel = (lambda p: str(Path("figures") / "compare" / p.name)) if relative else str
+    out.append(f"![{name} IQM curves]({rel(curve)})")
+    usable = {m.upper(): v for m, v in scores.items() if len(v)}
+    if len(usable) > 0 and np.ptp(np.concatenate([v.ravel() for v in usable.values()])) > 0:
+        prof = stats.plot_profiles(usable, figures / f"{name}_profile.png", xlabel=task.label)
+        out.append(f"![{name} performance profiles]({rel(prof)})")
+    return "\n".join(out)
+
+
 #: methods computed here per start (deterministic solvers), by task, rather than swept
 DIRECT = {"ilqr": ILQR}
 
@@ -322,8 +412,9 @@ def main(argv: list[str] | None = None) -> int:
     root = Path(__file__).resolve().parents[1]
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=list(TASKS))
-    p.add_argument("--methods", nargs="+", choices=["ilqr", "mdgps", "ppo"],
-                   default=["ilqr", "mdgps", "ppo"])
+    names = sorted({"ilqr", *(m for t in TASKS.values() for m in (*t.methods, *t.quick))})
+    p.add_argument("--methods", nargs="+", choices=names, default=None,
+                   help="default: every method of each task")
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--jobs", type=int, default=2, help="parallel seeds (joblib launcher)")
     p.add_argument("--quick", action="store_true", help="tiny settings (a smoke test)")
@@ -339,11 +430,14 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.tasks:
         task = TASKS[name]
         results: dict[str, Any] = {}
-        for method in args.methods:
+        own = task.quick if args.quick else task.methods
+        for method in args.methods or ["ilqr", *own]:
             direct = DIRECT.get(method)  # computed here per start, not a gps-train sweep
             if direct is not None:
                 if name in direct:
                     results[method] = direct[name](task, args.quick)
+                continue
+            if method not in own:  # not a method of this task
                 continue
             sweep, cmd = run_sweep(task, method, args.seeds, args.work, args.jobs, args.quick,
                                    run=not args.collect)
@@ -368,6 +462,7 @@ def main(argv: list[str] | None = None) -> int:
         fig = plot(name, task, results, figures / f"{name}.png")
         rel = Path("figures") / "compare" / fig.name if args.figures is None else fig
         sections += [markdown(name, task, results, str(rel)), ""]
+        sections += [stats_markdown(name, task, results, figures, args.figures is None), ""]
     write_section(args.table, "\n".join(sections).rstrip("\n"))
     print(f"wrote {args.table} and {figures}")
     return 0

@@ -186,7 +186,8 @@ def resume_config(cfg: DictConfig) -> tuple[DictConfig, Path]:
 
 @hydra.main(version_base="1.3", config_path="pkg://gpslab.configs", config_name="train")
 def main(cfg: DictConfig) -> float:
-    """Console entry point (``gps-train``); returns the final cost (for Hydra sweepers)."""
+    """Console entry point (``gps-train``); returns the final cost, or the summary value that
+    ``objective`` names (for Hydra's sweepers: ``+tune=<file>`` runs Optuna on it)."""
     from hydra.core.hydra_config import HydraConfig
 
     from gpslab.threads import apply_thread_limits
@@ -196,7 +197,19 @@ def main(cfg: DictConfig) -> float:
         if cfg.get("resume") is not None:  # the run's own config, its thread count among them
             cfg, run_dir = resume_config(cfg)
         apply_thread_limits(cfg, error=ConfigError)  # before any work: sweep jobs share the cores
+        objective = cfg.get("objective")
+        if objective is not None and not isinstance(objective, str):
+            raise ConfigError(f"objective must be a key of summary.json or null, got "
+                              f"{objective!r}")
         summary = run(cfg, run_dir)
+        if objective is not None:
+            value = summary.get(objective)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                known = sorted(k for k, v in summary.items()
+                               if isinstance(v, (int, float)) and not isinstance(v, bool))
+                raise ConfigError(f"objective {objective!r} is not a number of this run's "
+                                  f"summary.json (numbers there: {known})")
+            return float(value)
     except ConfigError as exc:  # one line naming the key and value, no traceback
         print(f"gps-train: config error: {exc}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -131,6 +131,12 @@ def test_comparison_command_writes_tables_and_figures(tmp_path):
     assert text.count("| MDGPS | 2 |") == 2 and text.count("| PPO | 2 |") == 2
     data = json.loads((tmp_path / "work" / "pendulum.json").read_text())
     assert [r["transitions"] for r in data["ppo"]["runs"]] == [4096, 4096]
+    assert [r["transitions"] for r in data["sac"]["runs"]] == [300, 300]  # SAC beside PPO
+    # rliable's statistics: an IQM row per swept method, the steps to the 90 % threshold,
+    # the IQM curves with bands and the performance profiles as figures
+    assert text.count("statistics (rliable)") == 2
+    assert "| SAC | 2 (2) |" in text and "env steps to 90 % held-out" in text
+    assert (tmp_path / "fig" / "pendulum_iqm.png").stat().st_size > 10_000
     # a second run replaces the section instead of appending another
     res = subprocess.run([sys.executable, "-m", "gpslab.scripts.compare", "--quick",
                           "--tasks", "pendulum", "--methods", "ilqr", "--work",

@@ -1,7 +1,8 @@
 """SUPERball with the scripted gait built in: the policy's action is a correction to the gait.
 
-``gymnasium.make("gpslab/SUPERball-gait-residual-v0", **kwargs)`` makes :class:`GaitResidual`
-around :class:`~gpslab.envs.superball.SuperballEnv` (``kwargs`` are the env's, plus
+``gymnasium.make("gpslab/SUPERball-gait-residual-v0", **kwargs)`` makes
+:class:`SuperballGaitResidualEnv`, a :class:`GaitResidual` around
+:class:`~gpslab.envs.superball.SuperballEnv` (``kwargs`` are the env's, plus
 ``residual_scale``). Each step commands ``clip(gait + residual_scale * action, -1, 1)`` in the
 env's normalised action units, where ``gait`` is :class:`~gpslab.envs.superball.ScriptedGait`'s
 action for the current state: a zero action rolls exactly as the gait does. This is the
@@ -22,7 +23,7 @@ from gpslab.envs.superball.env import SuperballEnv
 from gpslab.envs.superball.gait import ScriptedGait
 from gpslab.validation import check_positive
 
-__all__ = ["GaitResidual", "make_gait_residual", "without_residual"]
+__all__ = ["GaitResidual", "SuperballGaitResidualEnv", "without_residual"]
 
 
 class GaitResidual(gymnasium.Wrapper):
@@ -55,10 +56,12 @@ class GaitResidual(gymnasium.Wrapper):
         return self.env.step(np.clip(base + self.residual_scale * a, -1.0, 1.0))
 
 
-def make_gait_residual(residual_scale: float = 1.0, **kwargs) -> GaitResidual:
-    """The entry point of ``gpslab/SUPERball-gait-residual-v0``: :class:`GaitResidual` around
+class SuperballGaitResidualEnv(GaitResidual):
+    """The env of ``gpslab/SUPERball-gait-residual-v0``: :class:`GaitResidual` around
     ``SuperballEnv(**kwargs)``."""
-    return GaitResidual(SuperballEnv(**kwargs), residual_scale=residual_scale)
+
+    def __init__(self, residual_scale: float = 1.0, **kwargs):
+        super().__init__(SuperballEnv(**kwargs), residual_scale=residual_scale)
 
 
 def without_residual(env: gymnasium.Env) -> gymnasium.Env:

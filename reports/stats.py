@@ -1,0 +1,191 @@
+"""Statistics of the GPS-vs-direct-policy-search comparison, with ``rliable`` (Agarwal et al.
+2021, "Deep RL at the edge of the statistical precipice"): the interquartile mean (IQM) of the
+final scores with 95 % stratified-bootstrap confidence intervals, performance profiles, the
+env steps to reach a threshold with bootstrap intervals, and the learning curves of every
+method as IQM across seeds with shaded 95 % intervals.
+
+A *score matrix* is (runs, tasks): one row per seed, one column per scored unit of the task
+(SUPERball: each belt face, so 3 seeds give 18 scores; the pendulum tasks: one column).
+``rliable`` is an optional dependency (the ``compare`` extra); these functions import it when
+called and say how to install it when it is missing.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["curve_band", "interval_estimates", "plot_curves", "plot_profiles", "steps_to"]
+
+
+def _rliable():
+    try:
+        import warnings
+
+        with warnings.catch_warnings():  # arch/optuna import-time deprecations
+            warnings.simplefilter("ignore")
+            from rliable import library, metrics
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise ImportError("the comparison's statistics need rliable: pip install "
+                          "'gpslab[compare]'") from exc
+    return library, metrics
+
+
+def interval_estimates(scores: dict[str, np.ndarray], *, reps: int = 2000,
+                       seed: int = 0) -> dict[str, dict[str, float]]:
+    """Per method: the IQM and the median of its (runs, tasks) score matrix with 95 %
+    stratified-bootstrap confidence intervals (``rliable.library.get_interval_estimates``,
+    ``reps`` resamples, seeded)."""
+    library, metrics = _rliable()
+    scores = {k: np.asarray(v, dtype=float).reshape(len(v), -1) for k, v in scores.items()
+              if len(v)}
+    if not scores:
+        return {}
+    for k, v in scores.items():
+        if not np.isfinite(v).all():
+            raise ValueError(f"scores of {k!r} hold NaN or inf")
+
+    def agg(x):
+        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_median(x)])
+
+    np.random.seed(seed)  # noqa: NPY002 (rliable draws its bootstrap from numpy's global stream)
+    point, ci = library.get_interval_estimates(scores, agg, reps=reps)
+    out = {}
+    for k in scores:
+        out[k] = {"iqm": float(point[k][0]), "iqm_low": float(ci[k][0, 0]),
+                  "iqm_high": float(ci[k][1, 0]), "median": float(point[k][1]),
+                  "median_low": float(ci[k][0, 1]), "median_high": float(ci[k][1, 1]),
+                  "runs": int(scores[k].shape[0]), "scores": int(scores[k].size)}
+    return out
+
+
+def steps_to(curves: list[list[dict[str, float]]], metric: str, threshold: float, *,
+             reps: int = 2000, seed: int = 0) -> dict[str, Any]:
+    """Env steps at which each run's learning curve first reaches ``threshold`` (``None``:
+    not reached), and over the runs that reached it the median with a 95 % bootstrap interval
+    (percentile bootstrap over runs; an interval needs 2 or more runs that reached it)."""
+    hits = []
+    for rows in curves:
+        hits.append(next((float(r["transitions"]) for r in rows
+                          if r.get(metric, -np.inf) >= threshold), None))
+    got = np.array([h for h in hits if h is not None])
+    out: dict[str, Any] = {"threshold": threshold, "runs": len(hits), "reached": int(got.size),
+                           "steps": hits, "budget": max((max((r["transitions"] for r in rows),
+                                                             default=0) for rows in curves),
+                                                        default=0)}
+    if got.size:
+        out["median"] = float(np.median(got))
+        if got.size > 1:
+            rng = np.random.default_rng(seed)
+            meds = np.median(rng.choice(got, size=(reps, got.size)), axis=1)
+            out["low"], out["high"] = (float(v) for v in np.percentile(meds, [2.5, 97.5]))
+    return out
+
+
+def curve_band(curves: list[list[dict[str, float]]], metric: str, *, reps: int = 1000,
+               seed: int = 0) -> dict[str, np.ndarray]:
+    """The runs' curves on the union of their env-step grids (each run's value held from its
+    last evaluation, as a step function; a grid point after a run's last evaluation leaves the
+    run out), and across runs at each point the IQM with a 95 % bootstrap band."""
+    rows = [[(r["transitions"], r[metric]) for r in c if metric in r and r["transitions"] > 0]
+            for c in curves]
+    rows = [r for r in rows if r]
+    if not rows:
+        return {"x": np.zeros(0), "iqm": np.zeros(0), "low": np.zeros(0), "high": np.zeros(0)}
+    grid = np.unique(np.concatenate([[t for t, _ in r] for r in rows]))
+    vals = np.full((len(rows), grid.size), np.nan)
+    for i, r in enumerate(rows):
+        t = np.array([a for a, _ in r])
+        v = np.array([b for _, b in r])
+        idx = np.searchsorted(t, grid, side="right") - 1
+        ok = (idx >= 0) & (grid <= t[-1])
+        vals[i, ok] = v[idx[ok]]
+    rng = np.random.default_rng(seed)
+    iqm, low, high = (np.full(grid.size, np.nan) for _ in range(3))
+    for j in range(grid.size):
+        col = vals[:, j][np.isfinite(vals[:, j])]
+        if not col.size:
+            continue
+        iqm[j] = _iqm(col)
+        if col.size > 1:
+            boot = [_iqm(rng.choice(col, col.size)) for _ in range(reps)]
+            low[j], high[j] = np.percentile(boot, [2.5, 97.5])
+        else:
+            low[j] = high[j] = col[0]
+    return {"x": grid, "iqm": iqm, "low": low, "high": high}
+
+
+def _iqm(x: np.ndarray) -> float:
+    """Interquartile mean (scipy's 25 %-trimmed mean, as rliable's ``aggregate_iqm``)."""
+    from scipy import stats
+
+    return float(stats.trim_mean(np.asarray(x, dtype=float), proportiontocut=0.25))
+
+
+def plot_curves(bands: dict[str, dict[str, np.ndarray]], path: Path, *, ylabel: str,
+                title: str, thresholds: list[tuple[float, str]] = (),
+                points: dict[str, tuple[float, float]] | None = None) -> Path:
+    """Quality vs env steps (log x): one line per method (the IQM across seeds) with its
+    shaded 95 % band; dotted lines at the thresholds; ``points``: single (steps, value) marks
+    (a deterministic per-start solver)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.4))
+    for i, (name, b) in enumerate(bands.items()):
+        if not b["x"].size:
+            continue
+        c = f"C{i}"
+        ax.step(b["x"], b["iqm"], where="post", color=c, lw=1.6, label=name)
+        ax.fill_between(b["x"], b["low"], b["high"], step="post", color=c, alpha=0.2, lw=0)
+    for name, (x, y) in (points or {}).items():
+        ax.plot([x], [y], "*", ms=13, color="k", label=name)
+    for value, label in thresholds:
+        ax.axhline(value, color="k", ls=":", lw=1)
+        ax.annotate(label, (ax.get_xlim()[0], value), fontsize=7, va="bottom")
+    ax.set_xscale("log")
+    ax.set_xlabel("env steps (log scale)")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_profiles(scores: dict[str, np.ndarray], path: Path, *, xlabel: str,
+                  reps: int = 1000, seed: int = 0) -> Path:
+    """rliable's performance profile: the fraction of (run, task) scores above tau, against
+    tau, with 95 % stratified-bootstrap bands."""
+    library, _ = _rliable()
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scores = {k: np.asarray(v, dtype=float).reshape(len(v), -1) for k, v in scores.items()
+              if len(v)}
+    allv = np.concatenate([v.ravel() for v in scores.values()])
+    taus = np.linspace(allv.min(), allv.max(), 101)
+    np.random.seed(seed)  # noqa: NPY002 (as above)
+    prof, cis = library.create_performance_profile(scores, taus, reps=reps)
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for i, k in enumerate(scores):
+        ax.plot(taus, prof[k], color=f"C{i}", label=k)
+        ax.fill_between(taus, cis[k][0], cis[k][1], color=f"C{i}", alpha=0.2, lw=0)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("fraction of scores > tau")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
