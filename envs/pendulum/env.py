@@ -140,17 +140,17 @@ class PendulumEnv(gymnasium.Env):
                            float(p.integrator == "rk4")])
         return NativeStep(step.ctypes, diff.ctypes, params)
 
-    @staticmethod
-    def state_from_observation(obs) -> np.ndarray:
-        """(..., 3) observations [cos, sin, thd] (or (..., 4) with the time feature, which a
-        state does not hold) -> (..., 2) states (theta, theta_dot)."""
+    def state_from_observation(self, obs) -> np.ndarray:
+        """(..., 3) observations [cos, sin, thd] (with ``time_feature``: (..., 4), the time
+        dropped: a state does not hold it) -> (..., 2) states (theta, theta_dot)."""
         try:
             obs = np.asarray(obs, dtype=float)
         except (TypeError, ValueError):
             raise TypeError(f"obs must be an array of numbers, got {type(obs).__name__}") from None
-        if obs.ndim == 0 or obs.shape[-1] not in (3, 4):
-            raise ValueError(f"obs must have shape (..., 3) = [cos theta, sin theta, theta_dot] "
-                             f"(or (..., 4) with the time feature), got {obs.shape}")
+        d = 4 if self.time_feature else 3
+        if obs.ndim == 0 or obs.shape[-1] != d:
+            what = "[cos theta, sin theta, theta_dot" + (", t / horizon]" if d == 4 else "]")
+            raise ValueError(f"obs must have shape (..., {d}) = {what}, got {obs.shape}")
         return np.stack([np.arctan2(obs[..., 1], obs[..., 0]), obs[..., 2]], axis=-1)
 
     def action_to_control(self, action) -> np.ndarray:
