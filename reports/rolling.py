@@ -267,11 +267,22 @@ class Rolling(Report):
         if by_env_steps(run):
             if ev.curve_seconds <= 0:
                 return None
+            from gpslab.envs.superball.residual import without_residual
+
             env = run.make_env()
+            stepped = without_residual(env) is not env  # actions correct the gait: env.step
+            if stepped:
+                env = run.make_env(horizon=int(round(ev.curve_seconds / env.unwrapped.dt)) + 1)
 
             def rolling(model) -> dict[str, Any]:
-                speed, flops = belt_speeds(env, predicted_controls(model, env.unwrapped),
-                                           ev.curve_seconds)
+                if stepped:
+                    rows = [roll(env, model, seconds=ev.curve_seconds, options={"face": int(f)})
+                            for f in env.unwrapped.belt_faces]
+                    speed = np.array([r["speed"] for r in rows])
+                    flops = [r["flops"] for r in rows]
+                else:
+                    speed, flops = belt_speeds(env, predicted_controls(model, env.unwrapped),
+                                               ev.curve_seconds)
                 return {"eval_speed": float(speed.mean()), "eval_speed_min": float(speed.min()),
                         "eval_flops_min": int(min(flops))}
             # the slowest belt face's speed, 0 if a face does not roll

@@ -99,3 +99,29 @@ def test_pendulum_time_feature_is_the_fraction_of_the_episode():
     np.testing.assert_allclose(u.state_from_observation(obs), u.get_state(), atol=1e-6)
     with pytest.raises(ValueError, match="time_feature"):
         gymnasium.make("gpslab/Pendulum-track-state-v0", time_feature="yes")
+
+
+def test_gps_train_scores_a_residual_policy_through_the_gait(tmp_path):
+    """The learning curve and the final rolling evaluation of a PPO on the gait-residual env
+    step the env (the gait inside): the untrained policy rolls about as the gait does, which
+    the report measures on the plain env as its baseline."""
+    import csv
+    import json
+    import subprocess
+    import sys
+
+    run = tmp_path / "run"
+    res = subprocess.run(
+        [sys.executable, "-m", "gpslab.scripts.train", "experiment=superball", "algo=ppo",
+         "algo.horizon=20", "algo.n_envs=1", "algo.n_steps=64", "algo.batch_size=64",
+         "algo.total_timesteps=64", "algo.eval_freq=64", "rolling.seconds=4",
+         "rolling.curve_seconds=4", "rolling.noisy_resets=0", "rolling.video_seconds=0",
+         "env.id=gpslab/SUPERball-gait-residual-v0", "verbose=0", f"hydra.run.dir={run}"],
+        capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    s = json.loads((run / "summary.json").read_text())
+    with (run / "learning_curve.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert float(rows[0]["eval_speed"]) == pytest.approx(s["gait_belt_speed_mean"], abs=0.02)
+    assert s["gait_belt_speed_mean"] > 0.2  # the gait rolls: it was not added twice
+    assert float(rows[-1]["eval_speed"]) == pytest.approx(s["belt_speed_mean"], abs=1e-9)
