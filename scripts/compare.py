@@ -112,7 +112,18 @@ TASKS: dict[str, Task] = {
          **{f"{m}{v}": [*SB3[m], *over, "algo.total_timesteps=300000",
                         "rolling.video_seconds=0"]
             for m in ("ppo", "sac") for v, over in (("_300k", []), ("_gait", GAIT),
-                                                     ("_bc", ["algo.bc_episodes=12"]))}},
+                                                     ("_bc", ["algo.bc_episodes=12"]))},
+         # stable-baselines3's own PPO defaults (one env, 2048-step rollouts, minibatch 64,
+         # lr 3e-4, no gSDE, no reward normalisation): the check that gpslab's PPO settings
+         # are no weaker than a plain SB3 setup at the anchor budget
+         "ppo_plain": ["algo=ppo", "algo.horizon=200", "algo.eval_freq=30720", "algo.n_envs=1",
+                       "algo.n_steps=2048", "algo.batch_size=64", "algo.learning_rate=0.0003",
+                       "algo.use_sde=false", "algo.normalize_reward=false",
+                       "algo.total_timesteps=300000", "rolling.video_seconds=0"],
+         # the long runs from scratch: the curve's shape past the anchor budget
+         "ppo_long": ["algo=ppo", "algo.horizon=200", "algo.eval_freq=49152", "algo.n_steps=512",
+                      "algo.total_timesteps=1500000", "rolling.video_seconds=0"],
+         "sac_long": [*SB3["sac"], "algo.total_timesteps=1500000", "rolling.video_seconds=0"]},
         {"mdgps": ["algo.iterations=1", "algo.samples_per_condition=2", "algo.horizon=10",
                    "algo.policy_iterations=50", "rolling.seconds=2", "rolling.curve_seconds=1",
                    "rolling.noisy_resets=0", "rolling.video_seconds=0", "rolling.baseline=false"],
