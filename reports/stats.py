@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["curve_band", "interval_estimates", "plot_curves", "plot_profiles", "steps_to"]
+__all__ = ["curve_band", "interval_estimates", "markdown", "plot_curves", "plot_profiles",
+           "steps_to"]
 
 
 def _rliable():
@@ -141,12 +142,14 @@ def plot_curves(bands: dict[str, dict[str, np.ndarray]], path: Path, *, ylabel: 
             continue
         c = f"C{i}"
         ax.step(b["x"], b["iqm"], where="post", color=c, lw=1.6, label=name)
+        ax.plot(b["x"], b["iqm"], "o", ms=3, color=c)  # the evaluations
         ax.fill_between(b["x"], b["low"], b["high"], step="post", color=c, alpha=0.2, lw=0)
     for name, (x, y) in (points or {}).items():
         ax.plot([x], [y], "*", ms=13, color="k", label=name)
     for value, label in thresholds:
         ax.axhline(value, color="k", ls=":", lw=1)
-        ax.annotate(label, (ax.get_xlim()[0], value), fontsize=7, va="bottom")
+        ax.text(0.01, value, label, transform=ax.get_yaxis_transform(), fontsize=7,
+                va="bottom")
     ax.set_xscale("log")
     ax.set_xlabel("env steps (log scale)")
     ax.set_ylabel(ylabel)
@@ -189,3 +192,60 @@ def plot_profiles(scores: dict[str, np.ndarray], path: Path, *, xlabel: str,
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def markdown(name: str, task: Any, results: dict[str, Any], figures: Path,
+             relative: bool) -> str:
+    """rliable's view of one task (:mod:`gpslab.reports.stats`): per method the IQM and median
+    of the final scores with 95 % stratified-bootstrap intervals and the env steps to each
+    threshold; the IQM curves with shaded bands and the performance profiles as figures.
+    ``task`` is a :class:`gpslab.scripts.compare.Task`; ``results`` the comparison's records of
+    it (per method ``runs``, finished, and ``unfinished``, still training: their curves count
+    towards the thresholds and the bands, their scores do not); figures go into ``figures``
+    (linked relative to docs/ with ``relative``)."""
+
+    swept = {m: r["runs"] for m, r in results.items() if "runs" in r and r["runs"]}
+    going = {m: r.get("unfinished") or [] for m, r in results.items() if r.get("unfinished")}
+    scores = {m: np.array([[np.nan if v is None else v for v in r.get("scores") or [r["final"]]]
+                           for r in runs], dtype=float) for m, runs in swept.items()}
+    scores = {m: v[np.isfinite(v).all(axis=1)] for m, v in scores.items()}
+    est = interval_estimates({m: v for m, v in scores.items() if len(v)})
+    head = "| method | runs (scores) | IQM (95 % CI) | median (95 % CI) | " + " | ".join(
+        f"env steps to {label}" for _, label in task.thresholds) + " |"
+    lines = [f"#### {name}: statistics (rliable)", "", head,
+             "|" + "---|" * (4 + len(task.thresholds))]
+    for m in [*swept, *(k for k in going if k not in swept)]:
+        runs = [*swept.get(m, []), *going.get(m, [])]
+        cells = []
+        for value, _ in task.thresholds:
+            st = steps_to([r["curve"] for r in runs], task.metric, value)
+            if not st["reached"]:
+                cells.append(f"not reached in {st['budget']:,.0f}")
+            else:
+                ci = f" ({st['low']:,.0f} - {st['high']:,.0f})" if "low" in st else ""
+                cells.append(f"{st['median']:,.0f}{ci}, {st['reached']} of {st['runs']}")
+        e = est.get(m)
+        count = f"{e['runs']} ({e['scores']})" if e else "0"
+        if going.get(m):
+            count += ", in progress: " + ", ".join(f"seed {r['seed']} at {r['transitions']:,}"
+                                                   for r in going[m])
+        iqm = (f"{e['iqm']:.3g} ({e['iqm_low']:.3g} - {e['iqm_high']:.3g}) | {e['median']:.3g} "
+               f"({e['median_low']:.3g} - {e['median_high']:.3g})" if e else "- | -")
+        lines.append(f"| {m.upper()} | {count} | {iqm} | " + " | ".join(cells) + " |")
+    bands = {m.upper(): curve_band([r["curve"] for r in [*swept.get(m, []),
+                                                                 *going.get(m, [])]],
+                                         task.metric)
+             for m in [*swept, *(k for k in going if k not in swept)]}
+    points = {r.get("label", m): (r["transitions"], r["final"]) for m, r in results.items()
+              if "starts" in r}
+    curve = plot_curves(bands, figures / f"{name}_iqm.png", ylabel=task.label,
+                              title=f"{name}: IQM across seeds, 95 % bootstrap bands",
+                              thresholds=list(task.thresholds), points=points)
+    out = [*lines, ""]
+    rel = (lambda p: str(Path("figures") / "compare" / p.name)) if relative else str
+    out.append(f"![{name} IQM curves]({rel(curve)})")
+    usable = {m.upper(): v for m, v in scores.items() if len(v)}
+    if len(usable) > 0 and np.ptp(np.concatenate([v.ravel() for v in usable.values()])) > 0:
+        prof = plot_profiles(usable, figures / f"{name}_profile.png", xlabel=task.label)
+        out.append(f"![{name} performance profiles]({rel(prof)})")
+    return "\n".join(out)

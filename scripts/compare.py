@@ -200,6 +200,28 @@ def collect(task: Task, sweep: Path) -> list[dict[str, Any]]:
     return runs
 
 
+def unfinished(sweep: Path) -> list[dict[str, Any]]:
+    """The runs of a sweep still training (a ``checkpoint.zip``, no ``summary.json`` yet: an
+    SB3 baseline between checkpoints, or stopped to be continued with ``resume=``): seed, env
+    steps so far and the learning curve the checkpoint holds (its JSON member only)."""
+    import zipfile
+
+    out = []
+    for ckpt in sorted(sweep.glob("*/checkpoint.zip")):
+        if (ckpt.parent / "summary.json").is_file():
+            continue
+        try:
+            with zipfile.ZipFile(ckpt) as zf:
+                meta = json.loads(zf.read("gpslab.json"))
+        except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+            continue  # being written (the atomic rename has not happened) or not gpslab's
+        curve = (meta.get("results") or {}).get("learning_curve") or []
+        out.append({"seed": meta.get("seed"), "transitions": meta.get("num_timesteps"),
+                    "curve": [{k: float(v) for k, v in r.items() if isinstance(v, (int, float))}
+                              for r in curve]})
+    return out
+
+
 def _compose(task: Task, *overrides: str):
     """The composed ``gps-train`` config of ``task``'s experiment (Hydra's compose API)."""
     from hydra import compose, initialize_config_module
@@ -370,56 +392,12 @@ def write_section(table: Path, body: str) -> Path:
     return table
 
 
-def stats_markdown(name: str, task: Task, results: dict[str, Any], figures: Path,
-                   relative: bool) -> str:
-    """rliable's view of one task (:mod:`gpslab.reports.stats`): per method the IQM and median
-    of the final scores with 95 % stratified-bootstrap intervals and the env steps to each
-    threshold; the IQM curves with shaded bands and the performance profiles as figures."""
-    from gpslab.reports import stats
-
-    swept = {m: r["runs"] for m, r in results.items() if "runs" in r and r["runs"]}
-    scores = {m: np.array([[np.nan if v is None else v for v in r.get("scores") or [r["final"]]]
-                           for r in runs], dtype=float) for m, runs in swept.items()}
-    scores = {m: v[np.isfinite(v).all(axis=1)] for m, v in scores.items()}
-    est = stats.interval_estimates({m: v for m, v in scores.items() if len(v)})
-    head = "| method | runs (scores) | IQM (95 % CI) | median (95 % CI) | " + " | ".join(
-        f"env steps to {label}" for _, label in task.thresholds) + " |"
-    lines = [f"#### {name}: statistics (rliable)", "", head,
-             "|" + "---|" * (4 + len(task.thresholds))]
-    for m, e in est.items():
-        cells = []
-        for value, _ in task.thresholds:
-            st = stats.steps_to([r["curve"] for r in swept[m]], task.metric, value)
-            if not st["reached"]:
-                cells.append(f"not reached in {st['budget']:,.0f}")
-            else:
-                ci = f" ({st['low']:,.0f} - {st['high']:,.0f})" if "low" in st else ""
-                cells.append(f"{st['median']:,.0f}{ci}, {st['reached']} of {st['runs']}")
-        lines.append(f"| {m.upper()} | {e['runs']} ({e['scores']}) | {e['iqm']:.3g} "
-                     f"({e['iqm_low']:.3g} - {e['iqm_high']:.3g}) | {e['median']:.3g} "
-                     f"({e['median_low']:.3g} - {e['median_high']:.3g}) | "
-                     + " | ".join(cells) + " |")
-    bands = {m.upper(): stats.curve_band([r["curve"] for r in runs], task.metric)
-             for m, runs in swept.items()}
-    points = {r.get("label", m): (r["transitions"], r["final"]) for m, r in results.items()
-              if "starts" in r}
-    curve = stats.plot_curves(bands, figures / f"{name}_iqm.png", ylabel=task.label,
-                              title=f"{name}: IQM across seeds, 95 % bootstrap bands",
-                              thresholds=list(task.thresholds), points=points)
-    out = [*lines, ""]
-    rel = (lambda p: str(Path("figures") / "compare" / p.name)) if relative else str
-    out.append(f"![{name} IQM curves]({rel(curve)})")
-    usable = {m.upper(): v for m, v in scores.items() if len(v)}
-    if len(usable) > 0 and np.ptp(np.concatenate([v.ravel() for v in usable.values()])) > 0:
-        prof = stats.plot_profiles(usable, figures / f"{name}_profile.png", xlabel=task.label)
-        out.append(f"![{name} performance profiles]({rel(prof)})")
-    return "\n".join(out)
-
-
 #: methods computed here per start (deterministic solvers), by task, rather than swept
 DIRECT = {"ilqr": ILQR}
 
 def main(argv: list[str] | None = None) -> int:
+    from gpslab.reports import stats
+
     root = Path(__file__).resolve().parents[1]
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--tasks", nargs="+", choices=sorted(TASKS), default=list(TASKS))
@@ -452,7 +430,8 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             sweep, cmd = run_sweep(task, method, args.seeds, args.work, args.jobs, args.quick,
                                    run=not args.collect)
-            results[method] = {"runs": collect(task, sweep), "command": cmd}
+            results[method] = {"runs": collect(task, sweep), "command": cmd,
+                               "unfinished": unfinished(sweep)}
         path = args.work / f"{name}.json"  # merged with what an earlier call measured
         old = json.loads(path.read_text()) if path.is_file() else {}
         path.write_text(json.dumps({**old, **results}, indent=1, default=str))
@@ -473,7 +452,7 @@ def main(argv: list[str] | None = None) -> int:
         fig = plot(name, task, results, figures / f"{name}.png")
         rel = Path("figures") / "compare" / fig.name if args.figures is None else fig
         sections += [markdown(name, task, results, str(rel)), ""]
-        sections += [stats_markdown(name, task, results, figures, args.figures is None), ""]
+        sections += [stats.markdown(name, task, results, figures, args.figures is None), ""]
     write_section(args.table, "\n".join(sections).rstrip("\n"))
     print(f"wrote {args.table} and {figures}")
     return 0
