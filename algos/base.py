@@ -123,6 +123,11 @@ class BaseAlgorithm:
             import gpslab  # noqa: F401  (registers the gpslab/ ids)
 
             env = gymnasium.make(env, **env_kwargs)
+        if not cls.simulator_optional and _steps_differ(env):
+            raise ValueError(f"{cls.__name__} plans on the simulator inside the env, but this env's "
+                             "step() acts differently (a wrapper marked steps_differ, e.g. the "
+                             "SUPERball gait-residual env adds the gait to each action): use "
+                             "the plain env, or an algorithm that only steps the env (ppo, sac)")
         try:
             sim = counted(as_simulator(env))
         except TypeError:  # no simulator interface: fine for an algorithm that only steps env
@@ -492,3 +497,16 @@ class BaseAlgorithm:
             raise PolicyFileError(f"{where}: arrays or results do not fit {cls.__name__}: "
                                   f"{exc}") from exc
         return model
+
+
+def _steps_differ(env: Any) -> bool:
+    """Whether a wrapper of ``env`` declares ``steps_differ = True``: its ``step`` does not act
+    as the simulator inside (``env.unwrapped``'s ``step_state``) would on the same action."""
+    e = env
+    for _ in range(64):  # a wrapper chain (``.env`` links); a cycle cannot hang
+        if e is None:
+            break
+        if getattr(type(e), "steps_differ", False):
+            return True
+        e = getattr(e, "env", None)
+    return False

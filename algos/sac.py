@@ -117,16 +117,17 @@ class SAC(SB3Algorithm, name="sac"):
 
     def _keep_teacher_data(self, data) -> None:
         """The teacher's transitions go into the replay buffer (as SB3 stores its own: scaled
-        actions, timeouts flagged), so the critics learn from them too."""
-        rb, n_envs = self.model.replay_buffer, self.settings.n_envs
+        actions, timeouts flagged), so the critics learn from them too; with ``n_envs`` copies
+        they fill the buffer's env columns row by row (a remainder short of a row is left
+        out), each transition once."""
+        rb, n = self.model.replay_buffer, self.settings.n_envs
         scaled = self.model.policy.scale_action(data.actions)
-        for i in range(len(data.obs)):
-            trunc = bool(data.truncated[i]) and not bool(data.terminated[i])
-            rb.add(np.repeat(data.obs[i][None], n_envs, 0), np.repeat(data.next_obs[i][None],
-                   n_envs, 0), np.repeat(scaled[i][None], n_envs, 0),
-                   np.full(n_envs, data.rewards[i]), np.full(n_envs, bool(data.terminated[i]
-                                                                          or data.truncated[i])),
-                   [{"TimeLimit.truncated": trunc} for _ in range(n_envs)])
+        done = np.logical_or(data.terminated, data.truncated)
+        timeout = np.logical_and(data.truncated, np.logical_not(data.terminated))
+        for i in range(0, len(data.obs) - n + 1, n):
+            j = slice(i, i + n)
+            rb.add(data.obs[j], data.next_obs[j], scaled[j], np.asarray(data.rewards[j]),
+                   done[j], [{"TimeLimit.truncated": bool(t)} for t in timeout[j]])
 
     # -- checkpoints ------------------------------------------------------------------------------
     def _buffer_used(self) -> int:
@@ -164,7 +165,8 @@ class SAC(SB3Algorithm, name="sac"):
                                  "settings learn the entropy coefficient")
             sb3_files.check_optimizer_state(opt, [m.log_ent_coef], "ent_coef_optimizer.pth")
             sb3_files.check_state_dict({"log_ent_coef": vars_.get("log_ent_coef")},
-                                       {"log_ent_coef": m.log_ent_coef.detach()})
+                                       {"log_ent_coef": m.log_ent_coef.detach()},
+                                       "pytorch_variables.pth")
         n_updates, episodes = int(training["n_updates"]), int(training["episodes"])
         pos, full = int(training["buffer_pos"]), training["buffer_full"]
         rb = m.replay_buffer

@@ -142,6 +142,10 @@ class SB3Algorithm(BaseAlgorithm):
             except TypeError as exc:
                 raise ValueError(f"reset_options must be JSON values (numbers, strings, lists) "
                                  f"to be checkpointed: {exc}") from None
+        if self.settings.bc_episodes and self.env is not None:  # refused now, not in learn()
+            from gpslab.algos.sb3_warm_start import make_teacher
+
+            make_teacher(self.settings.bc_teacher, self.env)
         self.results: dict[str, Any] = {}
         self.wall_time_s = 0.0
         self._updates = 0  # completed rollouts (PPO: updates; SAC: train_freq collections)

@@ -88,16 +88,17 @@ def check_spaces(env, obs_space, act_space) -> None:
                              f"{getattr(given, 'shape', None)}")
 
 
-def check_state_dict(state: Any, expected: dict) -> None:
+def check_state_dict(state: Any, expected: dict, member: str = "policy.pth") -> None:
     """``ValueError`` naming the first tensor whose name, dtype or shape is not the one of
-    ``expected`` (the rebuilt policy's ``state_dict()``), or that holds NaN/inf."""
+    ``expected`` (the rebuilt policy's ``state_dict()``), or that holds NaN/inf; ``member``
+    names the zip member in messages."""
     import torch
 
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-        raise ValueError("policy.pth does not hold a dict of tensors")
+        raise ValueError(f"{member} does not hold a dict of tensors")
     missing, extra = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
     if missing or extra:
-        raise ValueError(f"policy.pth tensors do not fit the saved architecture (missing "
+        raise ValueError(f"{member} tensors do not fit the saved architecture (missing "
                          f"{missing}, unexpected {extra})")
     for name, want in expected.items():
         got = state[name]
@@ -180,9 +181,12 @@ def _load_tensors(raw: bytes, member: str, where: str) -> Any:
 def _load_npz(raw: bytes, member: str, where: str) -> dict[str, np.ndarray]:
     """The arrays of an ``.npz`` member, ``allow_pickle=False`` (object arrays are refused)."""
     try:
-        with np.load(io.BytesIO(raw), allow_pickle=False) as data:
+        data = np.load(io.BytesIO(raw), allow_pickle=False)
+        if not isinstance(data, np.lib.npyio.NpzFile):
+            raise ValueError("a single array, not an .npz archive of named arrays")
+        with data:
             return {k: data[k] for k in data.files}
-    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+    except (ValueError, OSError, TypeError, zipfile.BadZipFile, EOFError) as exc:
         raise PolicyFileError(f"{where}: {member} is not a plain array file, refused "
                               f"({type(exc).__name__}: {exc})") from None
 
@@ -240,13 +244,15 @@ def read_zip(path: str | os.PathLike, *, fmt: str, label: str, train_members: di
                               f"with the algorithm that wrote it (its class: "
                               f"{meta.get('class')!r})")
     version = meta.get("format_version")
-    if isinstance(version, bool) or not isinstance(version, int) or version > FORMAT_VERSION:
+    if isinstance(version, bool) or not isinstance(version, int) or not \
+            1 <= version <= FORMAT_VERSION:
         raise PolicyFileError(f"{where} uses format version {version!r}; this gpslab reads up "
                               f"to {FORMAT_VERSION}")
     if version == 1:
         meta = _from_version_1(meta)
     arrays = _load_tensors(raw_policy, "policy.pth", where)
-    if not isinstance(arrays, dict) or any(k.startswith("train.") for k in arrays):
+    if not isinstance(arrays, dict) or not all(isinstance(k, str) and not k.startswith("train.")
+                                               for k in arrays):
         raise PolicyFileError(f"{where}: policy.pth does not hold a dict of the policy's tensors")
     arrays = dict(arrays)
     results = meta.get("results")

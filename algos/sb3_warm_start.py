@@ -69,14 +69,18 @@ class TeacherData:
 
 def teacher_rollouts(env: gymnasium.Env, teacher_name: str, episodes: int,
                      seed: int | None) -> TeacherData:
-    """``episodes`` episodes of the teacher on ``env`` (a training copy: its resets are the
-    experiment's conditions), the first reset seeded with ``seed``."""
+    """``episodes`` episodes of the teacher on ``env`` (a training copy), the first reset
+    seeded with ``seed``; on a :class:`~gpslab.algos.sb3_base.ConditionResets` copy the
+    episodes start from its conditions in turn (12 episodes on 6 belt faces: two each), so
+    that every condition is demonstrated."""
     counted = StepCounter(env)
     teacher = make_teacher(teacher_name, counted)
     rows: dict[str, list] = {k: [] for k in ("obs", "actions", "rewards", "next_obs",
                                              "terminated", "truncated")}
+    starts = getattr(env, "reset_options", None)  # ConditionResets: each in turn, not drawn
     for k in range(episodes):
-        obs, _ = counted.reset(seed=seed if k == 0 else None)
+        opts = None if not starts else starts[k % len(starts)]
+        obs, _ = counted.reset(seed=seed if k == 0 else None, options=opts)
         teacher.reset()
         done = False
         while not done:

@@ -125,7 +125,8 @@ class StepCurve:
                         ppo.save(self.best_path)
 
             def _on_training_start(self) -> None:
-                self._t0 = time.perf_counter()
+                # from the start of learn() (a warm start before SB3's loop included)
+                self._t0 = getattr(ppo, "_learn_t0", None) or time.perf_counter()
                 self._next = int(ppo.num_timesteps) + every if every else None
                 self._measure()
 

@@ -1,8 +1,8 @@
-"""Statistics of the GPS-vs-direct-policy-search comparison, with ``rliable`` (Agarwal et al.
+"""Statistics of the GPS-vs-direct-policy-search comparison, after ``rliable`` (Agarwal et al.
 2021, "Deep RL at the edge of the statistical precipice"): the interquartile mean (IQM) of the
-final scores with 95 % stratified-bootstrap confidence intervals, performance profiles, the
-env steps to reach a threshold with bootstrap intervals, and the learning curves of every
-method as IQM across seeds with shaded 95 % intervals.
+final scores with 95 % bootstrap confidence intervals over runs, rliable's performance
+profiles, the env steps to reach a threshold with bootstrap intervals, and the learning curves
+of every method as IQM across seeds with shaded 95 % intervals.
 
 A *score matrix* is (runs, tasks): one row per seed, one column per scored unit of the task
 (SUPERball: each belt face, so 3 seeds give 18 scores; the pendulum tasks: one column).
@@ -36,52 +36,56 @@ def _rliable():
 
 def interval_estimates(scores: dict[str, np.ndarray], *, reps: int = 2000,
                        seed: int = 0) -> dict[str, dict[str, float]]:
-    """Per method: the IQM and the median of its (runs, tasks) score matrix with 95 %
-    stratified-bootstrap confidence intervals (``rliable.library.get_interval_estimates``,
-    ``reps`` resamples, seeded)."""
-    library, metrics = _rliable()
+    """Per method: the IQM (rliable's ``aggregate_iqm``) and the median of all scores of its
+    (runs, tasks) matrix, each with a 95 % percentile-bootstrap interval over *runs*: a
+    resample draws whole rows (seeded, ``reps`` times). Whole rows, not rliable's stratified
+    bootstrap (which resamples each column's runs on their own): SUPERball's columns are the
+    belt faces of one network, correlated, so resampling them apart would treat 3 seeds as 18
+    independent samples and narrow the interval; the runs are the samples."""
+    _, metrics = _rliable()
     scores = {k: np.asarray(v, dtype=float).reshape(len(v), -1) for k, v in scores.items()
               if len(v)}
-    if not scores:
-        return {}
-    for k, v in scores.items():
-        if not np.isfinite(v).all():
-            raise ValueError(f"scores of {k!r} hold NaN or inf")
-
-    def agg(x):
-        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_median(x)])
-
-    np.random.seed(seed)  # noqa: NPY002 (rliable draws its bootstrap from numpy's global stream)
-    point, ci = library.get_interval_estimates(scores, agg, reps=reps)
     out = {}
-    for k in scores:
-        out[k] = {"iqm": float(point[k][0]), "iqm_low": float(ci[k][0, 0]),
-                  "iqm_high": float(ci[k][1, 0]), "median": float(point[k][1]),
-                  "median_low": float(ci[k][0, 1]), "median_high": float(ci[k][1, 1]),
-                  "runs": int(scores[k].shape[0]), "scores": int(scores[k].size)}
+    for i, (k, x) in enumerate(scores.items()):
+        if not np.isfinite(x).all():
+            raise ValueError(f"scores of {k!r} hold NaN or inf")
+        rng = np.random.default_rng([seed, i])
+        idx = rng.integers(0, len(x), size=(reps, len(x)))
+        iqm = np.array([metrics.aggregate_iqm(x[j]) for j in idx])
+        med = np.median(x[idx].reshape(reps, -1), axis=1)
+        (il, ih), (ml, mh) = np.percentile(iqm, [2.5, 97.5]), np.percentile(med, [2.5, 97.5])
+        out[k] = {"iqm": float(metrics.aggregate_iqm(x)), "iqm_low": float(il),
+                  "iqm_high": float(ih), "median": float(np.median(x)),
+                  "median_low": float(ml), "median_high": float(mh),
+                  "runs": int(x.shape[0]), "scores": int(x.size)}
     return out
 
 
 def steps_to(curves: list[list[dict[str, float]]], metric: str, threshold: float, *,
              reps: int = 2000, seed: int = 0) -> dict[str, Any]:
     """Env steps at which each run's learning curve first reaches ``threshold`` (``None``:
-    not reached), and over the runs that reached it the median with a 95 % bootstrap interval
-    (percentile bootstrap over runs; an interval needs 2 or more runs that reached it)."""
+    not reached within its curve). A run that did not reach it counts as never (infinite
+    steps): the median over all runs is reported only when more than half reached it, with a
+    95 % percentile-bootstrap interval over runs (its upper end infinite, ``None``, when
+    resamples of mostly unsuccessful runs put the median there)."""
     hits = []
     for rows in curves:
         hits.append(next((float(r["transitions"]) for r in rows
                           if r.get(metric, -np.inf) >= threshold), None))
-    got = np.array([h for h in hits if h is not None])
-    out: dict[str, Any] = {"threshold": threshold, "runs": len(hits), "reached": int(got.size),
+    steps = np.array([np.inf if h is None else h for h in hits])
+    reached = int(np.isfinite(steps).sum())
+    out: dict[str, Any] = {"threshold": threshold, "runs": len(hits), "reached": reached,
                            "steps": hits, "budget": max((max((r["transitions"] for r in rows),
                                                              default=0) for rows in curves),
                                                         default=0)}
-    if got.size:
-        out["median"] = float(np.median(got))
-        if got.size > 1:
+    if reached * 2 > len(hits):
+        out["median"] = float(np.quantile(steps, 0.5, method="higher"))
+        if len(hits) > 1:
             rng = np.random.default_rng(seed)
-            meds = np.median(rng.choice(got, size=(reps, got.size)), axis=1)
-            out["low"], out["high"] = (float(v) for v in np.percentile(meds, [2.5, 97.5]))
+            meds = np.quantile(rng.choice(steps, size=(reps, steps.size)), 0.5, axis=1,
+                               method="higher")
+            lo, hi = np.quantile(meds, [0.025, 0.975], method="higher")
+            out["low"], out["high"] = float(lo), None if np.isinf(hi) else float(hi)
     return out
 
 
@@ -212,17 +216,24 @@ def markdown(name: str, task: Any, results: dict[str, Any], figures: Path,
     est = interval_estimates({m: v for m, v in scores.items() if len(v)})
     head = "| method | runs (scores) | IQM (95 % CI) | median (95 % CI) | " + " | ".join(
         f"env steps to {label}" for _, label in task.thresholds) + " |"
-    lines = [f"#### {name}: statistics (rliable)", "", head,
+    lines = [f"#### {name}: statistics (rliable)", "",
+             "IQM and median of the final scores (SUPERball: each belt face of each seed) with "
+             "95 % bootstrap intervals over seeds; env steps to a threshold: the median over "
+             "seeds (a seed that never reached it counts as never), shown when more than half "
+             "reached it.", "", head,
              "|" + "---|" * (4 + len(task.thresholds))]
     for m in [*swept, *(k for k in going if k not in swept)]:
         runs = [*swept.get(m, []), *going.get(m, [])]
         cells = []
         for value, _ in task.thresholds:
             st = steps_to([r["curve"] for r in runs], task.metric, value)
-            if not st["reached"]:
-                cells.append(f"not reached in {st['budget']:,.0f}")
+            if "median" not in st:
+                cells.append(f"not reached in {st['budget']:,.0f}" if not st["reached"] else
+                             f"{st['reached']} of {st['runs']} reached it (in "
+                             f"{', '.join(f'{h:,.0f}' for h in st['steps'] if h)})")
             else:
-                ci = f" ({st['low']:,.0f} - {st['high']:,.0f})" if "low" in st else ""
+                hi = "never" if st.get("high", 0) is None else f"{st.get('high', 0):,.0f}"
+                ci = f" ({st['low']:,.0f} - {hi})" if "low" in st else ""
                 cells.append(f"{st['median']:,.0f}{ci}, {st['reached']} of {st['runs']}")
         e = est.get(m)
         count = f"{e['runs']} ({e['scores']})" if e else "0"

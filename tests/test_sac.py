@@ -146,6 +146,17 @@ def test_tampered_replay_buffer_is_refused_and_the_checkpoint_kept(trained, tmp_
             dst.writestr(name, data)
     with pytest.raises(PolicyFileError, match="not a plain array file"):
         SAC.resume(obj, env=env)
+    single = tmp_path / "single.zip"  # one .npy array where the archive of arrays belongs
+    with zipfile.ZipFile(ckpt) as src, zipfile.ZipFile(single, "w") as dst:
+        for name in src.namelist():
+            data = src.read(name)
+            if name == "replay_buffer.npz":
+                buf = io.BytesIO()
+                np.save(buf, np.zeros(3))
+                data = buf.getvalue()
+            dst.writestr(name, data)
+    with pytest.raises(PolicyFileError, match="not an .npz archive"):
+        SAC.resume(single, env=env)
     assert SAC.resume(ckpt, env=env).num_timesteps == 400  # the good checkpoint untouched
 
 

@@ -74,15 +74,21 @@ def test_warm_start_needs_a_teacher_that_fits_the_env():
     with pytest.raises(ValueError, match="bc_teacher"):
         PPO(gymnasium.make("gpslab/SUPERball-MJCF-v0"), bc_teacher="mpc")
     pend = gymnasium.make("gpslab/Pendulum-track-state-v0", horizon=20)
-    model = PPO(pend, n_envs=1, n_steps=64, batch_size=64, bc_episodes=1, eval_freq=0,
-                checkpoint_freq=0)
-    with pytest.raises(ValueError, match="needs the SUPERball env"):
-        model.learn(64)
+    with pytest.raises(ValueError, match="needs the SUPERball env"):  # at construction
+        PPO(pend, n_envs=1, n_steps=64, batch_size=64, bc_episodes=1)
     res = gymnasium.make("gpslab/SUPERball-gait-residual-v0", horizon=20)
-    model = PPO(res, n_envs=1, n_steps=64, batch_size=64, bc_episodes=1, eval_freq=0,
-                checkpoint_freq=0)
     with pytest.raises(ValueError, match="already the gait"):
-        model.learn(64)
+        SAC(res, bc_episodes=1)
+
+
+def test_planners_refuse_the_gait_residual_env():
+    """iLQR and MDGPS plan on the simulator inside, which has no gait: refused, naming why."""
+    from gpslab.algos import ILQR, MDGPS
+
+    res = gymnasium.make("gpslab/SUPERball-gait-residual-v0", horizon=10)
+    for cls in (ILQR, MDGPS):
+        with pytest.raises(ValueError, match="step\\(\\) acts differently"):
+            cls(res)
 
 
 def test_pendulum_time_feature_is_the_fraction_of_the_episode():

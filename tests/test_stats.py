@@ -21,10 +21,21 @@ def test_iqm_is_the_trimmed_mean_and_its_interval_covers_it():
         assert est[k]["iqm_low"] < est[k]["iqm"] < est[k]["iqm_high"]
         assert est[k]["runs"] == 5 and est[k]["scores"] == 30
     assert est["a"]["iqm_low"] > est["b"]["iqm_high"]  # separated
+    assert est["b"]["median"] == pytest.approx(np.median(b))  # the median of all scores
     again = stats.interval_estimates({"a": a, "b": b}, reps=500)
     assert again == est  # seeded
     with pytest.raises(ValueError, match="NaN"):
         stats.interval_estimates({"a": np.array([[np.nan]])})
+
+
+def test_the_interval_resamples_whole_runs_not_correlated_columns():
+    """Three networks scoring 0, 1 and 2 on each of 6 faces: 3 samples, not 18. Resampling
+    runs whole, the interval reaches from 0 to 2 (all-0 and all-2 resamples occur); the
+    stratified bootstrap that resamples each face apart would give about 0.4 - 1.6."""
+    x = np.repeat(np.array([[0.0], [1.0], [2.0]]), 6, axis=1)
+    est = stats.interval_estimates({"net": x}, reps=2000)["net"]
+    assert est["iqm"] == 1.0 and est["runs"] == 3 and est["scores"] == 18
+    assert est["iqm_low"] == 0.0 and est["iqm_high"] == 2.0
 
 
 def _curve(points):
@@ -38,7 +49,11 @@ def test_steps_to_a_threshold_with_runs_that_never_reach_it():
     st = stats.steps_to(curves, "m", 0.9)
     assert st["steps"] == [200.0, 100.0, None]
     assert st["reached"] == 2 and st["runs"] == 3 and st["budget"] == 300
-    assert st["median"] == 150.0 and 100.0 <= st["low"] <= st["high"] <= 200.0
+    # the run that never got there counts as never: the median of (100, 200, never) is 200,
+    # and resamples drawing it twice or more put the interval's upper end at never
+    assert st["median"] == 200.0 and st["low"] == 100.0 and st["high"] is None
+    few = stats.steps_to(curves, "m", 0.96)  # only one of three: no median
+    assert few["reached"] == 1 and "median" not in few
     none = stats.steps_to(curves, "m", 2.0)
     assert none["reached"] == 0 and "median" not in none
 

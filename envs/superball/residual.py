@@ -10,8 +10,8 @@ action for the current state: a zero action rolls exactly as the gait does. This
 (its iteration 0 is the gait's rollout); the observation, reward and episode are the env's.
 
 The wrapper changes only ``step``'s action; the simulator interface of the env inside
-(``env.unwrapped``: ``step_state``, ``rollout``) is the plain SUPERball's, so trajectory
-optimisers and MDGPS are not meant to run on this id.
+(``env.unwrapped``: ``step_state``, ``rollout``) is the plain SUPERball's, so the algorithms that
+plan on it (iLQR, MPC, MDGPS) refuse this id (``steps_differ``); PPO and SAC step the env.
 """
 
 from __future__ import annotations
@@ -36,6 +36,9 @@ class GaitResidual(gymnasium.Wrapper):
         Normalised action units per unit of the policy's action (1: the policy can command any
         rest length from the gait's).
     """
+
+    #: ``step`` does not act as the simulator inside would (algorithms that plan on it refuse)
+    steps_differ = True
 
     def __init__(self, env: gymnasium.Env, residual_scale: float = 1.0):
         super().__init__(env)
