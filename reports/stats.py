@@ -12,6 +12,7 @@ called and say how to install it when it is missing.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -199,14 +200,14 @@ def plot_profiles(scores: dict[str, np.ndarray], path: Path, *, xlabel: str,
 
 
 def markdown(name: str, task: Any, results: dict[str, Any], figures: Path,
-             relative: bool) -> str:
+             base: Path | None = None) -> str:
     """rliable's view of one task (:mod:`gpslab.reports.stats`): per method the IQM and median
     of the final scores with 95 % stratified-bootstrap intervals and the env steps to each
     threshold; the IQM curves with shaded bands and the performance profiles as figures.
     ``task`` is a :class:`gpslab.scripts.compare.Task`; ``results`` the comparison's records of
     it (per method ``runs``, finished, and ``unfinished``, still training: their curves count
     towards the thresholds and the bands, their scores do not); figures go into ``figures``
-    (linked relative to docs/ with ``relative``)."""
+    (linked relative to the folder ``base``, the table's; as given without)."""
 
     swept = {m: r["runs"] for m, r in results.items() if "runs" in r and r["runs"]}
     going = {m: r.get("unfinished") or [] for m, r in results.items() if r.get("unfinished")}
@@ -253,7 +254,9 @@ def markdown(name: str, task: Any, results: dict[str, Any], figures: Path,
                               title=f"{name}: IQM across seeds, 95 % bootstrap bands",
                               thresholds=list(task.thresholds), points=points)
     out = [*lines, ""]
-    rel = (lambda p: str(Path("figures") / "compare" / p.name)) if relative else str
+    def rel(p: Path) -> str:
+        return str(p) if base is None else os.path.relpath(p, base)
+
     out.append(f"![{name} IQM curves]({rel(curve)})")
     usable = {m.upper(): v for m, v in scores.items() if len(v)}
     if len(usable) > 0 and np.ptp(np.concatenate([v.ravel() for v in usable.values()])) > 0:

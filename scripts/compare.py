@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import subprocess
 import sys
 import time
@@ -450,9 +451,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         results = json.loads(path.read_text())
         fig = plot(name, task, results, figures / f"{name}.png")
-        rel = Path("figures") / "compare" / fig.name if args.figures is None else fig
-        sections += [markdown(name, task, results, str(rel)), ""]
-        sections += [stats.markdown(name, task, results, figures, args.figures is None), ""]
+        rel = os.path.relpath(fig, args.table.parent)  # the table's links work where it lies
+        sections += [markdown(name, task, results, rel), ""]
+        sections += [stats.markdown(name, task, results, figures, args.table.parent), ""]
     write_section(args.table, "\n".join(sections).rstrip("\n"))
     print(f"wrote {args.table} and {figures}")
     return 0

@@ -65,10 +65,10 @@ def test_a_run_still_training_is_collected_from_its_checkpoint(tmp_path):
     task = Task("pendulum_v1", "return_mean", "held_out_return_mean", "mean return", None,
                 {"sac": []}, thresholds=((-150.0, "-150"),))
     text = stats.markdown("t", task, {"sac": {"runs": [], "command": "c", "unfinished": going}},
-                          tmp_path / "fig", False)
+                          tmp_path / "fig", tmp_path)
     row = next(line for line in text.splitlines() if line.startswith("| SAC"))
     assert "in progress: seed 0" not in row and "in progress: seed 4 at 30" in row
     assert "| - | - |" in row and row.rstrip(" |").endswith("30, 1 of 1")
-    assert (tmp_path / "fig" / "t_iqm.png").is_file()
+    assert (tmp_path / "fig" / "t_iqm.png").is_file() and "](fig/t_iqm.png)" in text
     (run / "summary.json").write_text("{}")  # finished: collected as a run, not from here
     assert unfinished(tmp_path / "sac") == []
