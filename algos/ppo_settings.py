@@ -14,8 +14,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from gpslab.algos.sb3_settings import ACTIVATIONS, SB3Settings
-from gpslab.settings import check_bool, check_choice, check_float, check_int, register
+from gpslab.algos.sb3_settings import ACTIVATIONS, SB3Settings, check_network
+from gpslab.settings import check_bool, check_float, check_int, register
 
 __all__ = ["ACTIVATIONS", "PPOSettings", "register_configs"]
 
@@ -89,11 +89,7 @@ class PPOSettings(SB3Settings):
         put(self, "log_std_init", check_float("log_std_init", self.log_std_init))
         for name in ("use_sde", "normalize_reward"):
             put(self, name, check_bool(name, getattr(self, name)))
-        h = self.net_arch
-        if isinstance(h, (str, bytes)) or not hasattr(h, "__iter__"):
-            raise ValueError(f"net_arch must be a list of layer widths, got {h!r}")
-        put(self, "net_arch", tuple(check_int(f"net_arch[{i}]", v, 1) for i, v in enumerate(h)))
-        put(self, "activation", check_choice("activation", self.activation, tuple(ACTIVATIONS)))
+        check_network(self)
         if (self.n_steps * self.n_envs) % self.batch_size:
             raise ValueError(f"n_steps * n_envs ({self.n_steps} * {self.n_envs}) must be a "
                              f"multiple of batch_size ({self.batch_size})")

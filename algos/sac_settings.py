@@ -13,8 +13,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
-from gpslab.algos.sb3_settings import ACTIVATIONS, SB3Settings
-from gpslab.settings import check_bool, check_choice, check_float, check_int, register
+from gpslab.algos.sb3_settings import SB3Settings, check_network
+from gpslab.settings import check_bool, check_float, check_int, register
 
 __all__ = ["SACSettings", "register_configs"]
 
@@ -96,11 +96,7 @@ class SACSettings(SB3Settings):
                                                 optional=True))
         put(self, "log_std_init", check_float("log_std_init", self.log_std_init))
         put(self, "use_sde", check_bool("use_sde", self.use_sde))
-        h = self.net_arch
-        if isinstance(h, (str, bytes)) or not hasattr(h, "__iter__"):
-            raise ValueError(f"net_arch must be a list of layer widths, got {h!r}")
-        put(self, "net_arch", tuple(check_int(f"net_arch[{i}]", v, 1) for i, v in enumerate(h)))
-        put(self, "activation", check_choice("activation", self.activation, tuple(ACTIVATIONS)))
+        check_network(self)
 
 
 def register_configs() -> None:

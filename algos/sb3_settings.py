@@ -13,7 +13,7 @@ from typing import Literal
 
 from gpslab.settings import Settings, check_choice, check_float, check_int
 
-__all__ = ["ACTIVATIONS", "BC_TEACHERS", "SB3Settings"]
+__all__ = ["ACTIVATIONS", "BC_TEACHERS", "SB3Settings", "check_network"]
 
 #: activation names -> torch.nn class names
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU"}
@@ -72,3 +72,15 @@ class SB3Settings(Settings):
         put(self, "bc_teacher", check_choice("bc_teacher", self.bc_teacher, BC_TEACHERS))
         put(self, "bc_learning_rate", check_float("bc_learning_rate", self.bc_learning_rate,
                                                   low=0.0, low_open=True))
+
+
+def check_network(s) -> None:
+    """Check and normalise settings ``s``'s ``net_arch`` (a tuple of widths >= 1) and
+    ``activation`` (a key of :data:`ACTIVATIONS`): the networks of every SB3 baseline."""
+    h = s.net_arch
+    if isinstance(h, (str, bytes)) or not hasattr(h, "__iter__"):
+        raise ValueError(f"net_arch must be a list of layer widths, got {h!r}")
+    object.__setattr__(s, "net_arch", tuple(check_int(f"net_arch[{i}]", v, 1)
+                                            for i, v in enumerate(h)))
+    object.__setattr__(s, "activation", check_choice("activation", s.activation,
+                                                     tuple(ACTIVATIONS)))
