@@ -58,10 +58,13 @@ from gpslab.envs.superball.topology import Topology, ideal_nodes
 
 # SuperballParams, Topology and ideal_nodes live in params.py / topology.py; they are re-exported
 # here, where they were first
-__all__ = ["SuperballParams", "Topology", "SuperballModel", "ideal_nodes"]
+__all__ = ["MAGNETIC_FIELD", "SuperballParams", "Topology", "SuperballModel", "ideal_nodes"]
 
 _REST_CACHE: dict[SuperballParams, tuple[np.ndarray, np.ndarray]] = {}
 
+
+# world magnetic field (T): 50 uT, inclination 60 deg (dipping below the horizon), north = +x
+MAGNETIC_FIELD = 50e-6 * np.array([np.cos(np.pi / 3), 0.0, -np.sin(np.pi / 3)])
 
 _AXIS_QUAT = {  # body frame z -> rod direction (world axis k)
     0: np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0]),
@@ -143,6 +146,9 @@ class SuperballModel:
         opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
         opt.jacobian = mujoco.mjtJacobian.mjJAC_DENSE
         opt.iterations = 50
+        # the Earth's field (T) the rod magnetometers read: 50 uT, 60 deg inclination, magnetic
+        # north along world +x (it acts on nothing: only the magnetometer sensors read it)
+        opt.magnetic = MAGNETIC_FIELD.tolist()
         opt.ls_iterations = 20
         spec.visual.global_.offwidth = 1280
         spec.visual.global_.offheight = 960
@@ -279,6 +285,12 @@ class SuperballModel:
             for i in range(6):
                 spec.add_sensor(name=f"imu{i}_acc", type=mujoco.mjtSensor.mjSENS_ACCELEROMETER,
                                 objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"imu{i}")
+            for i in range(6):  # after every accelerometer: "imu" stays the 18 accelerations
+                spec.add_sensor(name=f"imu{i}_gyro", type=mujoco.mjtSensor.mjSENS_GYRO,
+                                objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"imu{i}")
+            for i in range(6):
+                spec.add_sensor(name=f"imu{i}_mag", type=mujoco.mjtSensor.mjSENS_MAGNETOMETER,
+                                objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"imu{i}")
         for k in range(24):
             spec.add_sensor(name=f"cable{k}_length", type=mujoco.mjtSensor.mjSENS_TENDONPOS,
                             objtype=mujoco.mjtObj.mjOBJ_TENDON, objname=f"cable{k}")
@@ -291,14 +303,16 @@ class SuperballModel:
     # -- sensor layout -------------------------------------------------------------------------
     @cached_property
     def sensor_slices(self) -> dict[str, slice]:
-        """Slices of ``data.sensordata`` by group: end_pos (36), end_vel (36), imu (18, if any),
-        cable_length (24), actuator_force (one per cable actuator)."""
+        """Slices of ``data.sensordata`` by group: end_pos (36), end_vel (36), imu (18: the
+        accelerometers, if any), gyro (18) and magnetometer (18) of the same IMU sites (rod
+        frame), cable_length (24), actuator_force (one per cable actuator)."""
         m = self.model
         groups: dict[str, list[int]] = {}
         for s in range(m.nsensor):
             name = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, s)
             key = ("end_pos" if name.endswith("_pos") else "end_vel" if name.endswith("_vel")
-                   else "imu" if name.endswith("_acc") else "cable_length"
+                   else "imu" if name.endswith("_acc") else "gyro" if name.endswith("_gyro")
+                   else "magnetometer" if name.endswith("_mag") else "cable_length"
                    if name.endswith("_length") else "actuator_force")
             adr, dim = int(m.sensor_adr[s]), int(m.sensor_dim[s])
             groups.setdefault(key, []).extend(range(adr, adr + dim))
