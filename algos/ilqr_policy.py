@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 
 from gpslab.lq import LinearGaussianController
-from gpslab.policies import StateFeedbackPredict, time_indices
 from gpslab.sampling import sample
 from gpslab.serialization import PolicyFileError
+from gpslab.state_feedback import StateFeedbackPredict, time_indices
 from gpslab.trajectory import Trajectory
 from gpslab.validation import as_array
 

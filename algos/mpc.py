@@ -52,10 +52,10 @@ import numpy as np
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.mpc_planners import ILQRPlanner, Planner, PlanningModel, WindowCost
 from gpslab.algos.mpc_settings import MPCSettings
-from gpslab.policies import StateFeedbackPredict
-from gpslab.policies import time_indices as _time_indices
 from gpslab.serialization import PolicyFileError, load_arrays
 from gpslab.simulator import counted
+from gpslab.state_feedback import StateFeedbackPredict
+from gpslab.state_feedback import time_indices as _time_indices
 from gpslab.validation import as_array, resolve_horizon
 
 __all__ = ["MPC", "MPCSettings", "WindowCost"]  # WindowCost: gpslab.algos.mpc_planners

@@ -9,6 +9,7 @@ one place, the dataclass.
 
 
 def _register() -> None:
+    from gpslab.algos.distill_settings import register_configs as register_distill
     from gpslab.algos.ilqr_settings import register_configs as register_ilqr
     from gpslab.algos.mdgps.settings import register_configs as register_mdgps
     from gpslab.algos.mpc_settings import register_configs as register_mpc
@@ -16,6 +17,7 @@ def _register() -> None:
     from gpslab.algos.ppo_settings import register_configs as register_ppo
     from gpslab.algos.sac_settings import register_configs as register_sac
 
+    register_distill()
     register_ilqr()
     register_mdgps()
     register_mpc()

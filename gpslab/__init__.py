@@ -16,6 +16,7 @@ Package map (the repository keeps the design card's top-level folders)::
     gpslab.algos    <- algos/     LQR family, iLQR/DDP, planners, MDGPS, baselines
     gpslab.scripts  <- scripts/   command-line entry points (gps-train, benchmarks)
     gpslab.configs  <- configs/   Hydra YAML shipped as package data
+    gpslab.policies <- gpslab/policies/   trained policy files shipped as package data, by name
 
 The core lives at the namespace root and imports neither ``gpslab.algos`` nor ``gpslab.envs``
 (tests/test_layers.py checks it): :mod:`gpslab.simulator` (the simulator protocol and
@@ -23,9 +24,11 @@ finite-difference derivatives), :mod:`gpslab.adapters` (simulators for envs gpsl
 write), :mod:`gpslab.lq`, :mod:`gpslab.backward`, :mod:`gpslab.sampling`, :mod:`gpslab.costs`,
 :mod:`gpslab.cost_terms` (costs written as terms on a MuJoCo model's names, with
 :mod:`gpslab.cost_spec` and :mod:`gpslab.kinematics`),
-:mod:`gpslab.policies` (SB3's ``predict`` for state-feedback policies),
+:mod:`gpslab.state_feedback` (SB3's ``predict`` for state-feedback policies),
 :mod:`gpslab.serialization` (pickle-free policy/checkpoint files), :mod:`gpslab.logger` and
-:mod:`gpslab.validation` (argument checks shared by every boundary).
+:mod:`gpslab.validation` (argument checks shared by every boundary). One named exception:
+:func:`gpslab.policies.load` looks a shipped file's class up in the algorithms' registry,
+importing it when called (importing :mod:`gpslab.policies` loads no algorithm).
 """
 
 import gymnasium

@@ -9,12 +9,18 @@ Usage::
     gps-train --cfg job                         # print the composed config and exit
     gps-train experiment=pendulum_v1 algo=mpc mode=eval eval.episodes=10   # MPC, planning online
     gps-train mode=eval eval.policy=outputs/.../policy.safetensors eval.episodes=10
+    gps-train experiment=superball mode=eval eval.policy=superball_mdgps   # a shipped policy
 
 Each run writes to its Hydra run folder (``outputs/<experiment>/<time>/``): the saved policy
 (``policy.safetensors``, pickle-free), ``progress.csv`` and TensorBoard logs, ``summary.json``
 (final cost, final state error, iterations, env steps, wall time), phase/control/cost plots
 for pendulum tasks and, with ``output.video=true``, an mp4 of the closed-loop rollout.
 A multirun also writes ``summary.csv`` (one row per job) in the sweep folder.
+
+``eval.policy`` is a policy file, or the name of a policy shipped inside the package
+(:mod:`gpslab.policies`, e.g. ``superball_mdgps``: found in the installed package, so it works
+after ``pip install gpslab`` without a clone). A file of that path wins over a shipped name; a
+value that is neither is refused with the shipped names listed.
 
 iLQR and MDGPS runs write ``checkpoint.safetensors`` after every iteration, PPO runs
 ``checkpoint.zip`` every ``algo.checkpoint_freq`` env steps (atomically: temp file, fsync,
@@ -32,6 +38,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -40,8 +47,9 @@ from typing import Any
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
+import gpslab.policies
 from gpslab.algos.config import ConfigError, algo_settings, make_env
-from gpslab.serialization import write_text
+from gpslab.serialization import policy_path, write_text
 
 log = logging.getLogger("gps-train")
 
@@ -81,12 +89,17 @@ def _build(cfg: DictConfig, algo_cls, env, run_dir: Path):
     checkpoint (``resume=``), or a new one from the config."""
     from gpslab.serialization import PolicyFileError
 
-    policy_path = cfg.get("eval", {}).get("policy") if cfg.get("mode") == "eval" else None
-    if policy_path is not None:
+    policy = cfg.get("eval", {}).get("policy") if cfg.get("mode") == "eval" else None
+    if policy is not None:
+        file = _policy_file(str(policy))
         try:
-            return algo_cls.load(str(policy_path), env=env)
+            return algo_cls.load(file, env=env)
         except ValueError as exc:  # a missing, foreign or mismatched file
-            raise ConfigError(f"eval.policy: {exc}") from None
+            hint = ""
+            if _is_name(file) and not Path(file).exists():
+                hint = (f" (nor is it the name of a shipped policy: eval.policy=<name> takes one "
+                        f"of {gpslab.policies.names()})")
+            raise ConfigError(f"eval.policy: {exc}{hint}") from None
     resume = cfg.get("resume")
     if resume is not None and algo_cls.checkpoint_file is None:
         raise ConfigError(f"resume: algo.name={algo_cls.name!r} keeps no checkpoint (resume "
@@ -106,6 +119,23 @@ def _build(cfg: DictConfig, algo_cls, env, run_dir: Path):
     if resume is None:  # a resumed run that starts again keeps its file
         write_text(run_dir / RUN_CONFIG, OmegaConf.to_yaml(cfg, resolve=True))
     return _checked(algo_cls.from_config, cfg, env, run_dir=run_dir)
+
+
+def _policy_file(policy: str) -> str:
+    """``eval.policy`` as the file to load: an existing file as given (with or without its
+    ``.safetensors`` suffix), else the file of the shipped policy of that name
+    (:func:`gpslab.policies.path`) when it is one (a name has no path separator), else as given
+    (the loader says that it does not exist)."""
+    if Path(policy).is_file() or policy_path(policy).is_file():
+        return policy
+    if _is_name(policy) and policy.removesuffix(".safetensors") in gpslab.policies.names():
+        return str(gpslab.policies.path(policy))
+    return policy
+
+
+def _is_name(policy: str) -> bool:
+    """Whether ``eval.policy`` could name a shipped policy: it holds no path separator."""
+    return not ({"/", os.sep, os.altsep} - {None}) & set(policy)
 
 
 def _callback(curves: dict[str, Any]):

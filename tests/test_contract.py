@@ -17,9 +17,9 @@ from hydra.core.config_store import ConfigStore
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.registry import REGISTRY, available_algorithms, get_algorithm
 from gpslab.costs import Cost
-from gpslab.policies import time_indices
 from gpslab.sampling import sample
 from gpslab.settings import Settings, check_int, register
+from gpslab.state_feedback import time_indices
 from gpslab.validation import resolve_horizon
 
 # -- an algorithm a user adds: open-loop random shooting ------------------------------------------

@@ -43,11 +43,8 @@ def _python_blocks(doc):
 @pytest.mark.parametrize("doc", ["README.md", "docs/ilqr.md", "docs/planners.md", "docs/mdgps.md",
                                  "docs/superball.md", "docs/ppo.md"])
 def test_documented_examples_run(doc, tmp_path, monkeypatch):
-    from pathlib import Path
-
-    monkeypatch.chdir(tmp_path)  # examples write their files (policies, videos) here
-    # ... and read the shipped policies, as from the repository root
-    (tmp_path / "policies").symlink_to(Path(__file__).resolve().parents[1] / "policies")
+    monkeypatch.chdir(tmp_path)  # examples write their files (policies, videos) here; they
+    # read the shipped policies by name (gpslab.policies), from any folder
     blocks = _python_blocks(doc)
     assert blocks
     for code in blocks:

@@ -6,6 +6,7 @@ import importlib.metadata as md
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import tomllib
 from packaging.requirements import Requirement
@@ -131,3 +132,76 @@ def test_subpackages_import_from_their_folders(module):
     mod = importlib.import_module(module)
     folder = _pyproject()["tool"]["setuptools"]["package-dir"][module]
     assert Path(mod.__file__).parent == ROOT / folder
+
+
+# -- the shipped policies (package data of gpslab.policies) -----------------------------------------
+def test_shipped_policies_are_the_table_and_the_files():
+    import gpslab.policies as shipped
+    from gpslab.serialization import load_arrays
+
+    assert "superball_mdgps" in shipped.names()
+    assert shipped.names() == sorted(shipped.SHIPPED), "a shipped file without its row (or a row "
+    "without its file) in gpslab.policies.SHIPPED"
+    folder = Path(shipped.__file__).parent
+    for name, row in shipped.SHIPPED.items():
+        file = shipped.path(name)
+        assert file == folder / f"{name}.safetensors" and file.is_file()
+        assert shipped.path(f"{name}.safetensors") == file
+        _, meta = load_arrays(file)
+        assert (meta["class"], meta["env_id"]) == (row.algorithm, row.env_id), name
+        assert f"`{name}`" in (folder / "README.md").read_text(), f"{name} not in README.md"
+
+
+@pytest.mark.parametrize("name", ["nope", "../configs/train", "superball_mdgps.zip", "", None, 3])
+def test_an_unknown_shipped_name_is_refused_with_the_known_ones(name):
+    import gpslab.policies
+
+    with pytest.raises(ValueError, match=r"shipped ones are \['superball_mdgps'"):
+        gpslab.policies.path(name)
+
+
+def test_load_by_name_takes_the_class_from_the_header():
+    import gymnasium
+
+    import gpslab.policies
+    from gpslab.algos import MDGPS
+
+    model = gpslab.policies.load("superball_mdgps")
+    assert type(model) is MDGPS and model.env is not None  # the env re-made from the header
+    obs, _ = gymnasium.make("gpslab/SUPERball-MJCF-v0", horizon=5).reset(options={"face": 0})
+    action, _ = model.predict(obs)
+    ref, _ = MDGPS.load(gpslab.policies.path("superball_mdgps")).predict(obs)
+    assert action.shape == (12,) and np.array_equal(action, ref)
+
+
+@pytest.mark.parametrize("cls_name", ["os.system", "__import__", "Nope", "mdgps", "", None, ["MDGPS"]])
+def test_a_header_class_that_is_no_algorithm_is_refused(tmp_path, cls_name):
+    """The class a file names is looked up among gps-train's algorithms, by exact name: no
+    module the file names is imported."""
+    import gpslab.policies
+    from gpslab.serialization import PolicyFileError, save_arrays
+
+    file = save_arrays(tmp_path / "x", {"a": np.zeros(2)}, kind="MDGPS",
+                       metadata={"class": cls_name})
+    with pytest.raises(PolicyFileError, match="header names the class"):
+        gpslab.policies._algorithm_of(file)
+
+
+def test_gps_train_resolves_a_shipped_name_and_lists_them_for_an_unknown_one(tmp_path, monkeypatch):
+    from omegaconf import OmegaConf
+
+    import gpslab.policies
+    from gpslab.algos import MDGPS
+    from gpslab.algos.config import ConfigError
+    from gpslab.scripts import train
+
+    monkeypatch.chdir(tmp_path)
+    shipped = str(gpslab.policies.path("superball_mdgps"))
+    assert train._policy_file("superball_mdgps") == shipped
+    assert train._policy_file("superball_mdgps.safetensors") == shipped
+    assert train._policy_file("sub/superball_mdgps") == "sub/superball_mdgps"  # a path: as given
+    (tmp_path / "superball_mdgps.safetensors").write_bytes(b"")  # a file of that name wins
+    assert train._policy_file("superball_mdgps") == "superball_mdgps"
+    cfg = OmegaConf.create({"mode": "eval", "eval": {"policy": "nope"}})
+    with pytest.raises(ConfigError, match=r"eval.policy: .*nope.*\['superball_mdgps'\]"):
+        train._build(cfg, MDGPS, None, tmp_path / "run")

@@ -9,11 +9,11 @@ import os
 import subprocess
 import sys
 import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
 
+import gpslab.policies
 from gpslab.envs.superball import ScriptedGait, SuperballEnv
 from gpslab.reports.rolling import count_flops
 from gpslab.sampling import sample
@@ -230,7 +230,7 @@ def test_rolling_evaluation_of_the_gait_rolls():
     assert len(rows) == 6 + 2 + 1
 
 
-SHIPPED = Path(__file__).resolve().parents[1] / "policies" / "superball_mdgps.safetensors"
+SHIPPED = gpslab.policies.path("superball_mdgps")  # package data: a wheel install holds it too
 
 
 def test_shipped_policy_rolls_faster_than_the_gait():

@@ -61,8 +61,8 @@ from gpslab.algos.mdgps.traj_opt import (
     step_change,
 )
 from gpslab.lq import LinearGaussianController, quadratize_cost
-from gpslab.policies import as_rows, env_actions, time_indices
 from gpslab.sampling import Samples, sample, simulation_context, usable_rows
+from gpslab.state_feedback import as_rows, env_actions, time_indices
 from gpslab.validation import resolve_horizon
 
 __all__ = ["MDGPS"]

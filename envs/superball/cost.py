@@ -38,12 +38,17 @@ class SuperballCost(Cost):
         self.velocity_weight = float(velocity_weight)
         self.ctrl_weight = float(ctrl_weight)
         self.vel_index = np.asarray(vel_index)
+        self.set_heading(self.heading)
+        self._wu = 2.0 * self.ctrl_weight / (self.action_dim * self.u_span**2)
+
+    def set_heading(self, heading) -> None:
+        """Roll along the unit (2,) ``heading`` from now on."""
+        self.heading = np.asarray(heading, dtype=float)
         # l is linear in x: gradient w.r.t. x is this constant vector
         g = np.zeros(self.state_dim)
         for i in range(6):
             g[self.vel_index[i, :2]] -= self.velocity_weight * self.heading / 6.0
         self._gx = g
-        self._wu = 2.0 * self.ctrl_weight / (self.action_dim * self.u_span**2)
 
     def centroid_velocity(self, x: np.ndarray) -> np.ndarray:
         """Centroid velocity (B, 3) in m/s from states (B, n)."""

@@ -1,5 +1,5 @@
-"""``gpslab/SUPERball-MJCF-v0``: SUPERball rolling on flat ground, as a Gymnasium env and a
-gpslab :class:`~gpslab.simulator.Simulator`.
+"""``gpslab/SUPERball-MJCF-v0``: SUPERball rolling on the ground (flat by default; bumps and a
+slope with ``ground=``), as a Gymnasium env and a gpslab :class:`~gpslab.simulator.Simulator`.
 
 Dynamics, observation, reward and episode end at a glance:
 
@@ -17,6 +17,12 @@ Dynamics, observation, reward and episode end at a glance:
   from end 2i to end 2i+1), the 6 axial accelerations of the rod IMUs (m/s^2, gravity included,
   of the current state, as ``mj_forward`` computes them) and the motor positions (m).
   :meth:`observation` maps simulator states to these observations (batched), for learning.
+  ``obs="robot"`` (36 + m, or 60 + m with ``sensor_tensions``): what a real SUPERball's own
+  sensors give, with noise and bias, in the goal frame (x towards ``heading``, z up): each rod's
+  axis and angular velocity from its IMU (accelerometer + magnetometer attitude, gyroscope), the
+  motor encoders and optionally the cable tensions (:mod:`~gpslab.envs.superball.sensors`
+  documents every signal, its units and noise). ``info["position_fix"]`` is the robot's noisy
+  position estimate (ranging beacons, 0.1 m), for steering to places (:class:`Waypoints`).
   ``obs="full_state"`` (``state_dim``, float64): the simulator state ``x`` itself (below), i.e.
   :meth:`get_state`. Only this mode's observation is the state (``observation_is_state``);
   ``"state"`` has the same size (84) but is a different vector: rod ends, not rod poses.
@@ -53,7 +59,6 @@ rollouts and Jacobians, mixed into :class:`SuperballEnv`), ``model`` / ``topolog
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
 
 import gymnasium as gym
 import mujoco
@@ -62,14 +67,18 @@ from gymnasium import spaces
 
 from gpslab.envs.superball.cost import SuperballCost
 from gpslab.envs.superball.learning import SuperballLearningMixin
-from gpslab.envs.superball.model import SuperballModel, SuperballParams
-from gpslab.envs.superball.rotations import _yaw_qpos
+from gpslab.envs.superball.model import SuperballModel
+from gpslab.envs.superball.params import as_params
+from gpslab.envs.superball.randomization import ModelRandomization, apply_model_factors
+from gpslab.envs.superball.rotations import _yaw_qpos, heading_frame, unit_heading
+from gpslab.envs.superball.sensors import SensorNoise, SensorSuite, robot_features, robot_obs_dim
 from gpslab.envs.superball.simulator import SuperballSimulatorMixin
+from gpslab.envs.superball.terrain import Ground
 from gpslab.validation import check_horizon, check_positive
 
 __all__ = ["SuperballEnv", "SuperballCost", "OBS_MODES", "ACTION_MODES"]
 
-OBS_MODES = ("state", "sensors", "full_state")
+OBS_MODES = ("state", "sensors", "full_state", "robot")
 ACTION_MODES = ("rest_length", "velocity")
 
 # MuJoCo resets the data (to the default pose) after any of these; each is an integration failure
@@ -80,35 +89,6 @@ _RESET_WARNINGS = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC,
 
 def _reset_count(d) -> int:
     return sum(int(d.warning[w].number) for w in _RESET_WARNINGS)
-
-
-def _as_params(params) -> SuperballParams:
-    if params is None:
-        return SuperballParams()
-    if isinstance(params, SuperballParams):
-        return params
-    if isinstance(params, Mapping):
-        fields = set(SuperballParams.__dataclass_fields__)
-        unknown = sorted(set(params) - fields)
-        if unknown:
-            raise ValueError(f"params has unknown field(s) {unknown}; known: {sorted(fields)}")
-        kw = dict(params)
-        if "rest_length_range" in kw:
-            r = kw["rest_length_range"]
-            try:
-                if isinstance(r, (str, bytes)):
-                    raise TypeError
-                kw["rest_length_range"] = tuple(float(v) for v in r)
-            except (TypeError, ValueError):
-                raise ValueError(f"params.rest_length_range must be (min, max) in m, got "
-                                 f"{r!r}") from None
-        try:
-            return SuperballParams(**kw)
-        except (TypeError, ValueError) as exc:  # the field's own message, as params.<field>
-            msg = str(exc)
-            raise ValueError(f"params.{msg}" if msg.split(" ")[0] in fields else
-                             f"params: {msg}") from None
-    raise TypeError(f"params must be a SuperballParams or a mapping, got {type(params).__name__}")
 
 
 def _default_threads() -> int:
@@ -139,7 +119,10 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
     action_mode : ``"rest_length"`` (default) or ``"velocity"``.
     obs : ``"state"`` (default), ``"sensors"`` or ``"full_state"`` (the simulator state; see the
         module docstring).
-    heading : float (rad, 0 = +x) or (2,) direction; the direction the reward asks to roll.
+    heading : float (rad, 0 = +x) or (2,) direction; the direction the reward asks to roll
+        (the goal; :meth:`set_heading` changes it at any step).
+    sensor_noise : SensorNoise or dict of its fields, optional; the noise of ``obs="robot"``.
+    sensor_tensions : bool, ``obs="robot"`` also observes the 24 cable tensions.
     horizon : int, steps per episode (default 300 = 30 s).
     velocity_weight, ctrl_cost_weight : float, the cost weights (see :class:`SuperballCost`).
     reset_noise_scale : float >= 0, uniform noise half-width on reset (m, m/s).
@@ -149,6 +132,17 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         each job of a parallel sweep).
     xml_dir : path, optional; if given the MJCF (with the resting poses as keyframes) is
         written there on construction (see :meth:`export_xml`).
+    ground : Ground or dict of its fields, optional
+        The terrain (:class:`~gpslab.envs.superball.terrain.Ground`: ``bumps`` m, ``bump_width``
+        m, ``slope_deg``, ``slope_direction`` rad, ``flat_radius`` m, ``size`` m, ``resolution``
+        m, ``seed``); ``None`` (default) is the flat plane. The robot starts on a flat disc at
+        z = 0; the rough ground (a height field) blends in outside it.
+    randomize : ModelRandomization or dict of its fields, optional
+        Domain randomisation (:mod:`~gpslab.envs.superball.randomization`): ranges of factors
+        on rod mass, cable stiffness and pretension, motor speed, friction, sensor noise;
+        every ``reset`` draws a model from ``np_random`` and applies it in place (the draw
+        is ``info["model_factors"]`` and ``model_factors``). ``None`` (default): the
+        nominal model, and ``np_random`` is not used for it.
 
     Attributes
     ----------
@@ -179,8 +173,12 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
                  horizon: int = 300, velocity_weight: float = 1.0, ctrl_cost_weight: float = 0.1,
                  reset_noise_scale: float = 0.0, render_mode: str | None = None,
                  width: int = 640, height: int = 480, nthread: int | None = None,
-                 xml_dir: str | os.PathLike | None = None):
-        self.params = _as_params(params)
+                 xml_dir: str | os.PathLike | None = None, sensor_noise=None,
+                 sensor_tensions: bool = False, ground=None, randomize=None):
+        self.params = as_params(params)
+        self.ground = Ground.from_value(ground)
+        self.randomization = ModelRandomization.from_value(randomize)
+        self.model_factors: dict[str, float] | None = None  # set by apply_model_factors
         p = self.params
         if frame_skip is not None and control_period is not None:
             raise ValueError("give control_period or frame_skip, not both "
@@ -196,8 +194,8 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
             self.frame_skip = fs
         if obs not in OBS_MODES:
             raise ValueError(f"obs must be one of {OBS_MODES}, got {obs!r}")
-        if obs == "sensors" and not p.imu:
-            raise ValueError("obs='sensors' needs the rod IMUs (params.imu=True)")
+        if obs in ("sensors", "robot") and not p.imu:
+            raise ValueError(f"obs={obs!r} needs the rod IMUs (params.imu=True)")
         if action_mode not in ACTION_MODES:
             raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
         if render_mode not in (None, "rgb_array"):
@@ -208,31 +206,17 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         self.horizon = check_horizon("horizon", horizon)
         self.reset_noise_scale = check_positive("reset_noise_scale", reset_noise_scale,
                                                 allow_zero=True)
-        try:
-            h = np.asarray(heading, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"heading must be an angle (rad) or a non-zero (2,) vector, "
-                             f"got {heading!r}") from None
-        if h.ndim == 0:
-            if not np.isfinite(h):
-                raise ValueError(f"heading must be finite, got {heading!r}")
-            h = np.array([np.cos(h), np.sin(h)])
-        elif h.shape != (2,) or not np.all(np.isfinite(h)) or np.linalg.norm(h) < 1e-12:
-            raise ValueError(f"heading must be an angle (rad) or a non-zero (2,) vector, "
-                             f"got {heading!r}")
-        self.heading = h / np.linalg.norm(h)
+        self.heading = unit_heading(heading)
         # world -> heading frame (x along the heading, y to its left, z up): the "state"
         # observation is the same for every heading, as the physics is
-        self._heading_frame = np.array([[self.heading[0], self.heading[1], 0.0],
-                                        [-self.heading[1], self.heading[0], 0.0],
-                                        [0.0, 0.0, 1.0]])
+        self._heading_frame = heading_frame(self.heading)
         self.width = _int_arg("width", width, 1)
         self.height = _int_arg("height", height, 1)
         self.nthread = (_default_threads() if nthread is None
                         else _int_arg("nthread", nthread, 1))
 
         # model and data
-        self.sb = SuperballModel(p)
+        self.sb = SuperballModel(p, ground=self.ground)
         self.model = self.sb.model
         vis = self.model.vis.global_  # the offscreen buffer must hold the requested frame
         vis.offwidth, vis.offheight = max(vis.offwidth, self.width), max(vis.offheight, self.height)
@@ -276,9 +260,16 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         self._rest_qpos = np.stack([_yaw_qpos(q, yaw) for q in qs])
         self._rest_act = acts
 
+        if not isinstance(sensor_tensions, (bool, np.bool_)):
+            raise ValueError(f"sensor_tensions must be True or False, got {sensor_tensions!r}")
+        self.sensor_tensions = bool(sensor_tensions)
+        self.sensors = (SensorSuite(SensorNoise.from_value(sensor_noise), self.sb.sensor_slices)
+                        if obs == "robot" else None)
+        self._readings = None
         # spaces
         self.action_space = spaces.Box(-1.0, 1.0, shape=(m_act,), dtype=np.float32)
-        obs_dim = {"state": 72 + m_act, "sensors": 12 + m_act, "full_state": self.state_dim}[obs]
+        obs_dim = {"state": 72 + m_act, "sensors": 12 + m_act, "full_state": self.state_dim,
+                   "robot": robot_obs_dim(m_act, self.sensor_tensions)}[obs]
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64)
 
         self._imu = self.sb.sensor_slices.get("imu")
@@ -305,6 +296,8 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         unknown = sorted(set(options) - {"face", "state"})
         if unknown:
             raise ValueError(f"options has unknown key(s) {unknown}; known: ['face', 'state']")
+        if self.randomization is not None:  # this episode's model, before its pose is set
+            apply_model_factors(self, self.randomization.draw(self.np_random))
         if options.get("state") is not None:
             self.set_state(options["state"])
         else:
@@ -323,7 +316,14 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
                 qvel += self.np_random.uniform(-s, s, size=self._nv)
             self._set_raw(qpos, qvel, self._rest_act[int(face)])
         self._t = 0
-        return self._observation(), self._info(False)
+        if self.sensors is not None:  # this episode's sensor biases, the filter at rest
+            self.sensors.reset(self.data.sensordata, self.np_random,
+                               scale=(self.model_factors or {}).get("sensor_noise", 1.0))
+        obs = self._observation()
+        info = self._info(False)
+        if self.model_factors is not None:
+            info["model_factors"] = dict(self.model_factors)
+        return obs, info
 
     def step(self, action):
         """Apply a normalised action (m,) in [-1, 1] for one control period."""
@@ -338,21 +338,28 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         reward = -float(self.cost.running(x[None], u[None], np.array([self._t]))[0])
         qpos0, qvel0, act0 = d.qpos.copy(), d.qvel.copy(), d.act.copy()
         d.ctrl[: self.action_dim] = self._motor_velocity(u[None], d.act[None])[0]
-        mujoco.mj_step(self.model, d, self.frame_skip)
+        if self.sensors is None:
+            mujoco.mj_step(self.model, d, self.frame_skip)
+        else:  # the IMUs are read (and filtered) at every physics step
+            self.sensors.draw_period(self.np_random, self.frame_skip)
+            for _ in range(self.frame_skip):
+                mujoco.mj_step(self.model, d)
+                self.sensors.imu_step(d.sensordata, self.params.timestep)
         self._t += 1
         unstable = self._unstable()
         if unstable:  # roll back to the last good state: never return NaN
             self._set_raw(qpos0, qvel0, act0)
         else:
             self._x = self._chart_now()
-            if self.obs_mode == "sensors":  # the accelerometers of this state, not of the
-                mujoco.mj_forward(self.model, d)  # last physics step (= observation(x))
+            if self.obs_mode in ("sensors", "robot"):  # the IMUs of this state, not of the
+                mujoco.mj_forward(self.model, d)      # last physics step (= observation(x))
             self._refresh()
         truncated = bool(unstable or self._t >= self.horizon)
+        obs = self._observation()
         info = self._info(unstable)
         info["reward_forward"] = float(self.cost.forward_reward(x[None])[0])
         info["reward_ctrl"] = reward - info["reward_forward"]
-        return self._observation(), reward, False, truncated, info
+        return obs, reward, False, truncated, info
 
     def render(self):
         """RGB frame (height, width, 3) uint8 from the tracking camera (``"rgb_array"`` mode)."""
@@ -379,24 +386,6 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
             self._roller = None
 
     # ================================================================================ helpers
-    def action_to_control(self, action: np.ndarray) -> np.ndarray:
-        """Normalised action (..., m) in [-1, 1] -> control in physical units (m or m/s).
-
-        Affine onto ``[action_low, action_high]``, not clipped (:meth:`step` clips the action,
-        the simulator methods the control)."""
-        a = np.asarray(action, dtype=float)
-        if a.ndim == 0 or a.shape[-1] != self.action_dim:
-            raise ValueError(f"action must have shape (..., {self.action_dim}), got {a.shape}")
-        return self.action_low + 0.5 * (a + 1.0) * (self.action_high - self.action_low)
-
-    def control_to_action(self, u: np.ndarray) -> np.ndarray:
-        """Control in physical units (..., m) -> normalised action in [-1, 1] (clipped)."""
-        u = np.asarray(u, dtype=float)
-        if u.ndim == 0 or u.shape[-1] != self.action_dim:
-            raise ValueError(f"u must have shape (..., {self.action_dim}), got {u.shape}")
-        a = 2.0 * (u - self.action_low) / (self.action_high - self.action_low) - 1.0
-        return np.clip(a, -1.0, 1.0)
-
     def _set_raw(self, qpos, qvel, act) -> None:
         d = self.data
         mujoco.mj_resetData(self.model, d)
@@ -440,14 +429,18 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         """Rod-end positions (12, 3) m and velocities (12, 3) m/s, rod axes (6, 3)."""
         return self._P, self._V, self._zax
 
-    def _observation(self) -> np.ndarray:
+    def _observation(self, read: bool = True) -> np.ndarray:
         if self.obs_mode == "full_state":
             return self._x.copy()
         d = self.data
         act = d.act[: self.action_dim]
-        if self.obs_mode == "state":  # in the heading frame (see the module docstring)
-            P, V = self._P @ self._heading_frame.T, self._V @ self._heading_frame.T
-            return np.concatenate([(P - P.sum(axis=0) / 12.0).ravel(), V.ravel(), act])
+        if self.obs_mode == "state":
+            return self.privileged_observation()
+        if self.obs_mode == "robot":  # noisy readings of this state, in the goal frame
+            if read or self._readings is None:
+                self._readings = self.sensors.read(act, self.sb.cable_tensions(d),
+                                                   self._P.mean(axis=0), self.np_random)
+            return robot_features(self._readings, self._heading_frame, self.sensor_tensions)
         angles = np.arccos(np.clip(self._zax[:, 2], -1.0, 1.0))
         axial = d.sensordata[self._imu].reshape(6, 3)[:, 2]
         return np.concatenate([angles, axial, act])
@@ -486,7 +479,7 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         d = self.data
         P, V = self._P, self._V
         tri = self.ground_triangle(P)
-        return {
+        info = {
             "state": self._x.copy(),
             "centroid": P.sum(axis=0) / 12.0,
             "centroid_velocity": V.sum(axis=0) / 12.0,
@@ -497,6 +490,9 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
             "sim_unstable": bool(unstable),
             "time": self._t * self.dt,
         }
+        if self._readings is not None:
+            info["position_fix"] = self._readings.position.copy()
+        return info
 
     @property
     def belt_faces(self) -> np.ndarray:

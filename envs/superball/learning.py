@@ -1,6 +1,8 @@
 """What learning algorithms need from ``gpslab/SUPERball-MJCF-v0`` beyond the simulator
 interface: the env's observation as a function of the simulator state (batched), the task's
-translation symmetry, and the scripted gait as a state-feedback baseline.
+translation symmetry, the scripted gait as a state-feedback baseline, the maps between actions and
+controls, and the goal (:meth:`set_heading`, :meth:`privileged_observation`,
+:meth:`current_observation`).
 
 :class:`SuperballLearningMixin` is mixed into :class:`~gpslab.envs.superball.SuperballEnv`:
 
@@ -20,6 +22,8 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+
+from gpslab.envs.superball.rotations import heading_frame, unit_heading
 
 __all__ = ["SuperballLearningMixin", "rotvec_to_matrix"]
 
@@ -71,6 +75,10 @@ class SuperballLearningMixin:
         if X.ndim != 2 or X.shape[1] != self.state_dim:
             raise ValueError(f"x must have shape (..., {self.state_dim}), got {x.shape}")
         m = self.action_dim
+        if self.obs_mode == "robot":
+            raise ValueError("obs='robot' observations are not a function of the state (sensor "
+                             "noise and biases, the attitude filter's history); learn from the "
+                             "env's own steps, e.g. algo=distill")
         if self.obs_mode == "full_state":
             out = X.copy()
         elif self.obs_mode == "state":
@@ -138,3 +146,45 @@ class SuperballLearningMixin:
             return np.clip((tgt - act) / self.dt, -vmax, vmax)
 
         return policy
+
+    # -- actions and goals ----------------------------------------------------------------
+    def action_to_control(self, action: np.ndarray) -> np.ndarray:
+        """Normalised action (..., m) in [-1, 1] -> control in physical units (m or m/s).
+
+        Affine onto ``[action_low, action_high]``, not clipped (:meth:`step` clips the action,
+        the simulator methods the control)."""
+        a = np.asarray(action, dtype=float)
+        if a.ndim == 0 or a.shape[-1] != self.action_dim:
+            raise ValueError(f"action must have shape (..., {self.action_dim}), got {a.shape}")
+        return self.action_low + 0.5 * (a + 1.0) * (self.action_high - self.action_low)
+
+    def control_to_action(self, u: np.ndarray) -> np.ndarray:
+        """Control in physical units (..., m) -> normalised action in [-1, 1] (clipped)."""
+        u = np.asarray(u, dtype=float)
+        if u.ndim == 0 or u.shape[-1] != self.action_dim:
+            raise ValueError(f"u must have shape (..., {self.action_dim}), got {u.shape}")
+        a = 2.0 * (u - self.action_low) / (self.action_high - self.action_low) - 1.0
+        return np.clip(a, -1.0, 1.0)
+
+    def current_observation(self) -> np.ndarray:
+        """The observation of the current state in the current goal frame, without a new
+        sensor reading (``obs="robot"`` reuses the last one): what :meth:`step` would have
+        returned had :meth:`set_heading` been called before it."""
+        return self._observation(read=False)
+
+    def privileged_observation(self) -> np.ndarray:
+        """The ``"state"`` observation of the current state (rod ends about the centroid and
+        their velocities in the goal frame, the motors), whatever ``obs`` is: what a teacher
+        that knows the simulator's state sees (:class:`gpslab.algos.Distill`)."""
+        P, V = self._P @ self._heading_frame.T, self._V @ self._heading_frame.T
+        return np.concatenate([(P - P.sum(axis=0) / 12.0).ravel(), V.ravel(),
+                               self.data.act[: self.action_dim]])
+
+    def set_heading(self, heading) -> None:
+        """Change the goal: roll along ``heading`` (an angle in rad from +x, or a (2,) direction)
+        from the next step on. The reward, the ``"state"`` and ``"robot"`` observations' frame and
+        the cost the optimisers see all follow it; resets keep turning the robot to the heading
+        given at construction (so a policy can be asked for any heading relative to its pose)."""
+        self.heading = unit_heading(heading)
+        self._heading_frame = heading_frame(self.heading)
+        self.cost.set_heading(self.heading)

@@ -54,6 +54,7 @@ from gpslab.envs.superball.rotations import (
     _yaw_qpos,
     quat_to_zaxis,
 )
+from gpslab.envs.superball.terrain import Ground, height
 from gpslab.envs.superball.topology import Topology, ideal_nodes
 
 # SuperballParams, Topology and ideal_nodes live in params.py / topology.py; they are re-exported
@@ -79,10 +80,14 @@ class SuperballModel:
     Parameters
     ----------
     params : SuperballParams, optional
+    ground : Ground or mapping of its fields, optional (keyword)
+        The terrain (:mod:`~gpslab.envs.superball.terrain`); ``None`` or a flat ground keeps the
+        plane ``floor`` at z = 0, anything else makes ``floor`` a height field following
+        :func:`~gpslab.envs.superball.terrain.height` (its flat start disc at z = 0).
 
     Attributes
     ----------
-    params, topology, nodes (12, 3) ideal node positions (m, centred at the origin)
+    params, ground, topology, nodes (12, 3) ideal node positions (m, centred at the origin)
     spec : mujoco.MjSpec, model : mujoco.MjModel
     cable_actuated : (24,) bool, which cables are motor-driven in this model
     active_cables : (m,) cable indices of the actuated cables, in actuator order 0..m-1
@@ -92,8 +97,9 @@ class SuperballModel:
     nominal_rest : (24,) m, nominal rest lengths of all cables
     """
 
-    def __init__(self, params: SuperballParams | None = None):
+    def __init__(self, params: SuperballParams | None = None, *, ground=None):
         self.params = SuperballParams() if params is None else params
+        self.ground = Ground.from_value(ground)
         p = self.params
         self.nodes = ideal_nodes(p.rod_length, p.spacing)
         self.topology = Topology.build(self.nodes)
@@ -233,10 +239,12 @@ class SuperballModel:
                          builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, width=256, height=256,
                          rgb1=[0.55, 0.7, 0.85], rgb2=[0.1, 0.15, 0.2])
         wb = spec.worldbody
-        wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
-                    material="grid", friction=[p.friction, 0.005, 0.0001], condim=3,
-                    contype=1, conaffinity=1, solref=list(p.contact_solref),
-                    solimp=list(p.contact_solimp))
+        floor = wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
+                            material="grid", friction=[p.friction, 0.005, 0.0001], condim=3,
+                            contype=1, conaffinity=1, solref=list(p.contact_solref),
+                            solimp=list(p.contact_solimp))
+        if not self.ground.flat:
+            self._make_hfield(spec, floor)
         wb.add_light(name="sun", pos=[0, 0, 6], dir=[0, 0, -1],
                      type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
                      castshadow=True)
@@ -299,6 +307,26 @@ class SuperballModel:
                 spec.add_sensor(name=f"cable{k}_force", type=mujoco.mjtSensor.mjSENS_ACTUATORFRC,
                                 objtype=mujoco.mjtObj.mjOBJ_ACTUATOR, objname=f"cable{k}")
         return spec
+
+    def _make_hfield(self, spec: mujoco.MjSpec, floor) -> None:
+        """Turn the ``floor`` geom into a height field sampling :func:`height` on the ground's
+        grid (same contact and visual properties as the plane).
+
+        MuJoCo's elevation is ``pos_z + data * size[2]`` with ``data`` normalised to [0, 1], so
+        the geom sits at the lowest height and ``size[2]`` is the height range: world heights
+        equal :func:`height` at the samples (the flat start disc at z = 0), with MuJoCo's
+        triangles between them. ``size[3]`` is the solid base below the lowest point.
+        """
+        g = self.ground
+        x, y = g.grid()
+        X, Y = np.meshgrid(x, y)  # row r = y[r] (rows along y, first row at -size), col = x
+        z = height(g, np.stack([X, Y], axis=-1))
+        lo, span = float(z.min()), float(z.max() - z.min())
+        spec.add_hfield(name="ground", size=[g.size, g.size, span, 0.5], nrow=z.shape[0],
+                        ncol=z.shape[1], userdata=((z - lo) / span).ravel().tolist())
+        floor.type = mujoco.mjtGeom.mjGEOM_HFIELD
+        floor.hfieldname = "ground"
+        floor.pos = [0.0, 0.0, lo]
 
     # -- sensor layout -------------------------------------------------------------------------
     @cached_property
@@ -389,14 +417,17 @@ class SuperballModel:
     def rest_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """Resting poses on the 8 closed faces: ``qpos`` (8, 42), ``act`` (8, na).
 
-        Found once per parameter set (cached for the process) by letting the ideal geometry,
-        placed on each face with nominal rest lengths, settle under pretension and gravity
-        (5 s with extra velocity damping on every rod, which speeds settling without changing
+        Found once per parameter set (cached for the process; always on the flat plane, also
+        for a model with a rough :attr:`ground`, whose start disc is flat) by letting the ideal
+        geometry, placed on each face with nominal rest lengths, settle under pretension and
+        gravity (5 s with extra velocity damping on every rod, which speeds settling without changing
         the equilibrium; the pose is returned at rest, velocities zero). Each pose is turned
         about the vertical so that its rolling direction (:meth:`rolling_direction`) is +x, and
         its centroid is at x = y = 0.
         """
         key = self.params
+        if not self.ground.flat:  # settled on flat ground: the terrain's start disc is flat
+            return SuperballModel(self.params).rest_poses()
         if key in _REST_CACHE:
             q, a = _REST_CACHE[key]
             return q.copy(), a.copy()

@@ -8,13 +8,14 @@ contact and spin-damping choices are in ``docs/superball.md``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
 from gpslab.validation import check_positive
 
-__all__ = ["SuperballParams"]
+__all__ = ["SuperballParams", "as_params"]
 
 
 @dataclass(frozen=True)
@@ -152,3 +153,34 @@ class SuperballParams:
     def replace(self, **changes) -> SuperballParams:
         """A copy with some fields changed (validated)."""
         return dataclasses.replace(self, **changes)
+
+
+def as_params(params) -> SuperballParams:
+    """``params`` (None, a SuperballParams or a mapping of its fields) as SuperballParams;
+    ValueError naming an unknown or bad field as ``params.<field>``."""
+    if params is None:
+        return SuperballParams()
+    if isinstance(params, SuperballParams):
+        return params
+    if isinstance(params, Mapping):
+        fields = set(SuperballParams.__dataclass_fields__)
+        unknown = sorted(set(params) - fields)
+        if unknown:
+            raise ValueError(f"params has unknown field(s) {unknown}; known: {sorted(fields)}")
+        kw = dict(params)
+        if "rest_length_range" in kw:
+            r = kw["rest_length_range"]
+            try:
+                if isinstance(r, (str, bytes)):
+                    raise TypeError
+                kw["rest_length_range"] = tuple(float(v) for v in r)
+            except (TypeError, ValueError):
+                raise ValueError(f"params.rest_length_range must be (min, max) in m, got "
+                                 f"{r!r}") from None
+        try:
+            return SuperballParams(**kw)
+        except (TypeError, ValueError) as exc:  # the field's own message, as params.<field>
+            msg = str(exc)
+            raise ValueError(f"params.{msg}" if msg.split(" ")[0] in fields else
+                             f"params: {msg}") from None
+    raise TypeError(f"params must be a SuperballParams or a mapping, got {type(params).__name__}")

@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 __all__ = ["quat_to_rotvec", "rotvec_to_quat", "quat_to_zaxis", "right_jacobian",
-           "wrap_rotvec_near"]
+           "wrap_rotvec_near", "unit_heading", "heading_frame"]
 
 _SMALL = 1e-8
 
@@ -133,3 +133,29 @@ def _yaw_qpos(qpos: np.ndarray, angle: float) -> np.ndarray:
     for i in range(6):
         q[i, 3:] = _quat_mul(qz, q[i, 3:])
     return q.ravel()
+
+
+def unit_heading(heading) -> np.ndarray:
+    """A heading (an angle in rad from +x, or a non-zero (2,) direction) as a unit (2,) vector;
+    ValueError naming the value otherwise."""
+    try:
+        h = np.asarray(heading, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"heading must be an angle (rad) or a non-zero (2,) vector, "
+                         f"got {heading!r}") from None
+    if h.ndim == 0:
+        if not np.isfinite(h):
+            raise ValueError(f"heading must be finite, got {heading!r}")
+        h = np.array([np.cos(h), np.sin(h)])
+    elif h.shape != (2,) or not np.all(np.isfinite(h)) or np.linalg.norm(h) < 1e-12:
+        raise ValueError(f"heading must be an angle (rad) or a non-zero (2,) vector, "
+                         f"got {heading!r}")
+    return h / np.linalg.norm(h)
+
+
+def heading_frame(heading: np.ndarray) -> np.ndarray:
+    """World -> heading frame rotation (3, 3): x along the unit (2,) ``heading``, y to its left,
+    z up."""
+    return np.array([[heading[0], heading[1], 0.0],
+                     [-heading[1], heading[0], 0.0],
+                     [0.0, 0.0, 1.0]])
