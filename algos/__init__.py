@@ -1,6 +1,6 @@
 """Algorithms of gpslab: the LQR family (``gpslab.algos.lqr``), iLQR/DDP, receding-horizon
-iLQR (MPC), planners, MDGPS, and PPO and SAC (stable-baselines3) as the direct-policy-search
-baselines.
+iLQR (MPC), planners, MDGPS, PPO and SAC (stable-baselines3) as the direct-policy-search
+baselines, and Distill (DAgger from a privileged teacher onto the robot's own sensors).
 
 The algorithms and their settings are imported lazily (on first attribute access) so that
 ``import gpslab.algos`` stays cheap: it imports neither torch nor numba. ``SimulatorAdapter``,
@@ -10,11 +10,13 @@ re-exported here for convenience.
 
 from __future__ import annotations
 
-__all__ = ["ILQR", "ILQRDivergenceError", "ILQRSettings", "MDGPS", "MDGPSSettings", "MPC",
-           "MPCSettings", "MujocoAdapter", "PPO", "PPOSettings", "RewardCost", "SAC", "SACSettings",
-           "SimulatorAdapter"]
+__all__ = ["Distill", "DistillSettings", "ILQR", "ILQRDivergenceError", "ILQRSettings", "MDGPS",
+           "MDGPSSettings", "MPC", "MPCSettings", "MujocoAdapter", "PPO", "PPOSettings",
+           "RewardCost", "SAC", "SACSettings", "SimulatorAdapter"]
 
 _LAZY = {
+    "Distill": "gpslab.algos.distill",
+    "DistillSettings": "gpslab.algos.distill_settings",
     "ILQR": "gpslab.algos.ilqr",
     "ILQRDivergenceError": "gpslab.algos.ilqr",
     "ILQRSettings": "gpslab.algos.ilqr_settings",

@@ -108,7 +108,7 @@ class Distill(BaseAlgorithm, name="distill"):
             raise ValueError("this model has no environment; pass env= to load() to train it")
         s = self.settings
         if self._teacher is None:
-            self._teacher = load_teacher(s.teacher)
+            self._teacher = load_teacher(s.expert)
         callback = self._init_callback(callback, progress_bar, total=s.iterations)
         callback.on_training_start(locals(), globals())
         for _ in range(s.iterations):

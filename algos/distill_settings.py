@@ -19,10 +19,10 @@ class DistillSettings(Settings):
 
     Attributes
     ----------
-    teacher : str
-        The teacher policy: a shipped name (``gpslab.policies.names()``) or a policy file. It
-        acts on the privileged ``"state"`` observation of the same physics in the current goal
-        frame (``SuperballEnv.privileged_observation``).
+    expert : str
+        The teacher (DAgger's expert): a shipped name (``gpslab.policies.names()``) or a policy
+        file. It acts on the privileged ``"state"`` observation of the same physics in the
+        current goal frame (``SuperballEnv.privileged_observation``).
     iterations : int >= 1
         DAgger rounds: collect episodes, relabel every visited state with the teacher, refit.
     episodes : int >= 1
@@ -47,7 +47,7 @@ class DistillSettings(Settings):
         The fit after each round (Adam steps on all rows gathered so far).
     """
 
-    teacher: str = "superball_mdgps"
+    expert: str = "superball_mdgps"
     iterations: int = 6
     episodes: int = 12
     horizon: int = 300
@@ -66,9 +66,9 @@ class DistillSettings(Settings):
     def __post_init__(self) -> None:
         super().__post_init__()
         put = object.__setattr__
-        if not isinstance(self.teacher, str) or not self.teacher:
-            raise ValueError(f"teacher must be a shipped policy name or a file path, got "
-                             f"{self.teacher!r}")
+        if not isinstance(self.expert, str) or not self.expert:
+            raise ValueError(f"expert must be a shipped policy name or a file path, got "
+                             f"{self.expert!r}")
         for name in ("iterations", "episodes", "horizon", "policy_iterations", "batch_size"):
             put(self, name, check_int(name, getattr(self, name), 1))
         for name, hi in (("beta_decay", 1.0), ("goal_switch", 1.0), ("action_noise", None),

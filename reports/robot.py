@@ -115,7 +115,7 @@ def straight_run(make_env, policy, ev: RobotEvaluation, face: int, seed: int,
     d = r["path"][-1] - r["path"][0]
     dist = float(np.hypot(*d))
     out = {"face": int(face), "seed": seed, "speed": float(d[0]) / ev.seconds,
-           "lateral": float(abs(d[1])), "drift_pct": 100.0 * abs(d[1]) / max(dist, 1e-9),
+           "lateral": float(abs(d[1])), "drift_pct": float(100.0 * abs(d[1]) / max(dist, 1e-9)),
            "stable": r["stable"], "path": r["path"]}
     factors = getattr(env.unwrapped, "model_factors", None)
     if factors:

@@ -35,7 +35,7 @@ def small(**kw):
 
 @pytest.mark.parametrize("bad, match", [
     ({"beta_decay": 1.5}, "beta_decay"), ({"faces": ()}, "faces"),
-    ({"activation": "gelu"}, "activation"), ({"teacher": ""}, "teacher"),
+    ({"activation": "gelu"}, "activation"), ({"expert": ""}, "expert"),
     ({"episodes": 0}, "episodes"), ({"learning_rate": 0.0}, "learning_rate")])
 def test_bad_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):

@@ -13,7 +13,7 @@ env:
   kwargs:
     obs: robot
 algo:
-  teacher: superball_mdgps
+  expert: superball_mdgps   # the teacher: the shipped state network
   horizon: 300               # 30 s episodes
   iterations: 6
   episodes: 12

@@ -96,8 +96,10 @@ def load(name: str, env: Any = None, **kwargs):
     up in the algorithm registry (:func:`gpslab.algos.registry.get_algorithm`) among gps-train's
     own algorithms only, never imported from a name the file gives, and no code from the file
     runs. :class:`gpslab.serialization.PolicyFileError` (a ``ValueError``) for a file whose
-    class is not one of them."""
-    file = path(name)
+    class is not one of them. ``name`` may also be the path of a gpslab policy file (one that
+    is not a shipped name), loaded the same way."""
+    stem = name.removesuffix(SUFFIX) if isinstance(name, str) else None
+    file = Path(name) if stem not in names() and Path(str(name)).is_file() else path(name)
     return _algorithm_of(file).load(file, env=env, **kwargs)
 
 
