@@ -4,9 +4,10 @@ on randomised models and on rough ground.
 
 The course, the line and the grounds use the nominal model (``randomize=None``).
 
-- **course**: waypoints ``(s, 0), (s, s), (0, s), (0, 0)`` (``course_side`` m) relative to the
-  start, each reached within ``radius`` m, from every start face, ``course_seconds`` at most;
-  ``course.png`` shows the centroid's path from above.
+- **course**: waypoints ``(s, 0), (s, s), (0, s), (0, 0)`` (``course_side`` m; ``clockwise``
+  mirrors it) relative to the start, each reached within ``radius`` m, from every start face,
+  ``course_seconds`` at most; ``course.png`` shows the centroid's path from above. The goal
+  heading stays within ``max_turn`` degrees of the direction of travel (``Waypoints``).
 - **straight**: a line along +x (pure pursuit towards it), ``seconds`` from every belt face:
   speed along the line and lateral drift at the end, also as a share of the distance.
 - **models**: ``models`` models drawn from ``randomize`` widened ``model_scale`` times
@@ -44,6 +45,8 @@ class RobotEvaluation(Settings):
     course_seconds: Any = 240.0
     radius: Any = 1.0
     lookahead: Any = 3.0
+    max_turn: Any = 20.0
+    clockwise: Any = False
     faces: Any = (0, 1, 2, 3, 4, 5, 6, 7)
     models: Any = 20
     model_scale: Any = 1.5
@@ -55,7 +58,8 @@ class RobotEvaluation(Settings):
     def __post_init__(self) -> None:
         super().__post_init__()
         put = object.__setattr__
-        for name in ("seconds", "course_side", "course_seconds", "radius", "lookahead"):
+        for name in ("seconds", "course_side", "course_seconds", "radius", "lookahead",
+                     "max_turn"):
             put(self, name, check_float(f"robot.{name}", getattr(self, name), low=0.0,
                                         low_open=True))
         put(self, "video_seconds", check_float("robot.video_seconds", self.video_seconds, low=0.0))
@@ -68,6 +72,22 @@ class RobotEvaluation(Settings):
             raise ValueError(f"robot.faces must be closed faces 0-7, got {self.faces!r}")
         put(self, "faces", faces)
         put(self, "grounds", tuple(dict(g) for g in (self.grounds or ())))
+        if not isinstance(self.clockwise, bool):
+            raise ValueError(f"robot.clockwise must be true or false, got {self.clockwise!r}")
+
+    @property
+    def course(self) -> list[tuple[float, float]]:
+        """The course's waypoints (m, from the start): a square, anticlockwise unless
+        ``clockwise``."""
+        s, y = self.course_side, (-1.0 if self.clockwise else 1.0) * self.course_side
+        return [(s, 0.0), (s, y), (0.0, y), (0.0, 0.0)]
+
+    def waypoints(self, env, waypoints, **kw):
+        """``Waypoints`` on ``env`` with this node's radius, look-ahead and turn limit."""
+        from gpslab.envs.superball.goals import Waypoints
+
+        return Waypoints(env, waypoints, radius=self.radius, lookahead=self.lookahead,
+                         max_turn=np.deg2rad(self.max_turn), **kw)
 
 
 def _drive(env, policy, seconds: float, seed: int, face: int) -> dict[str, Any]:
@@ -89,13 +109,8 @@ def _drive(env, policy, seconds: float, seed: int, face: int) -> dict[str, Any]:
 
 def course_run(make_env, policy, ev: RobotEvaluation, face: int, seed: int) -> dict[str, Any]:
     """The square course from ``face``: waypoints reached, their times, the path (K, 2)."""
-    from gpslab.envs.superball.goals import Waypoints
-
-    s = ev.course_side
     steps = int(round(ev.course_seconds / make_env().unwrapped.dt)) + 1
-    env = Waypoints(make_env(horizon=steps, randomize=None),
-                    [(s, 0.0), (s, s), (0.0, s), (0.0, 0.0)],
-                    radius=ev.radius, lookahead=ev.lookahead)
+    env = ev.waypoints(make_env(horizon=steps, randomize=None), ev.course)
     r = _drive(env, policy, ev.course_seconds, seed, face)
     return {"part": "course", "face": int(face), "seed": seed,
             "reached": int(r["info"]["reached"]), "time": r["time"], "stable": r["stable"],
@@ -105,12 +120,9 @@ def course_run(make_env, policy, ev: RobotEvaluation, face: int, seed: int) -> d
 def straight_run(make_env, policy, ev: RobotEvaluation, face: int, seed: int,
                  **env_kwargs: Any) -> dict[str, Any]:
     """``ev.seconds`` along the +x line from ``face``: speed, final lateral drift (m, %)."""
-    from gpslab.envs.superball.goals import Waypoints
-
     steps = int(round(ev.seconds / make_env().unwrapped.dt)) + 1
     env_kwargs.setdefault("randomize", None)  # the nominal model unless a part draws one
-    env = Waypoints(make_env(horizon=steps, **env_kwargs), [(1000.0, 0.0)],
-                    radius=ev.radius, lookahead=ev.lookahead, terminate=False)
+    env = ev.waypoints(make_env(horizon=steps, **env_kwargs), [(1000.0, 0.0)], terminate=False)
     r = _drive(env, policy, ev.seconds, seed, face)
     d = r["path"][-1] - r["path"][0]
     dist = float(np.hypot(*d))
@@ -189,8 +201,7 @@ def plot_course(rows: list[dict[str, Any]], ev: RobotEvaluation, path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 6))
-    s = ev.course_side
-    wp = np.array([(0.0, 0.0), (s, 0.0), (s, s), (0.0, s), (0.0, 0.0)])
+    wp = np.array([(0.0, 0.0), *ev.course])
     ax.plot(wp[:, 0], wp[:, 1], "k--", lw=0.8, label="course")
     for p in wp[1:]:
         ax.add_patch(plt.Circle(p, ev.radius, fill=False, color="k", lw=0.8))
@@ -227,13 +238,10 @@ class Robot(Report):
             out["course_png"] = str(run.run_dir / "course.png")
         if ev.video_seconds > 0:
             from gpslab.envs.rendering import record_video
-            from gpslab.envs.superball.goals import Waypoints
 
-            s = ev.course_side
             steps = int(round(ev.video_seconds / run.env.unwrapped.dt)) + 1
-            env = Waypoints(run.make_env(horizon=steps, render_mode="rgb_array"),
-                            [(s, 0.0), (s, s), (0.0, s), (0.0, 0.0)], radius=ev.radius,
-                            lookahead=ev.lookahead)
+            env = ev.waypoints(run.make_env(horizon=steps, render_mode="rgb_array",
+                                            randomize=None), ev.course)
             out["course_mp4"] = str(record_video(env, run.algo, run.run_dir / "course.mp4",
                                                  seconds=ev.video_seconds, seed=ev.seed,
                                                  options={"face": ev.faces[0]}))

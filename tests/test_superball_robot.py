@@ -187,3 +187,26 @@ def test_waypoints_advance_and_terminate():
         Waypoints(gym.make(ID), [1.0, 2.0])
     with pytest.raises(TypeError, match="set_heading"):
         Waypoints(gym.make("Pendulum-v1"), [(1.0, 2.0)])
+
+
+def test_max_turn_keeps_the_goal_near_the_direction_of_travel():
+    """A goal behind the robot is asked for at most max_turn off its travel direction."""
+    env = Waypoints(gym.make(ID, horizon=200), [(-20.0, 0.0)], max_turn=np.deg2rad(20.0),
+                    travel_window=2.0)
+    obs, info = env.reset(seed=0, options={"face": 0})
+    u = env.unwrapped
+    a20 = np.deg2rad(20.0)
+    np.testing.assert_allclose(np.abs(u.heading), [np.cos(a20), np.sin(a20)], atol=1e-9)
+    gait = ScriptedGait(env)
+    start = info["centroid"][:2].copy()
+    for _ in range(120):
+        obs, _, _, _, info = env.step(gait.predict(obs)[0])
+    travel = env._trail[-1] - env._trail[-21]
+    angle = np.degrees(np.arccos(travel @ u.heading / np.linalg.norm(travel)))
+    assert np.linalg.norm(info["centroid"][:2] - start) > 2.5
+    assert angle == pytest.approx(20.0, abs=1e-6)   # the gait's own travel + 20 deg
+    unlimited = Waypoints(gym.make(ID, horizon=200), [(-20.0, 0.0)])
+    unlimited.reset(seed=0, options={"face": 0})
+    np.testing.assert_allclose(unlimited.unwrapped.heading, [-1.0, 0.0], atol=0.05)
+    with pytest.raises(ValueError, match="max_turn"):
+        Waypoints(gym.make(ID), [(1.0, 0.0)], max_turn=-1.0)

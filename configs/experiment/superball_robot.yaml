@@ -22,6 +22,8 @@ robot:
   course_side: 8.0
   course_seconds: 240.0
   radius: 1.0
+  max_turn: 20.0             # deg: goals within this of the direction of travel (Waypoints)
+  clockwise: false
   faces: [0, 1, 2, 3, 4, 5, 6, 7]
   models: 20
   model_scale: 1.5           # evaluated on ranges 1.5x the training ranges

@@ -58,6 +58,12 @@ class Waypoints(gym.Wrapper):
     use_fix : steer from ``info["position_fix"]`` (the robot's noisy estimate, ``obs="robot"``)
         when the env gives one; else from the true centroid.
     terminate : end the episode (``terminated``) once the last waypoint is reached.
+    max_turn : rad or None; the largest angle the goal heading may make with the robot's
+        direction of travel (its displacement over the last ``travel_window`` s, from the same
+        position source; before it has moved ``0.5`` m, the last goal heading). A rolling
+        policy that follows goals only near its travel direction then turns step by step
+        instead of being asked for a bearing it cannot roll (None: the bearing itself).
+    travel_window : s, see ``max_turn``.
 
     ``info`` gains ``waypoint`` (index of the current goal, K when done), ``reached`` (count),
     ``reached_time`` (s, per reached waypoint), ``distance`` (m, to the current goal, from the
@@ -65,7 +71,8 @@ class Waypoints(gym.Wrapper):
     """
 
     def __init__(self, env, waypoints, *, radius: float = 1.0, lookahead: float = 3.0,
-                 relative: bool = True, use_fix: bool = True, terminate: bool = True):
+                 relative: bool = True, use_fix: bool = True, terminate: bool = True,
+                 max_turn: float | None = None, travel_window: float = 3.0):
         super().__init__(env)
         wp = np.asarray(waypoints, dtype=float)
         if wp.ndim != 2 or wp.shape[1] != 2 or len(wp) == 0 or not np.all(np.isfinite(wp)):
@@ -78,6 +85,8 @@ class Waypoints(gym.Wrapper):
         self.radius = check_positive("radius", radius)
         self.lookahead = check_positive("lookahead", lookahead)
         self.relative, self.use_fix, self.terminate = bool(relative), bool(use_fix), bool(terminate)
+        self.max_turn = None if max_turn is None else check_positive("max_turn", max_turn)
+        self.travel_window = check_positive("travel_window", travel_window)
 
     def _steer(self, info: dict) -> dict:
         true = np.asarray(info["centroid"], dtype=float)[:2]
@@ -89,9 +98,11 @@ class Waypoints(gym.Wrapper):
             self._k += 1
         out = dict(info, waypoint=self._k - 1, reached=len(self._reached_time),
                    reached_time=list(self._reached_time))
+        self._trail.append(pos)
         if self._k <= K:
             a, b = self._course[self._k - 1], self._course[self._k]
-            self.env.unwrapped.set_heading(pursuit_bearing(pos, a, b, self.lookahead))
+            self.env.unwrapped.set_heading(self._limited(pursuit_bearing(pos, a, b,
+                                                                         self.lookahead)))
             seg = b - a
             n = float(np.linalg.norm(seg))
             out["distance"] = float(np.linalg.norm(true - b))
@@ -99,12 +110,25 @@ class Waypoints(gym.Wrapper):
                                   if n > 1e-9 else out["distance"])
         return out
 
+    def _limited(self, bearing: np.ndarray) -> np.ndarray:
+        """``bearing`` turned back to within ``max_turn`` of the direction of travel."""
+        if self.max_turn is None:
+            return bearing
+        n = max(1, int(round(self.travel_window / self.env.unwrapped.dt)))
+        d = self._trail[-1] - self._trail[max(0, len(self._trail) - 1 - n)]
+        ref = (d / np.linalg.norm(d) if np.linalg.norm(d) > 0.5
+               else self.env.unwrapped.heading)
+        ang = np.arctan2(ref[0] * bearing[1] - ref[1] * bearing[0], ref @ bearing)
+        ang = float(np.clip(ang, -self.max_turn, self.max_turn))
+        c, s = np.cos(ang), np.sin(ang)
+        return np.array([c * ref[0] - s * ref[1], s * ref[0] + c * ref[1]])
+
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         start = np.asarray(info["centroid"], dtype=float)[:2]
         wp = self.waypoints + start if self.relative else self.waypoints
         self._course = np.vstack([start, wp])   # segment k runs course[k-1] -> course[k]
-        self._k, self._reached_time = 1, []
+        self._k, self._reached_time, self._trail = 1, [], []
         info = self._steer(info)
         return self.env.unwrapped.current_observation(), info
 

@@ -41,9 +41,11 @@ rod axis (6 x 3, unit vectors) and the rod's angular velocity (6 x 3, rad/s, the
 rotated into the goal frame), then the encoders (m) and, with ``tensions=True``, the tensions
 (N / 100). The goal bearing is relative to the compass (bearing 0 = magnetic north = world +x),
 so one network rolls towards any bearing. A single accelerometer + magnetometer reading (TRIAD,
-:func:`triad_attitude`) is right at rest but off by a median 36 deg while the robot rolls (the
-rods' centres accelerate during every flop), which is why the gyroscope carries the attitude
-between corrections.
+:func:`triad_attitude`) is right at rest, but while the robot rolls the rods' centres accelerate
+in every flop and its rod axes are off by a median 12 deg, 95 % within 95 deg; the filter's by a
+median 3.4 deg, 95 % within 8.8 deg, at most 11.6 deg with the noise above (30 s of the
+scripted gait: ``python -m gpslab.scripts.robot_sensors``), which is why the gyroscope carries
+the attitude between corrections.
 """
 
 from __future__ import annotations
