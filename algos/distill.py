@@ -5,8 +5,10 @@ that sees only what the robot senses (DAgger, Ross et al. 2011, with DART's acti
     model.learn()
     action, _ = model.predict(obs)          # obs: the robot's own observation
 
-Each round collects ``episodes`` episodes in the env (reset faces cycled, a goal bearing drawn
-near the reset pose's rolling direction and redrawn at random steps), executing the teacher's
+Each round collects ``episodes`` episodes in the env (reset faces cycled; the goal bearing an
+offset drawn within ``goal_offset`` of the direction of travel (``goal_relative``, so the robot
+is taught sustained turns as :class:`~gpslab.envs.superball.goals.Waypoints` with ``max_turn``
+asks for them) or of the reset pose's rolling direction, redrawn at random steps), executing the teacher's
 action with probability ``beta_decay ** round`` and the student's otherwise, with action noise;
 every visited state is labelled with the teacher's action on its privileged observation
 (``env.unwrapped.privileged_observation()``: the ``"state"`` observation in the current goal
@@ -85,6 +87,9 @@ class Distill(BaseAlgorithm, name="distill"):
                 if not hasattr(u, attr):
                     raise ValueError(f"Distill needs an env with {attr} (a SUPERball env), got "
                                      f"{type(u).__name__}")
+            # the reset poses roll along the env's heading at construction: goals are drawn
+            # about it (or about the direction of travel, goal_relative)
+            self._base_heading = float(np.arctan2(u.heading[1], u.heading[0]))
             self.obs_dim = int(np.prod(self.env.observation_space.shape))
             self.act_dim = int(np.prod(self.env.action_space.shape))
             self._counter = StepCounter(self.env)
@@ -136,20 +141,25 @@ class Distill(BaseAlgorithm, name="distill"):
         """One round of episodes: (observation, teacher action) rows of every visited state."""
         s, env, rng = self.settings, self._counter, self.rng
         u = env.unwrapped
-        base = float(np.arctan2(u.heading[1], u.heading[0]))
+        base = self._base_heading
+        window = max(1, int(round(3.0 / u.dt)))  # the direction of travel: the last 3 s
         obs_rows, act_rows, speeds, teacher_steps, n = [], [], [], 0, 0
         for e in range(s.episodes):
             face = s.faces[(len(self.history) * s.episodes + e) % len(s.faces)]
             obs, info = env.reset(seed=int(rng.integers(2**31)), options={"face": face})
-            bearing = base + rng.uniform(-s.goal_offset, s.goal_offset)
-            u.set_heading(bearing)
-            obs = u.current_observation()
+            offset = rng.uniform(-s.goal_offset, s.goal_offset)
+            trail = [info["centroid"][:2].copy()]
             progress, steps = 0.0, 0
             for _ in range(s.horizon):
                 if rng.random() < s.goal_switch:
-                    bearing = base + rng.uniform(-s.goal_offset, s.goal_offset)
-                    u.set_heading(bearing)
-                    obs = u.current_observation()
+                    offset = rng.uniform(-s.goal_offset, s.goal_offset)
+                ref = base
+                if s.goal_relative:  # the goal turns with the robot: a sustained turn
+                    d = trail[-1] - trail[max(0, len(trail) - 1 - window)]
+                    if np.hypot(*d) > 0.5:
+                        ref = float(np.arctan2(d[1], d[0]))
+                u.set_heading(ref + offset)
+                obs = u.current_observation()
                 label = self._teacher_action(u.privileged_observation())
                 obs_rows.append(np.asarray(obs, dtype=float))
                 act_rows.append(label)
@@ -160,6 +170,7 @@ class Distill(BaseAlgorithm, name="distill"):
                 obs, _, terminated, truncated, info = env.step(a.astype(np.float32))
                 progress += float(np.dot(info["centroid_velocity"][:2], u.heading)) * u.dt
                 n, steps = n + 1, steps + 1
+                trail.append(info["centroid"][:2].copy())
                 if terminated or truncated:
                     break
             speeds.append(progress / (steps * u.dt))
@@ -211,9 +222,11 @@ class Distill(BaseAlgorithm, name="distill"):
 
     def summary(self) -> dict[str, Any]:
         last = self.history[-1] if self.history else {}
+        # final_cost: the last fit's imitation loss (mean squared action error, normalised
+        # units), what DAgger minimises; what gps-train returns to a sweeper by default
         return {"env_steps": int(self.num_timesteps), "rounds": len(self.history),
                 "rows": last.get("rows", 0), "fit_loss": last.get("fit_loss"),
-                "speed_last_round": last.get("speed")}
+                "final_cost": last.get("fit_loss"), "speed_last_round": last.get("speed")}
 
     # -- files -----------------------------------------------------------------------------------
     def _get_arrays(self) -> dict[str, np.ndarray]:

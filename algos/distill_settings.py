@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from gpslab.settings import Settings, check_float, check_int, register
+from gpslab.settings import Settings, check_bool, check_float, check_int, register
 
 __all__ = ["DistillSettings", "register_configs"]
 
@@ -36,7 +36,12 @@ class DistillSettings(Settings):
         Std of Gaussian noise added to the executed action (normalised units): states off the
         teacher's own path get labels too (DART).
     goal_offset : float >= 0, rad
-        Each goal bearing is drawn uniformly within this of the reset pose's rolling direction.
+        Each goal's offset, drawn uniformly within this, from the robot's direction of travel
+        (its displacement over the last 3 s; ``goal_relative``) or from the reset pose's
+        rolling direction.
+    goal_relative : bool
+        Goals relative to the direction of travel (default): the goal turns with the robot,
+        so sustained turns are demonstrated.
     goal_switch : float in [0, 1]
         Per-step probability of drawing a new goal bearing (a policy must follow new goals).
     faces : tuple of int
@@ -55,6 +60,7 @@ class DistillSettings(Settings):
     action_noise: float = 0.1
     goal_offset: float = 0.35
     goal_switch: float = 0.01
+    goal_relative: bool = True
     faces: tuple[int, ...] = (0, 1, 2, 5, 6, 7)
     hidden: tuple[int, ...] = (128, 128, 128)
     activation: str = "relu"
@@ -76,6 +82,7 @@ class DistillSettings(Settings):
             put(self, name, check_float(name, getattr(self, name), low=0.0, high=hi))
         put(self, "learning_rate", check_float("learning_rate", self.learning_rate, low=0.0,
                                                low_open=True))
+        put(self, "goal_relative", check_bool("goal_relative", self.goal_relative))
         faces = tuple(check_int("faces", f, 0) for f in self.faces)
         if not faces:
             raise ValueError("faces must name at least one reset face")

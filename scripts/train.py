@@ -184,12 +184,14 @@ def run(cfg: DictConfig, run_dir: str | Path) -> dict[str, Any]:
         algo.learn(progress_bar=bool(cfg.progress_bar), callback=_callback(curves))
         summary.update(algo.summary(), wall_time_s=round(time.perf_counter() - t0, 4),
                        threads=threads_in_use())  # torch/BLAS threads
+        if cfg.output.save_policy:  # before the reports: a report that fails loses no training
+            summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))
         for r in reports:
             summary.update(r.after_training())
         # figures an algorithm has only once it has acted (MPC's planning time and
         # transitions per control step, over the reports' episodes)
         summary.update({k: v for k, v in algo.summary().items() if k not in summary})
-        if cfg.output.save_policy:
+        if cfg.output.save_policy:  # again: with what the reports' episodes added (MPC's stats)
             summary["policy_path"] = str(algo.save(run_dir / "policy.safetensors"))
     run_dir.mkdir(parents=True, exist_ok=True)
     write_text(run_dir / "summary.json", json.dumps(summary, indent=2))

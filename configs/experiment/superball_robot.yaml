@@ -15,7 +15,7 @@ env:
 algo:
   expert: superball_mdgps   # the teacher: the shipped state network
   horizon: 300               # 30 s episodes
-  iterations: 6
+  iterations: 8
   episodes: 12
 robot:
   seconds: 60.0
@@ -28,10 +28,10 @@ robot:
   models: 20
   model_scale: 1.5           # evaluated on ranges 1.5x the training ranges
   randomize: ${env.kwargs.randomize}
-  grounds:
-    - {bumps: 0.05}
-    - {slope_deg: 5.0}
-    - {slope_deg: -5.0}
+  grounds:                   # 40 m of terrain each way: 60 s downhill reaches ~31 m
+    - {bumps: 0.05, size: 40.0}
+    - {slope_deg: 5.0, size: 40.0}
+    - {slope_deg: -5.0, size: 40.0}
   seed: 20261221
   video_seconds: 0.0
 progress_bar: true
