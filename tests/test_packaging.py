@@ -203,5 +203,5 @@ def test_gps_train_resolves_a_shipped_name_and_lists_them_for_an_unknown_one(tmp
     (tmp_path / "superball_mdgps.safetensors").write_bytes(b"")  # a file of that name wins
     assert train._policy_file("superball_mdgps") == "superball_mdgps"
     cfg = OmegaConf.create({"mode": "eval", "eval": {"policy": "nope"}})
-    with pytest.raises(ConfigError, match=r"eval.policy: .*nope.*\['superball_mdgps'\]"):
+    with pytest.raises(ConfigError, match=r"eval.policy: .*nope.*\['superball_mdgps', 'superball_robot'\]"):
         train._build(cfg, MDGPS, None, tmp_path / "run")

@@ -210,3 +210,20 @@ def test_max_turn_keeps_the_goal_near_the_direction_of_travel():
     np.testing.assert_allclose(unlimited.unwrapped.heading, [-1.0, 0.0], atol=0.05)
     with pytest.raises(ValueError, match="max_turn"):
         Waypoints(gym.make(ID), [(1.0, 0.0)], max_turn=-1.0)
+
+
+@pytest.mark.slow
+def test_the_shipped_robot_policy_rolls_from_its_own_sensors():
+    """superball_robot (gpslab.policies) along a line for 20 s from two belt faces, on reset
+    seeds no training or report used: faster than the scripted gait's 0.29 m/s, near the line."""
+    import gpslab.policies
+
+    model = gpslab.policies.load("superball_robot")
+    for face, seed in ((0, 424242), (6, 434343)):
+        env = Waypoints(gym.make(ID, obs="robot", horizon=200), [(100.0, 0.0)], terminate=False)
+        obs, info = env.reset(seed=seed, options={"face": face})
+        x0 = info["centroid"][:2].copy()
+        for _ in range(200):
+            obs, _, _, _, info = env.step(model.predict(obs)[0])
+        d = info["centroid"][:2] - x0
+        assert d[0] / 20.0 > 0.3 and abs(d[1]) < 1.0, (face, d)

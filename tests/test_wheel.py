@@ -107,6 +107,20 @@ for model in models:
         a, _ = model.predict(obs)
         obs, reward, terminated, truncated, info = env.step(a)
     moved.append(float(info["centroid"][0] - x0[0]))
+# the robot policy: from its own sensors, steered along +x by Waypoints (its position fix)
+from gpslab.algos import Distill
+from gpslab.envs.superball import Waypoints
+
+robot = gpslab.policies.load("superball_robot")
+assert type(robot) is Distill and robot.env.unwrapped.obs_mode == "robot"
+env = Waypoints(gymnasium.make("gpslab/SUPERball-MJCF-v0", obs="robot", horizon=100),
+                [(100.0, 0.0)], terminate=False)
+obs, info = env.reset(seed=5, options={"face": 1})
+x0 = np.array(info["centroid"], dtype=float)
+for _ in range(100):
+    a, _ = robot.predict(obs)
+    obs, reward, terminated, truncated, info = env.step(a)
+moved.append(float(info["centroid"][0] - x0[0]))
 print(json.dumps({"file": gpslab.__file__, "moved": moved}))
 """
 

@@ -5,7 +5,7 @@ safetensors arrays + a JSON header, see docs/file_format.md), so an installed wh
 as a clone does::
 
     import gpslab.policies
-    gpslab.policies.names()                        # ['superball_mdgps']
+    gpslab.policies.names()                        # ['superball_mdgps', 'superball_robot']
     model = gpslab.policies.load("superball_mdgps")   # the class named in the file's header
     # or, with the class chosen by the caller:
     from gpslab.algos import MDGPS
@@ -59,6 +59,15 @@ SHIPPED: dict[str, ShippedPolicy] = {
         produced_by="gps-train experiment=superball seed=0, its best_policy.safetensors "
                     "(iteration 10 of 15: the iteration whose slowest belt face rolled fastest "
                     "over 20 s), trained on 2026-12-15",
+    ),
+    "superball_robot": ShippedPolicy(
+        algorithm="Distill",
+        env_id="gpslab/SUPERball-MJCF-v0",
+        what='DAgger student (3 x 128 ReLU, obs="robot": rod IMUs through an attitude filter '
+             "and motor encoders, no positions or velocities) rolling SUPERball towards the "
+             "goal bearing in its frame, trained on randomised models from superball_mdgps",
+        produced_by="gps-train experiment=superball_robot seed=0 (8 DAgger rounds, 28,800 env "
+                    "steps), its policy.safetensors, trained on 2026-12-21",
     ),
 }
 
