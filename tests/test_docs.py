@@ -41,7 +41,8 @@ def _python_blocks(doc):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("doc", ["README.md", "docs/ilqr.md", "docs/planners.md", "docs/mdgps.md",
-                                 "docs/superball.md", "docs/ppo.md"])
+                                 "docs/superball.md", "docs/ppo.md",
+                                 "docs/superball_robot.md"])
 def test_documented_examples_run(doc, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # examples write their files (policies, videos) here; they
     # read the shipped policies by name (gpslab.policies), from any folder
