@@ -31,6 +31,7 @@ import numpy as np
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.distill_settings import DistillSettings
 from gpslab.algos.sb3_warm_start import StepCounter
+from gpslab.envs.superball.goals import travel_direction
 from gpslab.state_feedback import as_rows
 
 __all__ = ["Distill", "DistillSettings"]
@@ -153,10 +154,10 @@ class Distill(BaseAlgorithm, name="distill"):
             for _ in range(s.horizon):
                 if rng.random() < s.goal_switch:
                     offset = rng.uniform(-s.goal_offset, s.goal_offset)
-                ref = base
+                ref = base  # until the robot has moved 0.5 m in the window
                 if s.goal_relative:  # the goal turns with the robot: a sustained turn
-                    d = trail[-1] - trail[max(0, len(trail) - 1 - window)]
-                    if np.hypot(*d) > 0.5:
+                    d = travel_direction(trail, window)
+                    if d is not None:
                         ref = float(np.arctan2(d[1], d[0]))
                 u.set_heading(ref + offset)
                 obs = u.current_observation()

@@ -84,8 +84,9 @@ class DistillSettings(Settings):
                                                low_open=True))
         put(self, "goal_relative", check_bool("goal_relative", self.goal_relative))
         faces = tuple(check_int("faces", f, 0) for f in self.faces)
-        if not faces:
-            raise ValueError("faces must name at least one reset face")
+        if not faces or max(faces) > 7:
+            raise ValueError(f"faces must name reset faces 0-7 (at least one), got "
+                             f"{self.faces!r}")
         put(self, "faces", faces)
         put(self, "hidden", tuple(check_int("hidden", h, 1) for h in self.hidden))
         if self.activation not in ("relu", "tanh"):

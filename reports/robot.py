@@ -107,29 +107,41 @@ def _drive(env, policy, seconds: float, seed: int, face: int) -> dict[str, Any]:
             "time": float(info["time"]), "done": bool(terminated)}
 
 
-def course_run(make_env, policy, ev: RobotEvaluation, face: int, seed: int) -> dict[str, Any]:
+def _dt(make_env) -> float:
+    """The env's control period (s), from one env made and closed."""
+    env = make_env()
+    try:
+        return float(env.unwrapped.dt)
+    finally:
+        env.close()
+
+
+def course_run(make_env, policy, ev: RobotEvaluation, face: int, seed: int,
+               dt: float | None = None) -> dict[str, Any]:
     """The square course from ``face``: waypoints reached, their times, the path (K, 2)."""
-    steps = int(round(ev.course_seconds / make_env().unwrapped.dt)) + 1
+    steps = int(round(ev.course_seconds / (dt or _dt(make_env)))) + 1
     env = ev.waypoints(make_env(horizon=steps, randomize=None), ev.course)
     r = _drive(env, policy, ev.course_seconds, seed, face)
+    env.close()
     return {"part": "course", "face": int(face), "seed": seed,
             "reached": int(r["info"]["reached"]), "time": r["time"], "stable": r["stable"],
             "reached_time": r["info"]["reached_time"], "path": r["path"]}
 
 
 def straight_run(make_env, policy, ev: RobotEvaluation, face: int, seed: int,
-                 **env_kwargs: Any) -> dict[str, Any]:
+                 dt: float | None = None, **env_kwargs: Any) -> dict[str, Any]:
     """``ev.seconds`` along the +x line from ``face``: speed, final lateral drift (m, %)."""
-    steps = int(round(ev.seconds / make_env().unwrapped.dt)) + 1
+    steps = int(round(ev.seconds / (dt or _dt(make_env)))) + 1
     env_kwargs.setdefault("randomize", None)  # the nominal model unless a part draws one
     env = ev.waypoints(make_env(horizon=steps, **env_kwargs), [(1000.0, 0.0)], terminate=False)
     r = _drive(env, policy, ev.seconds, seed, face)
+    factors = getattr(env.unwrapped, "model_factors", None)
+    env.close()
     d = r["path"][-1] - r["path"][0]
     dist = float(np.hypot(*d))
     out = {"face": int(face), "seed": seed, "speed": float(d[0]) / ev.seconds,
            "lateral": float(abs(d[1])), "drift_pct": float(100.0 * abs(d[1]) / max(dist, 1e-9)),
            "stable": r["stable"], "path": r["path"]}
-    factors = getattr(env.unwrapped, "model_factors", None)
     if factors:
         out.update({f"factor_{k}": float(v) for k, v in factors.items()})
     return out
@@ -140,26 +152,29 @@ def robot_evaluation(make_env, policy, ev: RobotEvaluation, parts=("course", "st
     """Rows of every part (see the module docstring), each with its ``part``."""
     rows: list[dict[str, Any]] = []
     seed = ev.seed
+    probe = make_env()
+    dt, belt = float(probe.unwrapped.dt), [int(f) for f in probe.unwrapped.belt_faces]
+    probe.close()
     if "course" in parts:
         for i, f in enumerate(ev.faces):
-            rows.append(course_run(make_env, policy, ev, f, seed + i))
+            rows.append(course_run(make_env, policy, ev, f, seed + i, dt))
             log.info("course from face %d: %d of 4 waypoints in %.0f s", f, rows[-1]["reached"],
                      rows[-1]["time"])
-    belt = [int(f) for f in make_env().unwrapped.belt_faces]
     if "straight" in parts:
-        rows += [{"part": "straight", **straight_run(make_env, policy, ev, f, seed + 100 + i)}
+        rows += [{"part": "straight", **straight_run(make_env, policy, ev, f, seed + 100 + i, dt)}
                  for i, f in enumerate(belt)]
     if "models" in parts and ev.models and ev.randomize is not None:
         from gpslab.envs.superball.randomization import ModelRandomization
 
         wide = ModelRandomization.from_value(dict(ev.randomize)).scaled(ev.model_scale)
         rows += [{"part": "models", **straight_run(make_env, policy, ev, belt[i % len(belt)],
-                                                   seed + 200 + i, randomize=wide.as_dict())}
+                                                   seed + 200 + i, dt, randomize=wide.as_dict())}
                  for i in range(ev.models)]
     if "ground" in parts:
         for j, g in enumerate(ev.grounds):
             rows += [{"part": "ground", "ground": _label(g),
-                      **straight_run(make_env, policy, ev, f, seed + 300 + 10 * j + i, ground=g)}
+                      **straight_run(make_env, policy, ev, f, seed + 300 + 10 * j + i, dt,
+                                     ground=g)}
                      for i, f in enumerate(belt)]
     return rows
 

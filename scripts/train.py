@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import sys
 import time
 from pathlib import Path
@@ -96,7 +95,7 @@ def _build(cfg: DictConfig, algo_cls, env, run_dir: Path):
             return algo_cls.load(file, env=env)
         except ValueError as exc:  # a missing, foreign or mismatched file
             hint = ""
-            if _is_name(file) and not Path(file).exists():
+            if not Path(file).exists() and not ({"/"} & set(file)):
                 hint = (f" (nor is it the name of a shipped policy: eval.policy=<name> takes one "
                         f"of {gpslab.policies.names()})")
             raise ConfigError(f"eval.policy: {exc}{hint}") from None
@@ -122,20 +121,14 @@ def _build(cfg: DictConfig, algo_cls, env, run_dir: Path):
 
 
 def _policy_file(policy: str) -> str:
-    """``eval.policy`` as the file to load: an existing file as given (with or without its
-    ``.safetensors`` suffix), else the file of the shipped policy of that name
-    (:func:`gpslab.policies.path`) when it is one (a name has no path separator), else as given
-    (the loader says that it does not exist)."""
-    if Path(policy).is_file() or policy_path(policy).is_file():
+    """``eval.policy`` as the file to load (:func:`gpslab.policies.resolve`: an existing file
+    as given, with or without its ``.safetensors`` suffix, else the shipped policy of that
+    name); else as given, and the loader says that it does not exist."""
+    try:
+        file = gpslab.policies.resolve(policy)
+    except ValueError:
         return policy
-    if _is_name(policy) and policy.removesuffix(".safetensors") in gpslab.policies.names():
-        return str(gpslab.policies.path(policy))
-    return policy
-
-
-def _is_name(policy: str) -> bool:
-    """Whether ``eval.policy`` could name a shipped policy: it holds no path separator."""
-    return not ({"/", os.sep, os.altsep} - {None}) & set(policy)
+    return policy if file in (Path(policy), policy_path(policy)) else str(file)
 
 
 def _callback(curves: dict[str, Any]):

@@ -15,14 +15,15 @@ ID = "gpslab/SUPERball-MJCF-v0"
 
 
 class Steps(gym.Wrapper):
-    """An independent count of the env's steps."""
+    """An independent count of the env's steps, with the state each step starts from."""
 
     def __init__(self, env):
         super().__init__(env)
-        self.n = 0
+        self.n, self.states = 0, []
 
     def step(self, action):
         self.n += 1
+        self.states.append(self.env.unwrapped.get_state())
         return self.env.step(action)
 
 
@@ -49,17 +50,21 @@ def test_an_env_without_a_privileged_observation_is_refused():
 
 def test_a_round_counts_its_steps_and_imitates_the_teacher(tmp_path):
     env = Steps(gym.make(ID, obs="robot", horizon=10_000))
-    model = Distill(env, seed=0, **small(beta_decay=1.0, action_noise=0.0))
+    model = Distill(env, seed=0, **small(beta_decay=1.0, action_noise=0.0, goal_offset=0.0,
+                                         goal_relative=False))
     model.learn()
     assert env.n == 40 == model.num_timesteps == model.history[-1]["env_steps"]
     O, A = model._rows_obs[0], model._rows_act[0]
     assert O.shape == (40, 48) and A.shape == (40, 12)
-    # the labels are the teacher's actions on the privileged observation, not on O
+    # the labels are the teacher's actions on the "state" observation of each visited state
+    # (goal along +x here), computed afresh in a plain state env
     from gpslab import policies
 
-    teacher = policies.load("superball_mdgps")
-    with pytest.raises(ValueError):
-        teacher.predict(O[0])
+    teacher, plain = policies.load("superball_mdgps"), gym.make(ID).unwrapped
+    for x, label in zip(env.states, A):
+        plain.set_state(x)
+        np.testing.assert_allclose(label, teacher.predict(plain.current_observation())[0],
+                                   atol=1e-6)
     # the student fits its labels far better than their spread
     err = np.mean((model.predict(O)[0] - A) ** 2)
     assert err < 0.3 * A.var(axis=0).mean(), (err, A.var(axis=0).mean())
@@ -88,7 +93,6 @@ def test_predict_before_learning_and_wrong_shapes_are_refused():
     m = Distill(gym.make(ID, obs="robot"), seed=0)
     with pytest.raises(ValueError, match="no policy"):
         m.predict(np.zeros(48))
-    m.learn_kwargs = None
     m2 = Distill(gym.make(ID, obs="robot", horizon=10_000), seed=0, **small())
     m2.learn()
     with pytest.raises(ValueError, match="shape"):

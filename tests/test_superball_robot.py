@@ -102,6 +102,20 @@ def test_gyroscope_integration_tracks_the_rods_while_rolling():
             worst = max(worst, axis_errors_deg(env, obs).max())
         assert info["centroid"][0] > 2.0                 # it rolled
         assert worst < bound, (gain, worst)
+    # the angular velocities too: the gyroscope turned into the goal frame by the filter's
+    # attitude matches the rods' true ones (the sample is one physics step old)
+    env = robot_env(sensor_noise={"scale": 0.0})
+    env.set_heading(0.7)
+    obs, _ = env.reset(seed=0, options={"face": 0})
+    env.set_heading(0.7)
+    obs, gait, errs, peak = env.current_observation(), ScriptedGait(env), [], 0.0
+    for _ in range(60):
+        obs, *_ = env.step(gait.predict(obs)[0])
+        R = env.data.xmat[env.sb.rod_body].reshape(6, 3, 3)
+        w = np.einsum("rij,rj->ri", R, env.data.qvel.reshape(6, 6)[:, 3:]) @ env._heading_frame.T
+        errs.append(np.linalg.norm(obs[18:36].reshape(6, 3) - w, axis=1))
+        peak = max(peak, np.linalg.norm(w, axis=1).max())
+    assert peak > 2.0 and np.median(errs) < 0.3, (peak, np.median(errs))
 
 
 def test_noise_levels_and_biases_are_what_the_docs_say():
@@ -120,6 +134,10 @@ def test_noise_levels_and_biases_are_what_the_docs_say():
         env.reset(seed=seed)
         biases.append(env.sensors._bias["gyro"].copy())
     assert not np.allclose(biases[0], biases[1])       # drawn per episode
+    gyro = np.stack([S._imu(sd, S._noise[k])[1] for k in range(4000)])
+    assert abs(gyro.std(axis=0).mean() - n.gyro_std) < 0.1 * n.gyro_std
+    mag = np.stack([S._imu(sd, S._noise[k])[2] for k in range(4000)])
+    assert abs(mag.std(axis=0).mean() - n.mag_std) < 0.1 * n.mag_std
     fixes = np.array([env.step(np.zeros(12))[4]["position_fix"] - env._P.mean(axis=0)[:2]
                       for _ in range(200)])
     assert 0.07 < fixes.std() < 0.13
@@ -139,9 +157,12 @@ def test_set_heading_turns_the_goal_frame_and_the_reward():
         np.array([0.0, 1.0])).T, atol=1e-12)
     np.testing.assert_allclose(obs1[36:], obs0[36:])      # the encoders do not turn
     st = gym.make(ID, horizon=100).unwrapped
-    st.reset(seed=0, options={"face": 0})
-    st.set_heading(np.pi)
-    np.testing.assert_allclose(st.current_observation(), st.privileged_observation())
+    o0, _ = st.reset(seed=0, options={"face": 0})
+    st.set_heading(np.pi)                                  # x and y of every rod end flip
+    o1 = st.current_observation()
+    flip = np.tile([-1.0, -1.0, 1.0], 24)
+    np.testing.assert_allclose(o1[:72], o0[:72] * flip, atol=1e-12)
+    assert np.abs(o0[:72:3]).max() > 0.5
     np.testing.assert_allclose(st.cost.heading, [-1.0, 0.0], atol=1e-12)
     gait = ScriptedGait(st)
     for _ in range(20):
@@ -170,8 +191,8 @@ def test_pursuit_bearing_geometry():
 
 
 def test_waypoints_advance_and_terminate():
-    """A scripted 'policy' that teleports the robot shows the bookkeeping: reached waypoints
-    are counted once, in order, and the episode ends at the last."""
+    """The scripted gait rolling along +x past two waypoints on its line shows the bookkeeping:
+    reached waypoints are counted once, in order, and the episode ends at the last."""
     env = Waypoints(gym.make(ID, horizon=100), [(1.5, 0.0), (3.0, 0.0)], radius=1.0)
     _, info = env.reset(seed=0, options={"face": 0})
     assert info["waypoint"] == 0 and info["reached"] == 0
@@ -227,3 +248,26 @@ def test_the_shipped_robot_policy_rolls_from_its_own_sensors():
             obs, _, _, _, info = env.step(model.predict(obs)[0])
         d = info["centroid"][:2] - x0
         assert d[0] / 20.0 > 0.3 and abs(d[1]) < 1.0, (face, d)
+
+
+def test_a_reset_restores_the_goal_so_a_seed_gives_the_same_episode():
+    env, fresh = robot_env(), robot_env()
+    env.reset(seed=0)
+    env.set_heading(1.0)
+    for _ in range(3):
+        env.step(np.zeros(12))
+    a, _ = env.reset(seed=4, options={"face": 1})
+    b, _ = fresh.reset(seed=4, options={"face": 1})
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(env.heading, [1.0, 0.0])
+    np.testing.assert_allclose(env.cost.heading, [1.0, 0.0])
+
+
+def test_max_turn_holds_while_the_robot_does_not_move():
+    """No motion: the goal stays within max_turn of the reset pose's direction, step after step."""
+    env = Waypoints(gym.make(ID, horizon=50), [(-20.0, 0.0)], max_turn=np.deg2rad(20.0))
+    env.reset(seed=0, options={"face": 0})
+    for _ in range(10):
+        env.step(np.zeros(12, dtype=np.float32))
+        h = env.unwrapped.heading
+        assert np.degrees(np.arccos(np.clip(h[0], -1, 1))) == pytest.approx(20.0, abs=1e-6)

@@ -117,8 +117,8 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
     frame_skip : int, optional
         Physics steps per ``step``, instead of ``control_period`` (giving both is an error).
     action_mode : ``"rest_length"`` (default) or ``"velocity"``.
-    obs : ``"state"`` (default), ``"sensors"`` or ``"full_state"`` (the simulator state; see the
-        module docstring).
+    obs : ``"state"`` (default), ``"sensors"``, ``"full_state"`` (the simulator state) or
+        ``"robot"`` (the robot's own sensors); see the module docstring.
     heading : float (rad, 0 = +x) or (2,) direction; the direction the reward asks to roll
         (the goal; :meth:`set_heading` changes it at any step).
     sensor_noise : SensorNoise or dict of its fields, optional; the noise of ``obs="robot"``.
@@ -207,6 +207,7 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         self.reset_noise_scale = check_positive("reset_noise_scale", reset_noise_scale,
                                                 allow_zero=True)
         self.heading = unit_heading(heading)
+        self._heading0 = self.heading.copy()  # every reset restores it (set_heading changes it)
         # world -> heading frame (x along the heading, y to its left, z up): the "state"
         # observation is the same for every heading, as the physics is
         self._heading_frame = heading_frame(self.heading)
@@ -262,9 +263,12 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
 
         if not isinstance(sensor_tensions, (bool, np.bool_)):
             raise ValueError(f"sensor_tensions must be True or False, got {sensor_tensions!r}")
+        noise = SensorNoise.from_value(sensor_noise)
+        if obs != "robot" and (sensor_noise is not None or sensor_tensions):
+            raise ValueError(f"sensor_noise and sensor_tensions are options of obs='robot', "
+                             f"got obs={obs!r}")
         self.sensor_tensions = bool(sensor_tensions)
-        self.sensors = (SensorSuite(SensorNoise.from_value(sensor_noise), self.sb.sensor_slices)
-                        if obs == "robot" else None)
+        self.sensors = SensorSuite(noise, self.sb.sensor_slices) if obs == "robot" else None
         self._readings = None
         # spaces
         self.action_space = spaces.Box(-1.0, 1.0, shape=(m_act,), dtype=np.float32)
@@ -296,6 +300,7 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         unknown = sorted(set(options) - {"face", "state"})
         if unknown:
             raise ValueError(f"options has unknown key(s) {unknown}; known: ['face', 'state']")
+        self.set_heading(self._heading0)  # the goal of the construction: nothing leaks across
         if self.randomization is not None:  # this episode's model, before its pose is set
             apply_model_factors(self, self.randomization.draw(self.np_random))
         if options.get("state") is not None:
@@ -351,8 +356,9 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
             self._set_raw(qpos0, qvel0, act0)
         else:
             self._x = self._chart_now()
-            if self.obs_mode in ("sensors", "robot"):  # the IMUs of this state, not of the
-                mujoco.mj_forward(self.model, d)      # last physics step (= observation(x))
+            if self.obs_mode in ("sensors", "robot"):  # sensors and tensions of this state,
+                mujoco.mj_forward(self.model, d)      # not of the last physics step; "robot"
+                # keeps its IMU sample of that last step (2 ms old: a sensor pipeline's latency)
             self._refresh()
         truncated = bool(unstable or self._t >= self.horizon)
         obs = self._observation()

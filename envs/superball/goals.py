@@ -23,7 +23,16 @@ import numpy as np
 
 from gpslab.validation import check_positive
 
-__all__ = ["Waypoints", "pursuit_bearing"]
+__all__ = ["Waypoints", "pursuit_bearing", "travel_direction"]
+
+
+def travel_direction(trail, steps: int, min_distance: float = 0.5) -> np.ndarray | None:
+    """Unit (2,) direction of the displacement over the last ``steps`` positions of ``trail``
+    (a list of (2,) m), or None when that displacement is under ``min_distance`` m (the robot
+    has not moved enough to tell)."""
+    d = np.asarray(trail[-1]) - np.asarray(trail[max(0, len(trail) - 1 - int(steps))])
+    n = float(np.linalg.norm(d))
+    return d / n if n >= min_distance else None
 
 
 def pursuit_bearing(position: np.ndarray, start: np.ndarray, end: np.ndarray,
@@ -60,7 +69,8 @@ class Waypoints(gym.Wrapper):
     terminate : end the episode (``terminated``) once the last waypoint is reached.
     max_turn : rad or None; the largest angle the goal heading may make with the robot's
         direction of travel (its displacement over the last ``travel_window`` s, from the same
-        position source; before it has moved ``0.5`` m, the last goal heading). A rolling
+        position source; while that is under 0.5 m, the last direction of travel known, at
+        first the heading at reset, which the reset pose rolls along). A rolling
         policy that follows goals only near its travel direction then turns step by step
         instead of being asked for a bearing it cannot roll (None: the bearing itself).
     travel_window : s, see ``max_turn``.
@@ -115,9 +125,10 @@ class Waypoints(gym.Wrapper):
         if self.max_turn is None:
             return bearing
         n = max(1, int(round(self.travel_window / self.env.unwrapped.dt)))
-        d = self._trail[-1] - self._trail[max(0, len(self._trail) - 1 - n)]
-        ref = (d / np.linalg.norm(d) if np.linalg.norm(d) > 0.5
-               else self.env.unwrapped.heading)
+        d = travel_direction(self._trail, n)
+        if d is not None:
+            self._travel = d
+        ref = self._travel
         ang = np.arctan2(ref[0] * bearing[1] - ref[1] * bearing[0], ref @ bearing)
         ang = float(np.clip(ang, -self.max_turn, self.max_turn))
         c, s = np.cos(ang), np.sin(ang)
@@ -129,6 +140,7 @@ class Waypoints(gym.Wrapper):
         wp = self.waypoints + start if self.relative else self.waypoints
         self._course = np.vstack([start, wp])   # segment k runs course[k-1] -> course[k]
         self._k, self._reached_time, self._trail = 1, [], []
+        self._travel = self.env.unwrapped.heading.copy()  # the reset pose rolls along it
         info = self._steer(info)
         return self.env.unwrapped.current_observation(), info
 

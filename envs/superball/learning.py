@@ -183,8 +183,9 @@ class SuperballLearningMixin:
     def set_heading(self, heading) -> None:
         """Change the goal: roll along ``heading`` (an angle in rad from +x, or a (2,) direction)
         from the next step on. The reward, the ``"state"`` and ``"robot"`` observations' frame and
-        the cost the optimisers see all follow it; resets keep turning the robot to the heading
-        given at construction (so a policy can be asked for any heading relative to its pose)."""
+        the cost the optimisers see all follow it. Every reset turns the robot to the heading
+        given at construction and restores that goal (so a policy can be asked for any heading
+        relative to its pose, and a seed gives the same episode whatever came before)."""
         self.heading = unit_heading(heading)
         self._heading_frame = heading_frame(self.heading)
         self.cost.set_heading(self.heading)

@@ -4,8 +4,8 @@ with noise and bias, and the observation a robot policy is given from them.
 Each of SUPERball's six rods carries an IMU at its centre (MPU-9250 class: accelerometer,
 gyroscope, magnetometer) and each actuated cable a motor encoder; tension sensors sit on the
 cables. Nothing measures rod positions or velocities in the world. The signals (rod frame: z along
-the rod, from end ``2i`` to end ``2i+1``) and the noise model, per reading (10 Hz, one per control
-period) and per episode:
+the rod, from end ``2i`` to end ``2i+1``) and the noise model, per reading (the IMUs at every
+physics step, the rest once per control period) and per episode:
 
 ======================  =====================  ==============  ===============================
 signal                  units                  white noise     bias (uniform, drawn per episode)
@@ -29,8 +29,9 @@ The levels are datasheet-like orders of magnitude for a calibrated MEMS IMU samp
 low-pass filter, 12-bit motor encoders and strain-gauge tension sensors, not one part's figures;
 :class:`SensorNoise` holds them (``scale`` multiplies all of them, which domain randomisation uses).
 
-The IMUs are read at the physics rate (500 Hz at the default timestep), the encoders, tensions
-and position fix once per control period.
+The IMUs are read at the physics rate (500 Hz at the default timestep; the observation holds the
+period's last sample, taken 2 ms before its end), the encoders, tensions and position fix once
+per control period.
 
 The **robot observation** (``obs="robot"`` of :class:`~gpslab.envs.superball.SuperballEnv`)
 is what an on-board estimator makes of these signals, in the *goal frame* (x towards the goal

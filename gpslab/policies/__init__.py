@@ -30,7 +30,7 @@ from importlib.resources import as_file, files
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SHIPPED", "ShippedPolicy", "load", "names", "path"]
+__all__ = ["SHIPPED", "ShippedPolicy", "load", "names", "path", "resolve"]
 
 SUFFIX = ".safetensors"
 
@@ -98,6 +98,24 @@ def path(name: str) -> Path:
     return _paths[stem]
 
 
+def resolve(policy: str | Path) -> Path:
+    """The file ``policy`` means, as ``gps-train``'s ``eval.policy`` and ``algo=distill``'s
+    ``expert`` read it: an existing file as given (with or without its ``.safetensors``
+    suffix) first, else the shipped policy of that name (a name holds no path separator).
+    ``ValueError`` naming the shipped ones otherwise."""
+    import os
+
+    p = Path(policy)
+    for cand in (p, p.with_name(p.name + SUFFIX)):
+        if p.name and cand.is_file():
+            return cand
+    text = str(policy)
+    if not ({"/", os.sep, os.altsep} - {None}) & set(text):
+        return path(text)
+    raise ValueError(f"policy file {text!r} does not exist (nor is it the name of a shipped "
+                     f"policy: one of {names()})")
+
+
 def load(name: str, env: Any = None, **kwargs):
     """The shipped policy ``name`` (see :func:`path`) as a model of the algorithm class its
     header names (``"class"``, e.g. ``MDGPS``), loaded with that class's ``load(path, env,
@@ -105,10 +123,9 @@ def load(name: str, env: Any = None, **kwargs):
     up in the algorithm registry (:func:`gpslab.algos.registry.get_algorithm`) among gps-train's
     own algorithms only, never imported from a name the file gives, and no code from the file
     runs. :class:`gpslab.serialization.PolicyFileError` (a ``ValueError``) for a file whose
-    class is not one of them. ``name`` may also be the path of a gpslab policy file (one that
-    is not a shipped name), loaded the same way."""
-    stem = name.removesuffix(SUFFIX) if isinstance(name, str) else None
-    file = Path(name) if stem not in names() and Path(str(name)).is_file() else path(name)
+    class is not one of them. ``name`` may also be the path of a gpslab policy file
+    (:func:`resolve`), loaded the same way."""
+    file = resolve(name)
     return _algorithm_of(file).load(file, env=env, **kwargs)
 
 
