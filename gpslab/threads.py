@@ -35,7 +35,7 @@ from collections.abc import Mapping
 from typing import Any
 
 __all__ = ["ENV_VARS", "apply_thread_limits", "available_cores", "launcher_share",
-           "resolve_threads", "set_thread_limits", "threads_in_use"]
+           "resolve_threads", "rollout_threads", "set_thread_limits", "threads_in_use"]
 
 #: environment variables set to the limit (read by libraries when they load, and inherited by
 #: subprocesses)
@@ -51,6 +51,17 @@ def available_cores() -> int:
     except ImportError:  # joblib comes with scikit-learn; this is a fallback only
         return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
                    else (os.cpu_count() or 1))
+
+
+def rollout_threads() -> int:
+    """Threads for a simulator's own rollout pool (``mujoco.rollout``): the CPU count, at most 8
+    and at most ``OMP_NUM_THREADS`` when that is set (as gps-train's ``threads`` does for each
+    job of a parallel sweep)."""
+    n = min(os.cpu_count() or 1, 8)
+    try:
+        return max(1, min(n, int(os.environ.get("OMP_NUM_THREADS", n))))
+    except ValueError:
+        return n
 
 
 def _int_or_none(value: Any) -> int | None:

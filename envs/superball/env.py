@@ -74,6 +74,7 @@ from gpslab.envs.superball.rotations import _yaw_qpos, heading_frame, unit_headi
 from gpslab.envs.superball.sensors import SensorNoise, SensorSuite, robot_features, robot_obs_dim
 from gpslab.envs.superball.simulator import SuperballSimulatorMixin
 from gpslab.envs.superball.terrain import Ground
+from gpslab.threads import rollout_threads
 from gpslab.validation import check_horizon, check_positive
 
 __all__ = ["SuperballEnv", "SuperballCost", "OBS_MODES", "ACTION_MODES"]
@@ -89,14 +90,6 @@ _RESET_WARNINGS = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC,
 
 def _reset_count(d) -> int:
     return sum(int(d.warning[w].number) for w in _RESET_WARNINGS)
-
-
-def _default_threads() -> int:
-    n = min(os.cpu_count() or 1, 8)
-    try:
-        return max(1, min(n, int(os.environ.get("OMP_NUM_THREADS", n))))
-    except ValueError:
-        return n
 
 
 def _int_arg(name: str, value, low: int) -> int:
@@ -213,7 +206,7 @@ class SuperballEnv(SuperballSimulatorMixin, SuperballLearningMixin, gym.Env):
         self._heading_frame = heading_frame(self.heading)
         self.width = _int_arg("width", width, 1)
         self.height = _int_arg("height", height, 1)
-        self.nthread = (_default_threads() if nthread is None
+        self.nthread = (rollout_threads() if nthread is None
                         else _int_arg("nthread", nthread, 1))
 
         # model and data
