@@ -12,7 +12,7 @@ from __future__ import annotations
 
 __all__ = ["Distill", "DistillSettings", "ILQR", "ILQRDivergenceError", "ILQRSettings", "MDGPS",
            "MDGPSSettings", "MPC", "MPCSettings", "MujocoAdapter", "PPO", "PPOSettings",
-           "RewardCost", "SAC", "SACSettings", "SimulatorAdapter"]
+           "RewardCost", "SAC", "SACSettings", "SimulatorAdapter", "load_policy"]
 
 _LAZY = {
     "Distill": "gpslab.algos.distill",
@@ -31,6 +31,7 @@ _LAZY = {
     "SimulatorAdapter": "gpslab.adapters",
     "MujocoAdapter": "gpslab.adapters",
     "RewardCost": "gpslab.adapters",
+    "load_policy": "gpslab.algos.registry",
 }
 
 

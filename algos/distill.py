@@ -30,19 +30,12 @@ import numpy as np
 
 from gpslab.algos.base import BaseAlgorithm
 from gpslab.algos.distill_settings import DistillSettings
+from gpslab.algos.registry import load_policy
 from gpslab.algos.sb3_warm_start import StepCounter
 from gpslab.envs.superball.goals import travel_direction
 from gpslab.state_feedback import as_rows
 
 __all__ = ["Distill", "DistillSettings"]
-
-
-def load_teacher(name: str):
-    """The teacher model: a shipped policy name or a policy file (pickle-free, any gpslab
-    algorithm's file)."""
-    from gpslab import policies
-
-    return policies.load(name)
 
 
 class Distill(BaseAlgorithm, name="distill"):
@@ -114,7 +107,7 @@ class Distill(BaseAlgorithm, name="distill"):
             raise ValueError("this model has no environment; pass env= to load() to train it")
         s = self.settings
         if self._teacher is None:
-            self._teacher = load_teacher(s.expert)
+            self._teacher = load_policy(s.expert)  # a shipped name or a file, no code run
         callback = self._init_callback(callback, progress_bar, total=s.iterations)
         callback.on_training_start(locals(), globals())
         for _ in range(s.iterations):

@@ -9,7 +9,7 @@ the others (torch, numba).
 
 from __future__ import annotations
 
-__all__ = ["REGISTRY", "available_algorithms", "get_algorithm"]
+__all__ = ["REGISTRY", "algorithm_of_file", "available_algorithms", "get_algorithm", "load_policy"]
 
 REGISTRY: dict[str, type] = {}
 
@@ -45,3 +45,37 @@ def available_algorithms() -> list[str]:
     """The algorithm names gps-train knows: those registered and those of its config group
     (nothing is imported to list them)."""
     return sorted(set(REGISTRY) | set(_builtin_names()))
+
+
+def load_policy(policy, env=None, **kwargs):
+    """A gpslab policy file as a model of the algorithm class its header names (``"class"``,
+    e.g. ``MDGPS``), loaded with that class's ``load(path, env, **kwargs)`` (``env`` None
+    re-makes the env the file was trained on). ``policy``: a shipped name
+    (:func:`gpslab.policies.names`) or a file (:func:`gpslab.policies.resolve`). The class is
+    looked up here among gps-train's own algorithms (:func:`algorithm_of_file`), never
+    imported from a name the file gives, and no code from the file runs."""
+    from gpslab.policies import resolve
+
+    file = resolve(policy)
+    return algorithm_of_file(file).load(file, env=env, **kwargs)
+
+
+def algorithm_of_file(file) -> type:
+    """The algorithm class that reads the gpslab file ``file``: its header's ``"class"``
+    (``"MDGPS"``) mapped onto its registry name (``"mdgps"``) among :func:`available_algorithms`
+    (the names of gps-train's ``algo`` group: a name outside it is refused before anything is
+    imported), the class found required to carry that exact name.
+    :class:`gpslab.serialization.PolicyFileError` otherwise."""
+    from gpslab.serialization import PolicyFileError, load_arrays
+
+    _, meta = load_arrays(file)
+    cls_name = meta.get("class") if isinstance(meta, dict) else None
+    known = available_algorithms()
+    if not isinstance(cls_name, str) or cls_name.lower() not in known:
+        raise PolicyFileError(f"{str(file)!r}: its header names the class {cls_name!r}, not one "
+                              f"of gpslab's algorithms {known}")
+    cls = get_algorithm(cls_name.lower())
+    if cls.__name__ != cls_name:
+        raise PolicyFileError(f"{str(file)!r}: its header names the class {cls_name!r}; "
+                              f"algo.name={cls_name.lower()!r} is {cls.__name__}")
+    return cls

@@ -26,9 +26,9 @@ write), :mod:`gpslab.lq`, :mod:`gpslab.backward`, :mod:`gpslab.sampling`, :mod:`
 :mod:`gpslab.cost_spec` and :mod:`gpslab.kinematics`),
 :mod:`gpslab.state_feedback` (SB3's ``predict`` for state-feedback policies),
 :mod:`gpslab.serialization` (pickle-free policy/checkpoint files), :mod:`gpslab.logger` and
-:mod:`gpslab.validation` (argument checks shared by every boundary). One named exception:
-:func:`gpslab.policies.load` looks a shipped file's class up in the algorithms' registry,
-importing it when called (importing :mod:`gpslab.policies` loads no algorithm).
+:mod:`gpslab.validation` (argument checks shared by every boundary) and
+:mod:`gpslab.policies` (the shipped policy files, by name; loading one with the class its header
+names is :func:`gpslab.algos.load_policy`, above the algorithms).
 """
 
 import gymnasium

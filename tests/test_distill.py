@@ -58,9 +58,9 @@ def test_a_round_counts_its_steps_and_imitates_the_teacher(tmp_path):
     assert O.shape == (40, 48) and A.shape == (40, 12)
     # the labels are the teacher's actions on the "state" observation of each visited state
     # (goal along +x here), computed afresh in a plain state env
-    from gpslab import policies
+    from gpslab.algos import load_policy
 
-    teacher, plain = policies.load("superball_mdgps"), gym.make(ID).unwrapped
+    teacher, plain = load_policy("superball_mdgps"), gym.make(ID).unwrapped
     for x, label in zip(env.states, A):
         plain.set_state(x)
         np.testing.assert_allclose(label, teacher.predict(plain.current_observation())[0],

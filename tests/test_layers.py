@@ -1,11 +1,8 @@
 """The layers of the design: the core (every module under the repository's gpslab/ folder:
 simulator protocol, adapters, LQ records, backward pass, sampler, costs, serialization,
 state-feedback policies) imports neither the algorithms, the environments, the reports nor the
-scripts (one named exception, :data:`LAZY_ABOVE_CORE`: ``gpslab.policies``, the shipped policy
-files, whose ``load`` may import the algorithms' registry inside a function, never when the
-package is imported); an algorithm imports no other algorithm's private names;
-``import gpslab.algos`` stays cheap; ``import gpslab`` registers the env ids without importing
-an env module.
+scripts; an algorithm imports no other algorithm's private names; ``import gpslab.algos`` stays
+cheap; ``import gpslab`` registers the env ids without importing an env module.
 
 The static checks read the source with :mod:`ast` (imports inside functions and
 ``TYPE_CHECKING`` blocks count, and so do ``importlib.import_module("...")`` calls with a literal
@@ -26,12 +23,6 @@ ROOT = Path(__file__).resolve().parents[1]
 CORE = (ROOT / "gpslab").resolve()
 ALGOS = (ROOT / "algos").resolve()
 FORBIDDEN_IN_CORE = ("gpslab.algos", "gpslab.envs", "gpslab.reports", "gpslab.scripts")
-#: modules under gpslab/ that are not core in one respect, and the upper layers each may import
-#: inside a function only (never at module level, so importing it loads none of them:
-#: test_importing_the_core_loads_no_upper_layer still imports it). ``gpslab.policies`` holds the
-#: shipped policy files under gpslab/ so that they install with the package, and its ``load``
-#: sits above the algorithms: it looks the class a file's header names up in their registry.
-LAZY_ABOVE_CORE = {"gpslab.policies": ("gpslab.algos",)}
 #: modules of gpslab.algos that belong to no algorithm (the shared contract)
 SHARED_ALGOS = {"__init__", "base", "config"}
 
@@ -87,28 +78,14 @@ def _in_package(name: str, package: str) -> bool:
     return name == package or name.startswith(package + ".")
 
 
-def _lines_inside_functions(path: Path) -> set[int]:
-    """The line numbers of the imports (statements and calls such as ``import_module``) inside
-    a function: run when it is called, not when the module is imported."""
-    tree = ast.parse(path.read_text(), filename=str(path))
-    return {node.lineno for fn in ast.walk(tree)
-            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef))
-            for node in ast.walk(fn) if isinstance(node, (ast.Import, ast.ImportFrom, ast.Call))}
-
-
 def core_violations(core: Path = CORE) -> list[str]:
-    """Every import of an upper layer by a module under ``core`` (file:line: what), but those
-    :data:`LAZY_ABOVE_CORE` allows (inside a function of the module it names)."""
+    """Every import of an upper layer by a module under ``core`` (file:line: what)."""
     bad = []
     for module, path in _modules(core, "gpslab"):
-        allowed = LAZY_ABOVE_CORE.get(module, ())
-        lazy = _lines_inside_functions(path) if allowed else set()
         for line, target, names in _imports(module, path):
             # ``from gpslab import envs`` imports gpslab.envs as well
             targets = [target] + ([f"{target}.{n}" for n in names] if target == "gpslab" else [])
             for t in targets:
-                if line in lazy and any(_in_package(t, a) for a in allowed):
-                    continue
                 if any(_in_package(t, f) for f in FORBIDDEN_IN_CORE):
                     bad.append((path, line, f"imports {t}"))
     return [f"{p.relative_to(core.parent)}:{n}: {what}" for p, n, what in sorted(bad)]
@@ -170,7 +147,6 @@ def test_the_checks_read_the_whole_core_and_every_algorithm():
     assert {"gpslab.simulator", "gpslab.lq", "gpslab.backward", "gpslab.sampling",
             "gpslab.costs", "gpslab.serialization", "gpslab.state_feedback", "gpslab.adapters",
             "gpslab.adapters.recipes", "gpslab.policies"} <= core
-    assert set(LAZY_ABOVE_CORE) <= core  # the exception names modules that exist
     assert not any(_in_package(m, "gpslab.algos") or _in_package(m, "gpslab.envs") for m in core)
     families = {_family(m) for m, _ in _modules(ALGOS, "gpslab.algos")} - {None}
     assert {"ilqr", "mpc", "mdgps", "lqr", "planners", "ppo"} <= families
@@ -190,14 +166,6 @@ def test_the_checks_catch_what_they_look_for(tmp_path):
     assert any("gpslab/__init__.py:1: imports gpslab.envs" in f for f in found)
     assert any("a.py:2: imports gpslab.algos" in f for f in found)
     assert any("a.py:4: imports gpslab.scripts.train" in f for f in found)
-    # gpslab.policies may import the algorithms inside a function, nothing else and not at import
-    (core / "policies").mkdir()
-    (core / "policies" / "__init__.py").write_text(
-        "import gpslab.algos.base\ndef load():\n    from gpslab.algos.registry import get\n"
-        "    from gpslab.envs import superball\n")
-    found = [f for f in core_violations(core) if "policies" in f]
-    assert sorted(f.split(": ", 1)[1] for f in found) == [
-        "imports gpslab.algos.base", "imports gpslab.envs"], found
 
     algos = tmp_path / "algos"
     for sub in ("ilqr.py", "mpc.py", "base.py", "mdgps/__init__.py", "mdgps/algorithm.py",

@@ -164,9 +164,9 @@ def test_load_by_name_takes_the_class_from_the_header():
     import gymnasium
 
     import gpslab.policies
-    from gpslab.algos import MDGPS
+    from gpslab.algos import MDGPS, load_policy
 
-    model = gpslab.policies.load("superball_mdgps")
+    model = load_policy("superball_mdgps")
     assert type(model) is MDGPS and model.env is not None  # the env re-made from the header
     obs, _ = gymnasium.make("gpslab/SUPERball-MJCF-v0", horizon=5).reset(options={"face": 0})
     action, _ = model.predict(obs)
@@ -178,13 +178,13 @@ def test_load_by_name_takes_the_class_from_the_header():
 def test_a_header_class_that_is_no_algorithm_is_refused(tmp_path, cls_name):
     """The class a file names is looked up among gps-train's algorithms, by exact name: no
     module the file names is imported."""
-    import gpslab.policies
+    from gpslab.algos.registry import algorithm_of_file
     from gpslab.serialization import PolicyFileError, save_arrays
 
     file = save_arrays(tmp_path / "x", {"a": np.zeros(2)}, kind="MDGPS",
                        metadata={"class": cls_name})
     with pytest.raises(PolicyFileError, match="header names the class"):
-        gpslab.policies._algorithm_of(file)
+        algorithm_of_file(file)
 
 
 def test_gps_train_resolves_a_shipped_name_and_lists_them_for_an_unknown_one(tmp_path, monkeypatch):

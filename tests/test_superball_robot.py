@@ -237,9 +237,9 @@ def test_max_turn_keeps_the_goal_near_the_direction_of_travel():
 def test_the_shipped_robot_policy_rolls_from_its_own_sensors():
     """superball_robot (gpslab.policies) along a line for 20 s from two belt faces, on reset
     seeds no training or report used: faster than the scripted gait's 0.29 m/s, near the line."""
-    import gpslab.policies
+    from gpslab.algos import load_policy
 
-    model = gpslab.policies.load("superball_robot")
+    model = load_policy("superball_robot")
     for face, seed in ((0, 424242), (6, 434343)):
         env = Waypoints(gym.make(ID, obs="robot", horizon=200), [(100.0, 0.0)], terminate=False)
         obs, info = env.reset(seed=seed, options={"face": face})

@@ -88,7 +88,7 @@ import gymnasium
 import numpy as np
 
 import gpslab, gpslab.policies
-from gpslab.algos import MDGPS
+from gpslab.algos import MDGPS, load_policy
 
 site = Path(sys.argv[1]).resolve()
 assert site in Path(gpslab.__file__).resolve().parents, gpslab.__file__
@@ -96,7 +96,7 @@ assert site in gpslab.policies.path("superball_mdgps").resolve().parents
 # the checkout's editable install (a .pth of the dependencies' site-packages) is not active
 assert not any("editable" in m for m in sys.modules), [m for m in sys.modules if "editable" in m]
 assert "superball_mdgps" in gpslab.policies.names()
-models = [gpslab.policies.load("superball_mdgps"), MDGPS.load(gpslab.policies.path("superball_mdgps"))]
+models = [load_policy("superball_mdgps"), MDGPS.load(gpslab.policies.path("superball_mdgps"))]
 moved = []
 for model in models:
     assert type(model) is MDGPS
@@ -111,7 +111,7 @@ for model in models:
 from gpslab.algos import Distill
 from gpslab.envs.superball import Waypoints
 
-robot = gpslab.policies.load("superball_robot")
+robot = load_policy("superball_robot")
 assert type(robot) is Distill and robot.env.unwrapped.obs_mode == "robot"
 env = Waypoints(gymnasium.make("gpslab/SUPERball-MJCF-v0", obs="robot", horizon=100),
                 [(100.0, 0.0)], terminate=False)

@@ -6,19 +6,17 @@ as a clone does::
 
     import gpslab.policies
     gpslab.policies.names()                        # ['superball_mdgps', 'superball_robot']
-    model = gpslab.policies.load("superball_mdgps")   # the class named in the file's header
-    # or, with the class chosen by the caller:
-    from gpslab.algos import MDGPS
+    from gpslab.algos import MDGPS, load_policy
     model = MDGPS.load(gpslab.policies.path("superball_mdgps"))
+    model = load_policy("superball_mdgps")         # the class named in the file's header
 
 and ``gps-train experiment=superball mode=eval eval.policy=superball_mdgps`` evaluates one.
 :data:`SHIPPED` says what each one is and which command produced it (README.md beside the files
 says the same for readers of the repository).
 
-Layers: this package lives under the core's folder so that its files install with ``gpslab``,
-but :func:`load` sits above the algorithms (it looks the file's class up in their registry):
-it imports :mod:`gpslab.algos` inside the function only, so importing ``gpslab.policies``
-loads no algorithm, env, report or script (tests/test_layers.py checks both).
+Layers: this package is core (it knows files and names, nothing of the algorithms);
+loading a file with the class its header names is :func:`gpslab.algos.registry.load_policy`,
+above the algorithms.
 """
 
 from __future__ import annotations
@@ -28,9 +26,8 @@ import contextlib
 from dataclasses import dataclass
 from importlib.resources import as_file, files
 from pathlib import Path
-from typing import Any
 
-__all__ = ["SHIPPED", "ShippedPolicy", "load", "names", "path", "resolve"]
+__all__ = ["SHIPPED", "ShippedPolicy", "names", "path", "resolve"]
 
 SUFFIX = ".safetensors"
 
@@ -114,39 +111,3 @@ def resolve(policy: str | Path) -> Path:
         return path(text)
     raise ValueError(f"policy file {text!r} does not exist (nor is it the name of a shipped "
                      f"policy: one of {names()})")
-
-
-def load(name: str, env: Any = None, **kwargs):
-    """The shipped policy ``name`` (see :func:`path`) as a model of the algorithm class its
-    header names (``"class"``, e.g. ``MDGPS``), loaded with that class's ``load(path, env,
-    **kwargs)``: ``env`` None re-makes the env the file was trained on. The class name is looked
-    up in the algorithm registry (:func:`gpslab.algos.registry.get_algorithm`) among gps-train's
-    own algorithms only, never imported from a name the file gives, and no code from the file
-    runs. :class:`gpslab.serialization.PolicyFileError` (a ``ValueError``) for a file whose
-    class is not one of them. ``name`` may also be the path of a gpslab policy file
-    (:func:`resolve`), loaded the same way."""
-    file = resolve(name)
-    return _algorithm_of(file).load(file, env=env, **kwargs)
-
-
-def _algorithm_of(file: str | Path) -> type:
-    """The algorithm class that reads the gpslab file ``file``: its header's ``"class"``
-    (``"MDGPS"``) mapped onto its registry name (``"mdgps"``) among :func:`available_algorithms
-    <gpslab.algos.registry.available_algorithms>` (the names of gps-train's ``algo`` group: a
-    name outside it is refused before anything is imported), the class found required to carry
-    that exact name. :class:`gpslab.serialization.PolicyFileError` otherwise."""
-    # above the algorithms (module docstring): imported here, never when this package is
-    from gpslab.algos.registry import available_algorithms, get_algorithm
-    from gpslab.serialization import PolicyFileError, load_arrays
-
-    _, meta = load_arrays(file)
-    cls_name = meta.get("class") if isinstance(meta, dict) else None
-    known = available_algorithms()
-    if not isinstance(cls_name, str) or cls_name.lower() not in known:
-        raise PolicyFileError(f"{str(file)!r}: its header names the class {cls_name!r}, not one "
-                              f"of gpslab's algorithms {known}")
-    cls = get_algorithm(cls_name.lower())
-    if cls.__name__ != cls_name:
-        raise PolicyFileError(f"{str(file)!r}: its header names the class {cls_name!r}; "
-                              f"algo.name={cls_name.lower()!r} is {cls.__name__}")
-    return cls
